@@ -1,0 +1,3 @@
+from intentnav.cli import main
+
+raise SystemExit(main())

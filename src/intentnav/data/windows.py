@@ -1,0 +1,100 @@
+"""Windows of past and future positions: what the models train on and are evaluated on."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from intentnav.errors import DataError
+
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class WindowSet:
+    """A set of prediction windows, one agent each.
+
+    past: (W, M, 2) float64, metres, world frame; ``past[:, -1]`` is the current position.
+    future: (W, N, 2) float64, metres, world frame; the next N positions at the same step.
+    group: (W,) int64; windows sharing a value were observed over the same time span
+        (Social-GAN's "sequence"), used by the joint per-window min_k protocol.
+    dt: seconds between consecutive positions.
+    name: what the set is, for messages and reports (e.g. ``"eth/test"``).
+    extras: per-window arrays (first axis W) that a source adds, e.g. camera poses.
+    """
+
+    past: np.ndarray
+    future: np.ndarray
+    group: np.ndarray
+    dt: float
+    name: str = ""
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        past = np.asarray(self.past, dtype=np.float64)
+        future = np.asarray(self.future, dtype=np.float64)
+        group = np.asarray(self.group, dtype=np.int64)
+        if past.ndim != 3 or past.shape[2] != 2 or future.ndim != 3 or future.shape[2] != 2:
+            raise DataError(
+                f"{self.name}: past and future must be (W, M, 2) and (W, N, 2), "
+                f"got {past.shape} and {future.shape}"
+            )
+        if not (past.shape[0] == future.shape[0] == group.shape[0]):
+            raise DataError(f"{self.name}: past, future and group disagree on the window count")
+        for key, arr in self.extras.items():
+            if arr.shape[0] != past.shape[0]:
+                raise DataError(f"{self.name}: extra {key!r} has {arr.shape[0]} rows, not W")
+        object.__setattr__(self, "past", past)
+        object.__setattr__(self, "future", future)
+        object.__setattr__(self, "group", group)
+
+    def __len__(self) -> int:
+        return int(self.past.shape[0])
+
+    @property
+    def obs_len(self) -> int:
+        return int(self.past.shape[1])
+
+    @property
+    def pred_len(self) -> int:
+        return int(self.future.shape[1])
+
+    @property
+    def num_groups(self) -> int:
+        return int(np.unique(self.group).size)
+
+    def subset(self, index: np.ndarray) -> WindowSet:
+        """The windows at ``index`` (integer or boolean array), extras included."""
+        return WindowSet(
+            self.past[index],
+            self.future[index],
+            self.group[index],
+            self.dt,
+            self.name,
+            {k: v[index] for k, v in self.extras.items()},
+        )
+
+
+class TrajectoryAdapter(Protocol):
+    """A data source that yields train/val/test windows (ETH/UCY files, ROS bags, ...)."""
+
+    name: str
+    dt: float
+    obs_len: int
+    pred_len: int
+
+    def load(self, split: str) -> WindowSet:
+        """The windows of one split (``"train"``, ``"val"`` or ``"test"``)."""
+        ...
+
+
+def require_nonempty(windows: WindowSet) -> WindowSet:
+    """Raise a DataError naming the split when it holds no window."""
+    if len(windows) == 0:
+        raise DataError(
+            f"{windows.name}: no window of {windows.obs_len}+{windows.pred_len} steps; "
+            "the split is empty or every track is too short"
+        )
+    return windows

@@ -1,0 +1,17 @@
+"""Domain exceptions. The CLI prints their message as one line and exits with status 2."""
+
+
+class IntentNavError(Exception):
+    """Base class of every error that intentnav reports to a user without a traceback."""
+
+
+class DataError(IntentNavError):
+    """Input data is missing, malformed or unusable (the message names the file and line)."""
+
+
+class CheckpointError(IntentNavError):
+    """A checkpoint cannot be read or does not fit the requested configuration."""
+
+
+class ConfigError(IntentNavError):
+    """An invalid option or configuration value."""

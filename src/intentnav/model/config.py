@@ -1,0 +1,80 @@
+"""The one frozen configuration of the GAN and its training; saved inside every checkpoint."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from typing import Any
+
+from intentnav.errors import CheckpointError, ConfigError
+
+
+@dataclass(frozen=True)
+class GanConfig:
+    """Every hyperparameter of the conditional GAN (defaults: Social-GAN's published ones).
+
+    Lengths are in steps, learning rates per Adam step, ``clip`` is a gradient-norm bound.
+    """
+
+    obs_len: int = 8
+    pred_len: int = 8
+    embedding_dim: int = 16
+    hidden_dim: int = 32
+    mlp_dim: int = 64
+    noise_dim: int = 8
+    d_hidden_dim: int = 48
+    k: int = 20  # samples per window in the variety loss
+    batch_size: int = 64  # windows per step
+    g_lr: float = 1e-4
+    d_lr: float = 1e-3
+    d_steps: int = 2
+    g_steps: int = 1
+    clip: float = 1.5
+    l2_weight: float = 1.0
+    adv_weight: float = 1.0
+    augment_rotation: bool = True  # random rotation of each training window about its origin
+    steps: int = 10000
+    val_every: int = 500
+    val_windows: int = 2000  # validation subset size (0 = all)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive = [
+            "obs_len", "pred_len", "embedding_dim", "hidden_dim", "mlp_dim", "d_hidden_dim",
+            "k", "batch_size", "steps", "val_every",
+        ]  # fmt: skip
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.noise_dim < 0 or self.noise_dim >= self.hidden_dim:
+            raise ConfigError("noise_dim must be in [0, hidden_dim)")
+        if self.obs_len < 2:
+            raise ConfigError("obs_len must be at least 2 (one displacement)")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GanConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise CheckpointError(f"config has unknown fields: {', '.join(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> GanConfig:
+        return dataclasses.replace(self, **changes)
+
+    # Fields that change the network's shape or the meaning of its inputs and outputs.
+    ARCHITECTURE = (
+        "obs_len", "pred_len", "embedding_dim", "hidden_dim", "mlp_dim", "noise_dim",
+        "d_hidden_dim",
+    )  # fmt: skip
+
+    def mismatches(self, other: GanConfig) -> list[str]:
+        """Architecture fields where the two configs differ, as ``name: a != b``."""
+        return [
+            f"{n}: {getattr(self, n)} != {getattr(other, n)}"
+            for n in self.ARCHITECTURE
+            if getattr(self, n) != getattr(other, n)
+        ]

@@ -1,0 +1,94 @@
+"""The conditional generator G(z | X): LSTM encoder of past displacements, noise, LSTM decoder."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from intentnav.model.config import GanConfig
+
+
+def past_displacements(past: torch.Tensor) -> torch.Tensor:
+    """(B, M, 2) positions, metres -> (B, M, 2) displacements, the first one zero (as sgan)."""
+    return torch.cat([torch.zeros_like(past[:, :1]), past[:, 1:] - past[:, :-1]], dim=1)
+
+
+class Generator(nn.Module):
+    """Samples future displacements given past displacements.
+
+    The encoder's last hidden state goes through an MLP to ``hidden_dim - noise_dim`` units;
+    an N(0, I) noise vector of ``noise_dim`` joins it to form the decoder's initial hidden
+    state. The decoder emits one displacement per step and feeds its embedding back in.
+    """
+
+    def __init__(self, cfg: GanConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        e, h = cfg.embedding_dim, cfg.hidden_dim
+        self.embed = nn.Linear(2, e)
+        self.encoder = nn.LSTM(e, h, batch_first=True)
+        self.context = nn.Sequential(
+            nn.Linear(h, cfg.mlp_dim), nn.ReLU(), nn.Linear(cfg.mlp_dim, h - cfg.noise_dim), nn.ReLU()
+        )
+        self.decoder = nn.LSTMCell(e, h)
+        self.out = nn.Linear(h, 2)
+
+    def forward(
+        self,
+        past_rel: torch.Tensor,
+        k: int,
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """k samples of future displacements per window, all in one pass.
+
+        past_rel: (B, M, 2) float32 displacements, metres per step.
+        noise: optional (B, k, noise_dim); drawn from ``generator`` when absent.
+        Returns (B, k, N, 2) float32 displacements, metres per step.
+        """
+        b = past_rel.shape[0]
+        _, (h_enc, _) = self.encoder(self.embed(past_rel))
+        ctx = self.context(h_enc[0])  # (B, H - noise)
+        if noise is None:
+            noise = torch.randn(
+                b, k, self.cfg.noise_dim, generator=generator, dtype=ctx.dtype, device=ctx.device
+            )
+        h = torch.cat([ctx[:, None].expand(b, k, ctx.shape[1]), noise], dim=2).reshape(b * k, -1)
+        c = torch.zeros_like(h)
+        step = past_rel[:, -1][:, None].expand(b, k, 2).reshape(b * k, 2)
+        outputs = []
+        for _ in range(self.cfg.pred_len):
+            h, c = self.decoder(self.embed(step), (h, c))
+            step = self.out(h)
+            outputs.append(step)
+        return torch.stack(outputs, dim=1).reshape(b, k, self.cfg.pred_len, 2)
+
+
+def sample_futures(
+    model: Generator,
+    past: np.ndarray,
+    k: int,
+    seed: int | None = 0,
+    batch_size: int = 4096,
+) -> np.ndarray:
+    """k future trajectories for every window: the proposal distribution P(X~ | X).
+
+    past: (W, M, 2) float64, metres, world frame.
+    Returns (W, k, N, 2) float64, metres, world frame: displacements accumulated from
+    ``past[:, -1]``. Repeatable for a given seed.
+    """
+    past = np.asarray(past, dtype=np.float64)
+    if past.ndim != 3 or past.shape[1:] != (model.cfg.obs_len, 2):
+        raise ValueError(f"past must be (W, {model.cfg.obs_len}, 2), got {past.shape}")
+    gen = torch.Generator().manual_seed(seed) if seed is not None else None
+    out = np.empty((past.shape[0], k, model.cfg.pred_len, 2))
+    was_training = model.training
+    model.eval()
+    with torch.inference_mode():
+        for a in range(0, past.shape[0], batch_size):
+            p = torch.as_tensor(past[a : a + batch_size], dtype=torch.float32)
+            rel = model(past_displacements(p), k, generator=gen)
+            out[a : a + batch_size] = torch.cumsum(rel, dim=2).double().numpy()
+    model.train(was_training)
+    return out + past[:, -1][:, None, None, :]

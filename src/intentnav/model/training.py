@@ -1,0 +1,267 @@
+"""Adversarial training with the variety loss, atomic checkpoints and exact resume.
+
+One training step = ``d_steps`` discriminator updates and ``g_steps`` generator updates, each
+on a fresh batch of windows (as sgan's train.py). Every random draw (batch order, rotations,
+noise, smoothed labels) comes from one ``torch.Generator`` whose state is checkpointed, so a
+resumed run reproduces the uninterrupted one bit for bit on the same machine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from intentnav.data.windows import WindowSet
+from intentnav.errors import CheckpointError, DataError
+from intentnav.evaluation.metrics import sample_errors
+from intentnav.model.config import GanConfig
+from intentnav.model.discriminator import Discriminator
+from intentnav.model.generator import Generator, past_displacements, sample_futures
+
+CHECKPOINT_VERSION = 1
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """torch.save to a temporary file beside ``path``, then rename: never a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[str, Any]:
+    """Read a checkpoint; with ``expect``, fail naming every architecture field that differs."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
+        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
+    ckpt["config"] = GanConfig.from_dict(ckpt["config"])
+    if expect is not None:
+        diff = ckpt["config"].mismatches(expect)
+        if diff:
+            raise CheckpointError(f"{path}: incompatible config: {'; '.join(diff)}")
+    return ckpt
+
+
+def load_generator(path: str | Path, expect: GanConfig | None = None) -> Generator:
+    """The trained generator of a checkpoint, in eval mode on the CPU."""
+    ckpt = load_checkpoint(path, expect)
+    model = Generator(ckpt["config"])
+    model.load_state_dict(ckpt["generator"])
+    return model.eval()
+
+
+@dataclass
+class TrainState:
+    step: int = 0
+    best_val_ade: float = math.inf
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _tensors(windows: WindowSet) -> tuple[torch.Tensor, torch.Tensor]:
+    """Past (W, M, 2) and future (W, N, 2) displacements as float32 tensors."""
+    past = torch.as_tensor(windows.past, dtype=torch.float32)
+    fut = torch.as_tensor(windows.future, dtype=torch.float32)
+    full = torch.cat([past, fut], dim=1)
+    rel = past_displacements(full)
+    m = windows.obs_len
+    return rel[:, :m].contiguous(), rel[:, m:].contiguous()
+
+
+class Trainer:
+    """Trains a Generator and Discriminator on a train WindowSet, validating on another."""
+
+    def __init__(
+        self,
+        cfg: GanConfig,
+        train: WindowSet,
+        val: WindowSet,
+        out_dir: str | Path,
+        device: str = "cpu",
+    ) -> None:
+        for ws in (train, val):
+            if (ws.obs_len, ws.pred_len) != (cfg.obs_len, cfg.pred_len):
+                raise DataError(
+                    f"{ws.name}: windows are {ws.obs_len}+{ws.pred_len} steps but the config "
+                    f"asks for {cfg.obs_len}+{cfg.pred_len}"
+                )
+        if len(train) < cfg.batch_size:
+            raise DataError(f"{train.name}: {len(train)} windows, fewer than one batch")
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.out_dir = Path(out_dir)
+        torch.manual_seed(cfg.seed)  # parameter initialisation
+        self.gen = Generator(cfg).to(self.device)
+        self.disc = Discriminator(cfg).to(self.device)
+        self.opt_g = torch.optim.Adam(self.gen.parameters(), lr=cfg.g_lr)
+        self.opt_d = torch.optim.Adam(self.disc.parameters(), lr=cfg.d_lr)
+        self.rng = torch.Generator().manual_seed(cfg.seed)
+        self.past_rel, self.fut_rel = _tensors(train)
+        self.perm = torch.randperm(len(train), generator=self.rng)
+        self.cursor = 0
+        self.state = TrainState()
+        vsel = np.arange(len(val))
+        if 0 < cfg.val_windows < len(val):
+            vsel = np.random.default_rng(0).choice(len(val), cfg.val_windows, replace=False)
+        self.val = val.subset(np.sort(vsel))
+
+    # -- batches -------------------------------------------------------------------------
+    def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
+        b = self.cfg.batch_size
+        if self.cursor + b > self.perm.numel():
+            self.perm = torch.randperm(self.perm.numel(), generator=self.rng)
+            self.cursor = 0
+        idx = self.perm[self.cursor : self.cursor + b]
+        self.cursor += b
+        past, fut = self.past_rel[idx], self.fut_rel[idx]
+        if self.cfg.augment_rotation:
+            theta = torch.rand(b, generator=self.rng) * (2 * math.pi)
+            c, s = torch.cos(theta), torch.sin(theta)
+            rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+            past = past @ rot.transpose(1, 2)
+            fut = fut @ rot.transpose(1, 2)
+        return past.to(self.device), fut.to(self.device)
+
+    def _labels(self, n: int, low: float, high: float) -> torch.Tensor:
+        return (low + (high - low) * torch.rand(n, generator=self.rng)).to(self.device)
+
+    # -- updates -------------------------------------------------------------------------
+    def _d_step(self) -> float:
+        past, fut = self._batch()
+        with torch.no_grad():
+            fake = self.gen(past, 1, generator=self.rng)[:, 0]
+        real_logit = self.disc(torch.cat([past, fut], 1))
+        fake_logit = self.disc(torch.cat([past, fake], 1))
+        n = past.shape[0]
+        loss = F.binary_cross_entropy_with_logits(
+            real_logit, self._labels(n, 0.7, 1.0)
+        ) + F.binary_cross_entropy_with_logits(fake_logit, self._labels(n, 0.0, 0.3))
+        self.opt_d.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt_d.step()
+        return float(loss.detach())
+
+    def _g_step(self) -> tuple[float, float]:
+        cfg = self.cfg
+        past, fut = self._batch()
+        fake = self.gen(past, cfg.k, generator=self.rng)  # (B, k, N, 2)
+        b = past.shape[0]
+        # Variety loss on positions: min over the k samples of the mean squared error.
+        err = (torch.cumsum(fake, 2) - torch.cumsum(fut, 1)[:, None]).pow(2).sum(-1).mean(-1)
+        l2 = err.min(dim=1).values.mean()
+        # Adversarial loss on one sample per window, as sgan: scoring all k costs k times more.
+        logits = self.disc(torch.cat([past, fake[:, 0]], 1))
+        adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, 0.7, 1.0))
+        loss = cfg.l2_weight * l2 + cfg.adv_weight * adv
+        self.opt_g.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.gen.parameters(), cfg.clip)
+        self.opt_g.step()
+        return float(adv.detach()), float(l2.detach())
+
+    # -- validation and checkpoints ------------------------------------------------------
+    def validate(self) -> dict[str, float]:
+        """Per-agent min_k ADE/FDE on the validation subset, with fixed noise."""
+        samples = sample_futures(self.gen, self.val.past, self.cfg.k, seed=12345)
+        ade, fde = sample_errors(samples, self.val.future)
+        return {"val_ade": float(ade.min(1).mean()), "val_fde": float(fde.min(1).mean())}
+
+    def _checkpoint(self) -> dict[str, Any]:
+        return {
+            "version": CHECKPOINT_VERSION,
+            "config": self.cfg.to_dict(),
+            "generator": self.gen.state_dict(),
+            "discriminator": self.disc.state_dict(),
+            "opt_g": self.opt_g.state_dict(),
+            "opt_d": self.opt_d.state_dict(),
+            "rng": self.rng.get_state(),
+            "perm": self.perm,
+            "cursor": self.cursor,
+            "step": self.state.step,
+            "best_val_ade": self.state.best_val_ade,
+            "history": self.state.history,
+        }
+
+    def save(self, name: str) -> Path:
+        path = self.out_dir / name
+        atomic_save(self._checkpoint(), path)
+        return path
+
+    def resume(self, path: str | Path) -> None:
+        """Continue from a ``last.pt``; the config must match in every field but ``steps``."""
+        ckpt = load_checkpoint(path)
+        old = ckpt["config"].replace(steps=self.cfg.steps)
+        if old != self.cfg:
+            diff = [
+                f"{k}: {v} != {getattr(self.cfg, k)}"
+                for k, v in old.to_dict().items()
+                if v != getattr(self.cfg, k)
+            ]
+            raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
+        self.gen.load_state_dict(ckpt["generator"])
+        self.disc.load_state_dict(ckpt["discriminator"])
+        self.opt_g.load_state_dict(ckpt["opt_g"])
+        self.opt_d.load_state_dict(ckpt["opt_d"])
+        self.rng.set_state(ckpt["rng"])
+        self.perm = ckpt["perm"]
+        self.cursor = ckpt["cursor"]
+        self.state = TrainState(ckpt["step"], ckpt["best_val_ade"], ckpt["history"])
+
+    def train(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> TrainState:
+        """Run until ``cfg.steps``; writes last.pt (and best.pt on a better validation).
+
+        ``progress(step, losses)`` is called after every step. On KeyboardInterrupt the current
+        state is saved to last.pt before the interrupt propagates.
+        """
+        cfg = self.cfg
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+        losses: dict[str, float] = {}
+        try:
+            while self.state.step < cfg.steps:
+                d = [self._d_step() for _ in range(cfg.d_steps)]
+                for _ in range(cfg.g_steps):
+                    adv, l2 = self._g_step()
+                self.state.step += 1
+                losses = {"d": float(np.mean(d)), "g_adv": adv, "g_l2": l2}
+                if self.state.step % cfg.val_every == 0 or self.state.step == cfg.steps:
+                    val = self.validate()
+                    self.state.history.append({"step": self.state.step, **losses, **val})
+                    if val["val_ade"] < self.state.best_val_ade:
+                        self.state.best_val_ade = val["val_ade"]
+                        self.save("best.pt")
+                    self.save("last.pt")
+                    losses.update(val)
+                if progress is not None:
+                    progress(self.state.step, losses)
+        except KeyboardInterrupt:
+            self.save("last.pt")
+            raise
+        return self.state
+
+
+def set_threads(n: int = 1) -> None:
+    """Limit torch to ``n`` threads (two threads ran 10x slower under load on a 2-core box)."""
+    torch.set_num_threads(n)
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
+    """Run ``fn``; return its result, wall seconds and CPU seconds of this process."""
+    w, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w, time.process_time() - c
