@@ -29,7 +29,10 @@ class Generator(nn.Module):
         self.embed = nn.Linear(2, e)
         self.encoder = nn.LSTM(e, h, batch_first=True)
         self.context = nn.Sequential(
-            nn.Linear(h, cfg.mlp_dim), nn.ReLU(), nn.Linear(cfg.mlp_dim, h - cfg.noise_dim), nn.ReLU()
+            nn.Linear(h, cfg.mlp_dim),
+            nn.ReLU(),
+            nn.Linear(cfg.mlp_dim, h - cfg.noise_dim),
+            nn.ReLU(),
         )
         self.decoder = nn.LSTMCell(e, h)
         self.out = nn.Linear(h, 2)

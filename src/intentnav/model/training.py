@@ -47,7 +47,9 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint ({exc.__class__.__name__})"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
     ckpt["config"] = GanConfig.from_dict(ckpt["config"])
@@ -212,7 +214,9 @@ class Trainer:
                 for k, v in old.to_dict().items()
                 if v != getattr(self.cfg, k)
             ]
-            raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
+            raise CheckpointError(
+                f"{path}: cannot resume with a different config: {'; '.join(diff)}"
+            )
         self.gen.load_state_dict(ckpt["generator"])
         self.disc.load_state_dict(ckpt["discriminator"])
         self.opt_g.load_state_dict(ckpt["opt_g"])

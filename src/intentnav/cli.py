@@ -1,0 +1,246 @@
+"""Command-line interface: ``intentnav <command>`` or ``python -m intentnav <command>``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from intentnav.errors import ConfigError, IntentNavError
+
+
+# -- shared options ----------------------------------------------------------------------
+def _add_data_options(p: argparse.ArgumentParser) -> None:
+    from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
+
+    p.add_argument("--dataset", choices=["eth_ucy"], default="eth_ucy", help="data source")
+    p.add_argument("--data", type=Path, default=DEFAULT_ROOT, help="ETH/UCY root folder")
+    p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
+    p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
+    p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
+
+
+def _adapter(args: argparse.Namespace) -> Any:
+    from intentnav.data.eth_ucy import EthUcy
+
+    return EthUcy(args.data, args.scene, args.obs_len or 8, args.pred_len or 12)
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    from intentnav.model.config import GanConfig
+
+    group = p.add_argument_group("model and training (defaults: Social-GAN's)")
+    for f in dataclasses.fields(GanConfig):
+        if f.name in ("obs_len", "pred_len"):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(f.default, bool):
+            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None)
+        else:
+            group.add_argument(
+                flag, type=type(f.default), default=None, help=f"default {f.default}"
+            )
+
+
+def _config(args: argparse.Namespace, adapter: Any) -> Any:
+    from intentnav.model.config import GanConfig
+
+    over = {
+        f.name: getattr(args, f.name)
+        for f in dataclasses.fields(GanConfig)
+        if getattr(args, f.name, None) is not None
+    }
+    over.update(obs_len=adapter.obs_len, pred_len=adapter.pred_len)
+    return GanConfig(**over)
+
+
+def _threads(args: argparse.Namespace) -> None:
+    from intentnav.model.training import set_threads
+
+    set_threads(args.threads)
+
+
+# -- commands ----------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from intentnav.model.training import Trainer
+
+    _threads(args)
+    adapter = _adapter(args)
+    cfg = _config(args, adapter)
+    out = Path(args.out)
+    if (out / "last.pt").exists() and not args.resume:
+        raise ConfigError(f"{out}/last.pt exists: pass --resume to continue it, or a new --out")
+    train, val = adapter.load("train"), adapter.load("val")
+    print(f"{adapter.name}: {len(train)} train windows, {len(val)} validation windows")
+    trainer = Trainer(cfg, train, val, out, device=args.device)
+    if args.resume:
+        trainer.resume(out / "last.pt")
+    bar = tqdm(total=cfg.steps, initial=trainer.state.step, desc="train", unit="step")
+    shown: dict[str, float] = {}
+
+    def progress(step: int, losses: dict[str, float]) -> None:
+        shown.update(losses)
+        bar.update(1)
+        if step % 20 == 0 or "val_ade" in losses:
+            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
+
+    try:
+        state = trainer.train(progress)
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"interrupted at step {trainer.state.step}; state saved to {out}/last.pt, "
+            "continue with --resume",
+            file=sys.stderr,
+        )
+        return 130
+    bar.close()
+    print(f"best validation min_{cfg.k} ADE {state.best_val_ade:.3f} m; checkpoints in {out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from intentnav.evaluation.experiments import evaluate_generator, format_table, write_json
+    from intentnav.model.training import load_generator
+
+    _threads(args)
+    model = load_generator(args.checkpoint)
+    args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
+    windows = _adapter(args).load(args.split)
+    result, _ = evaluate_generator(model, windows, args.k, args.seed)
+    result.update(checkpoint=str(args.checkpoint), split=windows.name, seed=args.seed)
+    print(format_table(result, f"{windows.name}, no scene information, k = {args.k}"))
+    if args.json:
+        write_json(result, args.json)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from intentnav.evaluation.experiments import export_predictions
+    from intentnav.model.generator import sample_futures
+    from intentnav.model.training import load_generator
+
+    _threads(args)
+    model = load_generator(args.checkpoint)
+    args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
+    windows = _adapter(args).load(args.split)
+    samples = sample_futures(model, windows.past, args.k, seed=args.seed)
+    export_predictions(args.out, windows, samples)
+    print(f"wrote {args.out}: {len(windows)} windows x {args.k} samples")
+    return 0
+
+
+def cmd_quickstart(args: argparse.Namespace) -> int:
+    """Train briefly on one ETH/UCY scene and print its evaluation table."""
+    args.resume = False
+    out = Path(args.out)
+    for name in ("last.pt", "best.pt"):
+        (out / name).unlink(missing_ok=True)
+    rc = cmd_train(args)
+    if rc:
+        return rc
+    args.checkpoint, args.split, args.json = out / "best.pt", "test", out / "evaluation.json"
+    args.k, args.seed = args.k or 20, 0
+    return cmd_evaluate(args)
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from intentnav.evaluation import benchmark
+
+    _threads(args)
+    if args.suite == "eth-ucy":
+        benchmark.run_eth_ucy(
+            data=args.data,
+            scenes=args.scenes,
+            seeds=args.seeds,
+            steps=args.steps,
+            results=args.results,
+            runs=args.runs,
+            jobs=args.jobs,
+            force=args.force,
+        )
+    else:
+        benchmark.run_inference(args.results)
+    return 0
+
+
+# -- parser ------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    from intentnav import __version__
+    from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
+
+    parser = argparse.ArgumentParser(
+        prog="intentnav", description="Multi-modal, scene-compliant user intention estimation."
+    )
+    parser.add_argument("--version", action="version", version=f"intentnav {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+        p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+
+    p = sub.add_parser("train", help="train the conditional GAN")
+    _add_data_options(p)
+    _add_config_options(p)
+    common(p)
+    p.add_argument("--out", type=Path, required=True, help="run folder for checkpoints")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.set_defaults(func=cmd_train)
+
+    for name, func, text in (
+        ("evaluate", cmd_evaluate, "ADE/FDE table of a checkpoint"),
+        ("predict", cmd_predict, "export past, truth and samples to .npz"),
+    ):
+        p = sub.add_parser(name, help=text)
+        _add_data_options(p)
+        common(p)
+        p.add_argument("--checkpoint", type=Path, required=True)
+        p.add_argument("--split", choices=["train", "val", "test"], default="test")
+        p.add_argument("--k", type=int, default=20, help="samples per window")
+        p.add_argument("--seed", type=int, default=0, help="sampling seed")
+        if name == "evaluate":
+            p.add_argument("--json", type=Path, default=None, help="also write the result here")
+        else:
+            p.add_argument("--out", type=Path, required=True, help=".npz file to write")
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("quickstart", help="train briefly on one ETH/UCY scene and evaluate")
+    _add_data_options(p)
+    _add_config_options(p)
+    common(p)
+    p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
+    p.set_defaults(func=cmd_quickstart, steps_default=1500)
+
+    p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
+    p.add_argument("suite", choices=["eth-ucy", "inference"])
+    p.add_argument("--data", type=Path, default=DEFAULT_ROOT)
+    p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES))
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=None, help="training steps per run")
+    p.add_argument("--results", type=Path, default=Path("benchmarks/results"))
+    p.add_argument("--runs", type=Path, default=Path("runs/benchmark"))
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
+    p.add_argument("--force", action="store_true", help="redo runs that have results")
+    common(p)
+    p.set_defaults(func=cmd_benchmark)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "steps_default", None) and args.steps is None:
+        args.steps = args.steps_default
+    try:
+        return int(args.func(args))
+    except IntentNavError as exc:
+        print(f"intentnav: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("intentnav: interrupted", file=sys.stderr)
+        return 130

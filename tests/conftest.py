@@ -1,0 +1,32 @@
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--eth-ucy",
+        default=os.environ.get(
+            "INTENTNAV_ETH_UCY", str(REPO.parent / "shared" / "data" / "eth_ucy")
+        ),
+        help="ETH/UCY root (default ../shared/data/eth_ucy beside the repository)",
+    )
+
+
+@pytest.fixture(scope="session")
+def eth_ucy_root(request: pytest.FixtureRequest) -> Path:
+    root = Path(request.config.getoption("--eth-ucy"))
+    if not (root / "eth").is_dir():
+        pytest.fail(f"ETH/UCY data not found at {root}; pass --eth-ucy")
+    return root
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)

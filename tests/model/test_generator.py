@@ -1,0 +1,45 @@
+import numpy as np
+import pytest
+import torch
+
+from intentnav.errors import CheckpointError, ConfigError
+from intentnav.model.config import GanConfig
+from intentnav.model.discriminator import Discriminator
+from intentnav.model.generator import Generator, past_displacements, sample_futures
+
+
+def test_shapes_and_relative_output():
+    cfg = GanConfig(obs_len=8, pred_len=12)
+    g = Generator(cfg)
+    rel = g(torch.randn(5, 8, 2), k=7)
+    assert rel.shape == (5, 7, 12, 2)
+    assert Discriminator(cfg)(torch.randn(5, 20, 2)).shape == (5,)
+    past = np.cumsum(np.random.default_rng(0).normal(size=(5, 8, 2)), axis=1) + 100.0
+    samples = sample_futures(g, past, 7, seed=3)
+    assert samples.shape == (5, 7, 12, 2) and samples.dtype == np.float64
+    # Predictions are displacements accumulated from the last observed position.
+    with torch.no_grad():
+        p = torch.as_tensor(past, dtype=torch.float32)
+        noise = torch.randn(5, 7, cfg.noise_dim, generator=torch.Generator().manual_seed(3))
+        rel = g(past_displacements(p), 7, noise=noise).double().numpy()
+    np.testing.assert_allclose(samples[:, :, 0], past[:, None, -1] + rel[:, :, 0], atol=1e-4)
+
+
+def test_sampling_is_seeded_and_noise_matters():
+    g = Generator(GanConfig())
+    past = np.cumsum(np.random.default_rng(0).normal(size=(3, 8, 2)), axis=1)
+    a, b = sample_futures(g, past, 4, seed=1), sample_futures(g, past, 4, seed=1)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, sample_futures(g, past, 4, seed=2))
+    assert np.std(a[:, :, -1], axis=1).min() > 0  # different noise, different futures
+    with pytest.raises(ValueError, match=r"\(W, 8, 2\)"):
+        sample_futures(g, past[:, :5], 4)
+
+
+def test_config_validation_and_mismatch_report():
+    with pytest.raises(ConfigError, match="noise_dim"):
+        GanConfig(noise_dim=40)
+    a, b = GanConfig(), GanConfig(hidden_dim=64, pred_len=12, g_lr=1.0)
+    assert a.mismatches(b) == ["pred_len: 8 != 12", "hidden_dim: 32 != 64"]
+    with pytest.raises(CheckpointError, match="unknown fields: bogus"):
+        GanConfig.from_dict({**a.to_dict(), "bogus": 1})

@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+import torch
+
+from intentnav.data.windows import WindowSet
+from intentnav.errors import CheckpointError
+from intentnav.model.config import GanConfig
+from intentnav.model.training import Trainer, load_checkpoint, load_generator
+
+
+def _windows(n: int, seed: int, name: str) -> WindowSet:
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(0, 2 * np.pi, n)
+    v = np.stack([np.cos(heading), np.sin(heading)], 1)[:, None] * 0.4
+    traj = np.cumsum(np.repeat(v, 8, axis=1) + rng.normal(0, 0.02, (n, 8, 2)), axis=1)
+    return WindowSet(traj[:, :4], traj[:, 4:], np.arange(n) // 2, 0.4, name)
+
+
+CFG = GanConfig(obs_len=4, pred_len=4, batch_size=16, k=4, steps=6, val_every=3, seed=5)
+
+
+def _weights(model: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in model.parameters()]
+
+
+def test_same_seed_same_weights(tmp_path):
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    a = Trainer(CFG, train, val, tmp_path / "a")
+    a.train()
+    b = Trainer(CFG, train, val, tmp_path / "b")
+    b.train()
+    for x, y in zip(_weights(a.gen), _weights(b.gen), strict=True):
+        assert torch.equal(x, y)
+    assert (tmp_path / "a" / "best.pt").exists() and (tmp_path / "a" / "config.json").exists()
+    assert [h["step"] for h in a.state.history] == [3, 6]
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    train, val = _windows(40, 0, "train"), _windows(16, 1, "val")  # 40/16: epochs wrap
+    straight = Trainer(CFG, train, val, tmp_path / "straight")
+    straight.train()
+    first = Trainer(CFG.replace(steps=3), train, val, tmp_path / "resumed")
+    first.train()
+    second = Trainer(CFG, train, val, tmp_path / "resumed")
+    second.resume(tmp_path / "resumed" / "last.pt")
+    assert second.state.step == 3
+    second.train()
+    for x, y in zip(_weights(straight.gen), _weights(second.gen), strict=True):
+        assert torch.equal(x, y)
+    for x, y in zip(_weights(straight.disc), _weights(second.disc), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_training_reduces_the_variety_loss(tmp_path):
+    train, val = _windows(256, 0, "train"), _windows(64, 1, "val")
+    cfg = CFG.replace(steps=150, val_every=150, g_lr=1e-3)
+    t = Trainer(cfg, train, val, tmp_path)
+    before = t.validate()["val_ade"]
+    t.train()
+    assert t.state.history[-1]["val_ade"] < 0.5 * before
+
+
+def test_checkpoint_errors(tmp_path):
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    Trainer(CFG, train, val, tmp_path).train()
+    with pytest.raises(CheckpointError, match="incompatible config: hidden_dim: 32 != 64"):
+        load_generator(tmp_path / "last.pt", expect=CFG.replace(hidden_dim=64))
+    with pytest.raises(CheckpointError, match="cannot resume with a different config: k: 4 != 8"):
+        Trainer(CFG.replace(k=8), train, val, tmp_path).resume(tmp_path / "last.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")

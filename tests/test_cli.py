@@ -1,0 +1,54 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from intentnav.cli import main
+
+
+def test_train_evaluate_predict_smoke(tmp_path, eth_ucy_root, capsys):
+    run = tmp_path / "run"
+    common = ["--data", str(eth_ucy_root), "--scene", "eth"]
+    small = ["--val-every", "2", "--batch-size", "32", "--k", "4", "--val-windows", "50"]
+    rc = main(["train", *common, "--out", str(run), "--steps", "4", *small])
+    assert rc == 0
+    assert (run / "best.pt").exists() and (run / "last.pt").exists()
+    # Training again into the same folder without --resume is refused, not overwritten.
+    assert main(["train", *common, "--out", str(run), "--steps", "4"]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    # Resume to more steps.
+    assert main(["train", *common, "--out", str(run), "--steps", "6", *small, "--resume"]) == 0
+
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", *common, "--checkpoint", str(run / "best.pt"), "--k", "5",
+                 "--json", str(out)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "min_5_joint_window" in text and "70 groups" in text
+    result = json.loads(out.read_text())
+    assert result["windows"] == 181 and len(result["curve"]["k"]) == 5
+    assert result["metrics"]["min_k_per_agent"]["ade"] <= result["metrics"]["random"]["ade"]
+
+    npz = tmp_path / "pred.npz"
+    assert main(["predict", *common, "--checkpoint", str(run / "best.pt"), "--k", "3",
+                 "--out", str(npz)]) == 0  # fmt: skip
+    with np.load(npz) as d:
+        assert d["samples"].shape == (181, 3, 12, 2) and d["past"].shape == (181, 8, 2)
+        assert d["future"].shape == (181, 12, 2) and d["group"].shape == (181,)
+        assert float(d["dt"]) == pytest.approx(0.4)
+
+
+def test_bad_input_is_one_line_error(tmp_path, capsys):
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "nope.pt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("intentnav: error:") and "no such checkpoint" in err
+    assert len(err.splitlines()) == 1
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+def test_module_entry_point():
+    out = subprocess.run([sys.executable, "-m", "intentnav", "--version"], capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    assert out.stdout.startswith("intentnav ")
