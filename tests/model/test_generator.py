@@ -43,3 +43,28 @@ def test_config_validation_and_mismatch_report():
     assert a.mismatches(b) == ["pred_len: 8 != 12", "hidden_dim: 32 != 64"]
     with pytest.raises(CheckpointError, match="unknown fields: bogus"):
         GanConfig.from_dict({**a.to_dict(), "bogus": 1})
+
+
+def test_folded_rollout_equals_step_by_step_decoder():
+    """The fused rollout is the sgan decoder: feed embed(displacement) back at every step."""
+    torch.manual_seed(0)
+    cfg = GanConfig(obs_len=8, pred_len=12)
+    g = Generator(cfg)
+    past_rel = torch.randn(3, 8, 2) * 0.3
+    noise = torch.randn(3, 5, cfg.noise_dim)
+    fast = g(past_rel, 5, noise=noise)
+    _, (h_enc, _) = g.encoder(g.embed(past_rel))
+    ctx = g.context(h_enc[0])
+    h = torch.cat([ctx[:, None].expand(3, 5, -1), noise], 2).reshape(15, -1)
+    c = torch.zeros_like(h)
+    step = past_rel[:, -1].repeat_interleave(5, 0)
+    outs = []
+    for _ in range(cfg.pred_len):
+        h, c = g.decoder(g.embed(step), (h, c))
+        step = g.out(h)
+        outs.append(step)
+    slow = torch.stack(outs, 1).reshape(3, 5, 12, 2)
+    torch.testing.assert_close(fast, slow, atol=1e-5, rtol=1e-4)
+    # Gradients flow through the folded weights to every parameter.
+    fast.sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in g.parameters())

@@ -58,14 +58,32 @@ class Generator(nn.Module):
                 b, k, self.cfg.noise_dim, generator=generator, dtype=ctx.dtype, device=ctx.device
             )
         h = torch.cat([ctx[:, None].expand(b, k, ctx.shape[1]), noise], dim=2).reshape(b * k, -1)
-        c = torch.zeros_like(h)
-        step = past_rel[:, -1][:, None].expand(b, k, 2).reshape(b * k, 2)
-        outputs = []
-        for _ in range(self.cfg.pred_len):
-            h, c = self.decoder(self.embed(step), (h, c))
-            step = self.out(h)
-            outputs.append(step)
-        return torch.stack(outputs, dim=1).reshape(b, k, self.cfg.pred_len, 2)
+        h, c = self.decoder(
+            self.embed(past_rel[:, -1]).repeat_interleave(k, 0), (h, torch.zeros_like(h))
+        )
+        hs = [h[:, None]]
+        if self.cfg.pred_len > 1:
+            hs.append(self._rollout(h, c, self.cfg.pred_len - 1))
+        return self.out(torch.cat(hs, dim=1)).reshape(b, k, self.cfg.pred_len, 2)
+
+    def _rollout(self, h: torch.Tensor, c: torch.Tensor, steps: int) -> torch.Tensor:
+        """Hidden states of the next ``steps`` decoder steps, (S, steps, H).
+
+        Each step's input is embed(out(h)), an affine function of h, so it folds into the
+        recurrent weights: gates = (W_hh + W_ih E O) h + (b + W_ih (E b_o + b_e)). That turns
+        the step-by-step loop into one fused LSTM call with a zero input: the same function,
+        about a third faster on a CPU.
+        """
+        d, e, o = self.decoder, self.embed, self.out
+        w_hh = d.weight_hh + d.weight_ih @ (e.weight @ o.weight)
+        bias = d.bias_hh + d.bias_ih + d.weight_ih @ (e.weight @ o.bias + e.bias)
+        w_ih = w_hh.new_zeros(w_hh.shape[0], 1)
+        zeros = h.new_zeros(h.shape[0], steps, 1)
+        out, _, _ = torch.lstm(
+            zeros, (h[None], c[None]), [w_ih, w_hh, torch.zeros_like(bias), bias],
+            True, 1, 0.0, self.training, False, True,
+        )  # fmt: skip
+        return out
 
 
 def sample_futures(

@@ -137,6 +137,10 @@ class Trainer:
             rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
             past = past @ rot.transpose(1, 2)
             fut = fut @ rot.transpose(1, 2)
+        if self.cfg.augment_scale > 0:
+            a = self.cfg.augment_scale
+            scale = (1 - a + 2 * a * torch.rand(b, 1, 1, generator=self.rng)).to(past.device)
+            past, fut = past * scale, fut * scale
         return past.to(self.device), fut.to(self.device)
 
     def _labels(self, n: int, low: float, high: float) -> torch.Tensor:
