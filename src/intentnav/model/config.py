@@ -24,7 +24,7 @@ class GanConfig:
     noise_dim: int = 8
     d_hidden_dim: int = 48
     k: int = 20  # samples per window in the variety loss
-    batch_size: int = 64  # windows per step
+    batch_size: int = 64  # agents per step (whole windows are added until it is reached)
     g_lr: float = 1e-4
     d_lr: float = 1e-3
     d_steps: int = 2
@@ -36,7 +36,7 @@ class GanConfig:
     augment_scale: float = 0.0  # each training window scaled by U(1 - a, 1 + a): speed variety
     steps: int = 10000
     val_every: int = 500
-    val_windows: int = 2000  # validation subset size (0 = all)
+    val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -90,19 +90,19 @@ def sample_futures(
     model: Generator,
     past: np.ndarray,
     k: int,
-    seed: int | None = 0,
+    seed: int | torch.Generator | None = 0,
     batch_size: int = 4096,
 ) -> np.ndarray:
     """k future trajectories for every window: the proposal distribution P(X~ | X).
 
     past: (W, M, 2) float64, metres, world frame.
     Returns (W, k, N, 2) float64, metres, world frame: displacements accumulated from
-    ``past[:, -1]``. Repeatable for a given seed.
+    ``past[:, -1]``. Repeatable for a given seed; a ``torch.Generator`` continues its stream.
     """
     past = np.asarray(past, dtype=np.float64)
     if past.ndim != 3 or past.shape[1:] != (model.cfg.obs_len, 2):
         raise ValueError(f"past must be (W, {model.cfg.obs_len}, 2), got {past.shape}")
-    gen = torch.Generator().manual_seed(seed) if seed is not None else None
+    gen = torch.Generator().manual_seed(seed) if isinstance(seed, int) else seed
     out = np.empty((past.shape[0], k, model.cfg.pred_len, 2))
     was_training = model.training
     model.eval()

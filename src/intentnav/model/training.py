@@ -23,7 +23,7 @@ from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError, DataError
-from intentnav.evaluation.metrics import sample_errors
+from intentnav.evaluation.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
 from intentnav.model.generator import Generator, past_displacements, sample_futures
@@ -114,22 +114,41 @@ class Trainer:
         self.opt_d = torch.optim.Adam(self.disc.parameters(), lr=cfg.d_lr)
         self.rng = torch.Generator().manual_seed(cfg.seed)
         self.past_rel, self.fut_rel = _tensors(train)
-        self.perm = torch.randperm(len(train), generator=self.rng)
+        # Agents grouped by window: batches take whole windows, for the joint variety loss.
+        order = np.argsort(train.group, kind="stable")
+        _, starts, counts = np.unique(train.group[order], return_index=True, return_counts=True)
+        self.members = [
+            torch.as_tensor(order[a : a + n]) for a, n in zip(starts, counts, strict=True)
+        ]
+        self.perm = torch.randperm(len(self.members), generator=self.rng)
         self.cursor = 0
         self.state = TrainState()
-        vsel = np.arange(len(val))
-        if 0 < cfg.val_windows < len(val):
-            vsel = np.random.default_rng(0).choice(len(val), cfg.val_windows, replace=False)
-        self.val = val.subset(np.sort(vsel))
+        keep = np.ones(len(val), dtype=bool)
+        if 0 < cfg.val_windows < len(val):  # a fixed random subset of whole windows
+            groups, counts = np.unique(val.group, return_counts=True)
+            order = np.random.default_rng(0).permutation(len(groups))
+            n = int(np.searchsorted(np.cumsum(counts[order]), cfg.val_windows)) + 1
+            keep = np.isin(val.group, groups[order[:n]])
+        self.val = val.subset(keep)
 
     # -- batches -------------------------------------------------------------------------
-    def _batch(self) -> tuple[torch.Tensor, torch.Tensor]:
-        b = self.cfg.batch_size
-        if self.cursor + b > self.perm.numel():
-            self.perm = torch.randperm(self.perm.numel(), generator=self.rng)
-            self.cursor = 0
-        idx = self.perm[self.cursor : self.cursor + b]
-        self.cursor += b
+    def _batch(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Whole windows until ``batch_size`` agents: past (A, M, 2), future (A, N, 2)
+        displacements and each agent's window number within the batch (A,)."""
+        picked: list[torch.Tensor] = []
+        agents = 0
+        while agents < self.cfg.batch_size:
+            if self.cursor == self.perm.numel():
+                self.perm = torch.randperm(self.perm.numel(), generator=self.rng)
+                self.cursor = 0
+            picked.append(self.members[int(self.perm[self.cursor])])
+            self.cursor += 1
+            agents += picked[-1].numel()
+        idx = torch.cat(picked)
+        seg = torch.repeat_interleave(
+            torch.arange(len(picked)), torch.tensor([p.numel() for p in picked])
+        )
+        b = idx.numel()
         past, fut = self.past_rel[idx], self.fut_rel[idx]
         if self.cfg.augment_rotation:
             theta = torch.rand(b, generator=self.rng) * (2 * math.pi)
@@ -141,14 +160,14 @@ class Trainer:
             a = self.cfg.augment_scale
             scale = (1 - a + 2 * a * torch.rand(b, 1, 1, generator=self.rng)).to(past.device)
             past, fut = past * scale, fut * scale
-        return past.to(self.device), fut.to(self.device)
+        return past.to(self.device), fut.to(self.device), seg.to(self.device)
 
     def _labels(self, n: int, low: float, high: float) -> torch.Tensor:
         return (low + (high - low) * torch.rand(n, generator=self.rng)).to(self.device)
 
     # -- updates -------------------------------------------------------------------------
     def _d_step(self) -> float:
-        past, fut = self._batch()
+        past, fut, _ = self._batch()
         with torch.no_grad():
             fake = self.gen(past, 1, generator=self.rng)[:, 0]
         real_logit = self.disc(torch.cat([past, fut], 1))
@@ -164,12 +183,15 @@ class Trainer:
 
     def _g_step(self) -> tuple[float, float]:
         cfg = self.cfg
-        past, fut = self._batch()
-        fake = self.gen(past, cfg.k, generator=self.rng)  # (B, k, N, 2)
+        past, fut, seg = self._batch()
+        fake = self.gen(past, cfg.k, generator=self.rng)  # (A, k, N, 2)
         b = past.shape[0]
-        # Variety loss on positions: min over the k samples of the mean squared error.
+        # Variety loss (sgan's): per window, the squared position errors summed over its
+        # agents, min over the k samples; per agent on average. One agent per window (the
+        # wheelchair) makes it the per-agent best-of-k.
         err = (torch.cumsum(fake, 2) - torch.cumsum(fut, 1)[:, None]).pow(2).sum(-1).mean(-1)
-        l2 = err.min(dim=1).values.mean()
+        per_window = err.new_zeros(int(seg[-1]) + 1, cfg.k).index_add_(0, seg, err)
+        l2 = per_window.min(dim=1).values.sum() / b
         # Adversarial loss on one sample per window, as sgan: scoring all k costs k times more.
         logits = self.disc(torch.cat([past, fake[:, 0]], 1))
         adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, 0.7, 1.0))
@@ -182,10 +204,14 @@ class Trainer:
 
     # -- validation and checkpoints ------------------------------------------------------
     def validate(self) -> dict[str, float]:
-        """Per-agent min_k ADE/FDE on the validation subset, with fixed noise."""
+        """Joint per-window min_k ADE/FDE on the validation subset, with fixed noise (per
+        agent when every window holds one agent)."""
         samples = sample_futures(self.gen, self.val.past, self.cfg.k, seed=12345)
         ade, fde = sample_errors(samples, self.val.future)
-        return {"val_ade": float(ade.min(1).mean()), "val_fde": float(fde.min(1).mean())}
+        return {
+            "val_ade": joint_min(ade, self.val.group),
+            "val_fde": joint_min(fde, self.val.group),
+        }
 
     def _checkpoint(self) -> dict[str, Any]:
         return {

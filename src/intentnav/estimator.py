@@ -1,0 +1,166 @@
+"""The public API a shared-control loop calls: ``IntentEstimator.estimate``.
+
+    est = IntentEstimator(load_generator("runs/x/best.pt"), segmenter)
+    out = est.estimate(past, image, camera)   # past (M, 2) metres, world frame
+    out.trajectories                          # (k, N, 2) metres, world frame
+
+Frames: ``past`` and the returned trajectories are ground-plane positions in the world frame
+in which ``camera`` is posed; one step is the generator's training period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from intentnav.errors import DataError
+from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
+from intentnav.geometry.camera import Camera
+from intentnav.model.generator import Generator, sample_futures
+from intentnav.scene.segmenters import Segmenter, check_image, check_probs
+from intentnav.scene.traversability import (
+    TraversabilityConfig,
+    trajectory_likelihood,
+    traversability_map,
+    traversable_indices,
+    waypoint_likelihood,
+)
+
+
+@dataclass
+class Estimate:
+    """One window's intentions and diagnostics.
+
+    trajectories: (k, N, 2) metres, world frame: k equally probable, scene-compliant futures.
+    likelihood: (k,) their scene likelihood P(X~ | I) (up to scale).
+    proposals: proposals drawn from the GAN; accepted: genuinely accepted (k unless capped).
+    acceptance_rate: accepted / proposals. capped: the proposal cap was hit (fallback used).
+    rejected: (R, N, 2) metres, the rejected proposals, for plotting.
+    traversability: (H, W) float32 P(traversable) of the image.
+    """
+
+    trajectories: np.ndarray
+    likelihood: np.ndarray
+    proposals: int
+    accepted: int
+    acceptance_rate: float
+    capped: bool
+    rejected: np.ndarray
+    traversability: np.ndarray
+
+
+class IntentEstimator:
+    """A trained generator, a segmenter and the traversability and fusion settings."""
+
+    def __init__(
+        self,
+        generator: Generator,
+        segmenter: Segmenter,
+        traversability: TraversabilityConfig = TraversabilityConfig(),
+        fusion: FusionConfig = FusionConfig(),
+    ) -> None:
+        self.generator = generator.eval()
+        self.segmenter = segmenter
+        self.trav_cfg = traversability
+        self.fusion = fusion
+        self.trav_idx = traversable_indices(tuple(segmenter.labels), traversability.traversable)
+
+    def traversability(self, image: np.ndarray, camera: Camera) -> np.ndarray:
+        """(H, W) float32 P(traversable) of an image taken by ``camera``."""
+        probs = self.segmenter(image)
+        shape = np.asarray(image).shape[:2]
+        if shape != (camera.height, camera.width):
+            raise DataError(
+                f"image is {shape[1]} x {shape[0]} pixels but the camera is "
+                f"{camera.width} x {camera.height}"
+            )
+        return traversability_map(
+            check_probs(probs, tuple(self.segmenter.labels), shape), self.trav_idx
+        )
+
+    def propose(
+        self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0
+    ) -> np.ndarray:
+        """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres."""
+        return sample_futures(self.generator, past, k, seed)
+
+    def estimate(
+        self,
+        past: np.ndarray,
+        image: np.ndarray | None,
+        camera: Camera,
+        traversability: np.ndarray | None = None,
+        seed: int | None = None,
+    ) -> Estimate:
+        """k scene-compliant intentions for one window.
+
+        past: (M, 2) metres, world frame, the last M positions at the model's step.
+        image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
+            ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread).
+        """
+        past = np.asarray(past, dtype=np.float64)
+        if past.shape != (self.generator.cfg.obs_len, 2) or not np.isfinite(past).all():
+            raise DataError(
+                f"past must be finite ({self.generator.cfg.obs_len}, 2), got {past.shape}"
+            )
+        camera.require_ground()
+        if traversability is None:
+            if image is None:
+                raise DataError("estimate needs an image or a traversability map")
+            traversability = self.traversability(check_image(image), camera)
+        elif traversability.shape != (camera.height, camera.width):
+            raise DataError(f"traversability map {traversability.shape} does not match the camera")
+        res = self.estimate_batch(
+            past[None],
+            traversability[None],
+            camera.ground_to_pixel[None],
+            seed=seed,
+            keep_rejected=True,
+        )
+        assert res.rejected is not None
+        return Estimate(
+            trajectories=res.samples[0],
+            likelihood=res.likelihood[0],
+            proposals=int(res.proposals[0]),
+            accepted=int(res.accepted[0]),
+            acceptance_rate=float(res.acceptance_rate[0]),
+            capped=bool(res.capped[0]),
+            rejected=res.rejected[0],
+            traversability=traversability,
+        )
+
+    def estimate_batch(
+        self,
+        past: np.ndarray,
+        maps: np.ndarray,
+        ground_to_pixel: np.ndarray,
+        map_index: np.ndarray | None = None,
+        seed: int | None = None,
+        keep_rejected: bool = False,
+    ) -> FusionResult:
+        """Rejection sampling for B windows at once (for evaluation).
+
+        past: (B, M, 2) metres; maps: (T, H, W) traversability; ground_to_pixel: (B, 3, 3) or
+        (3, 3); map_index: (B,) which map each window uses (default: window b uses map b).
+        """
+        cfg = (
+            self.fusion if seed is None else FusionConfig(**{**self.fusion.__dict__, "seed": seed})
+        )
+        gen = torch.Generator().manual_seed(cfg.seed)
+        g = np.asarray(ground_to_pixel, dtype=np.float64)
+        g = np.broadcast_to(g, (past.shape[0], 3, 3)) if g.ndim == 2 else g
+        idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
+        current = past[:, -1]
+
+        def propose(active: np.ndarray, n: int) -> np.ndarray:
+            return sample_futures(self.generator, past[active], n, gen)
+
+        def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
+            way = waypoint_likelihood(
+                props, current[active], g[active], maps, idx_map[active], self.trav_cfg
+            )
+            return trajectory_likelihood(way)
+
+        return rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)

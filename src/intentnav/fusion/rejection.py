@@ -1,0 +1,132 @@
+"""Probabilistic fusion by rejection sampling (the paper's § III-C).
+
+Target: P(X~ | X, I) ∝ P(X~ | X) L(X~), with the GAN as the proposal P(X~ | X) and the scene
+likelihood L(X~) = P(X~ | I) (geometry + traversability). A proposal is accepted with
+probability L / B. The bound B = 1 is valid because L is a product of per-waypoint values in
+[0, 1], so L <= 1 = B * 1 everywhere: rejection sampling with envelope B * proposal is then
+exact, and every accepted sample is an independent draw from the normalised target; the
+acceptance rate is E_proposal[L]. (Rejection sampling is scale invariant, so the unknown
+normalisation of L does not matter; a smaller valid bound would only raise the rate.)
+
+Proposals are drawn in rounds of ``batch`` per window that still needs samples, vectorised over
+windows and samples, until ``k`` are accepted or ``max_proposals`` were drawn for a window.
+Fallback when the cap is hit: the missing samples are the most likely of that window's
+rejected proposals (earliest first among ties; with L = 0 everywhere, simply the first
+proposals), and the result flags the window. Seeded and repeatable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from intentnav.errors import ConfigError
+
+# propose(window_indices (A,), n) -> (A, n, N, 2) proposals; likelihood(window_indices,
+# proposals) -> (A, n) values in [0, 1].
+Propose = Callable[[np.ndarray, int], np.ndarray]
+Likelihood = Callable[[np.ndarray, np.ndarray], np.ndarray]
+BOUND = 1.0
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    k: int = 20  # accepted samples per window
+    batch: int = 32  # proposals per window per round
+    max_proposals: int = 2000  # cap per window, so that sampling always terminates
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.k < 1 or self.batch < 1 or self.max_proposals < self.k:
+            raise ConfigError("fusion needs k >= 1, batch >= 1 and max_proposals >= k")
+
+
+@dataclass
+class FusionResult:
+    """What rejection sampling produced, per window b of B.
+
+    samples: (B, k, N, 2) metres: accepted samples first, then any fallback fill.
+    likelihood: (B, k) scene likelihood of each returned sample.
+    accepted: (B,) int, genuinely accepted samples among ``samples`` (k unless the cap hit).
+    proposals: (B,) int, proposals drawn.
+    acceptance_rate: (B,) float, accepted / proposals over all rounds (estimates E[L]).
+    capped: (B,) bool, the cap was hit before k acceptances (fallback applied).
+    rejected: per window, the rejected proposals (R_b, N, 2), if kept.
+    """
+
+    samples: np.ndarray
+    likelihood: np.ndarray
+    accepted: np.ndarray
+    proposals: np.ndarray
+    acceptance_rate: np.ndarray
+    capped: np.ndarray
+    rejected: list[np.ndarray] | None = None
+
+
+def rejection_sample(
+    propose: Propose,
+    likelihood: Likelihood,
+    num_windows: int,
+    cfg: FusionConfig = FusionConfig(),
+    keep_rejected: bool = False,
+) -> FusionResult:
+    """Draw ``cfg.k`` samples per window from proposal x likelihood (see module docstring)."""
+    rng = np.random.default_rng(cfg.seed)
+    k = cfg.k
+    kept: list[list[np.ndarray]] = [[] for _ in range(num_windows)]
+    kept_l: list[list[np.ndarray]] = [[] for _ in range(num_windows)]
+    rej: list[list[np.ndarray]] = [[] for _ in range(num_windows)]
+    rej_l: list[list[np.ndarray]] = [[] for _ in range(num_windows)]
+    n_acc = np.zeros(num_windows, dtype=np.int64)
+    drawn = np.zeros(num_windows, dtype=np.int64)
+    active = np.arange(num_windows)
+    while active.size:
+        n = int(min(cfg.batch, (cfg.max_proposals - drawn[active]).max()))
+        props = propose(active, n)
+        lik = np.asarray(likelihood(active, props), dtype=np.float64)
+        if lik.shape != props.shape[:2] or not np.isfinite(lik).all():
+            raise ValueError("likelihood must return finite (A, n) values")
+        if (lik < 0).any() or (lik > BOUND + 1e-9).any():
+            raise ValueError(f"likelihood outside [0, {BOUND}]: the bound would be invalid")
+        accept = rng.random(lik.shape) < lik / BOUND
+        # A window may not draw past its cap in this round.
+        allowed = np.arange(n)[None, :] < (cfg.max_proposals - drawn[active])[:, None]
+        accept &= allowed
+        for row, b in enumerate(active):
+            ok = accept[row]
+            kept[b].append(props[row, ok])
+            kept_l[b].append(lik[row, ok])
+            bad = allowed[row] & ~ok
+            rej[b].append(props[row, bad])
+            rej_l[b].append(lik[row, bad])
+        n_acc[active] += accept.sum(axis=1)
+        drawn[active] += allowed.sum(axis=1)
+        active = active[(n_acc[active] < k) & (drawn[active] < cfg.max_proposals)]
+
+    samples, liks, rejected = [], [], []
+    for b in range(num_windows):
+        acc = np.concatenate(kept[b])
+        acc_l = np.concatenate(kept_l[b])
+        r = np.concatenate(rej[b])
+        r_l = np.concatenate(rej_l[b])
+        shape = acc.shape[1:] if acc.size else r.shape[1:]
+        if acc.shape[0] >= k:
+            acc, acc_l = acc[:k], acc_l[:k]
+        else:
+            fill = np.argsort(-r_l, kind="stable")[: k - acc.shape[0]]
+            acc = np.concatenate([acc, r[fill]])
+            acc_l = np.concatenate([acc_l, r_l[fill]])
+        samples.append(acc.reshape(k, *shape))
+        liks.append(acc_l)
+        rejected.append(r)
+    return FusionResult(
+        samples=np.stack(samples),
+        likelihood=np.stack(liks),
+        accepted=np.minimum(n_acc, k),
+        proposals=drawn,
+        acceptance_rate=n_acc / np.maximum(drawn, 1),
+        capped=n_acc < k,
+        rejected=rejected if keep_rejected else None,
+    )

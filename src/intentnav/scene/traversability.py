@@ -1,0 +1,115 @@
+"""Traversability: from class probabilities to the likelihood P(X~ | I) of a trajectory.
+
+Per pixel. The paper's constraint is P(x | C) = 1 if the class C at x's pixel is traversable
+(and 0 otherwise, away from the special cases below); the segmenter gives P(C | I) per pixel.
+Marginalising the unknown class of that pixel,
+
+    P(x | I) = sum_C P(x | C) P(C | I) = sum_{C in traversable} P(C | I),
+
+so the per-pixel traversability map is the sum of the traversable classes' probabilities.
+Under the paper's pixel-independence assumption the classes of the N waypoint pixels are
+independent given I, so the sum over joint labellings factorises into a product of these
+per-waypoint marginals: P(X~ | I) = prod_n P(x_n | I).
+
+Per waypoint:
+- 1 at the robot's foot: within ``foot_radius`` metres of the current position, or (with
+  ``blind_zone``) in front of the camera, within the image's columns but below its bottom
+  edge: the ground between the wheels and the first visible row;
+- 0.5 outside the visible area (behind the camera, beyond the horizon or outside the image);
+- otherwise the traversability map at the waypoint's pixel, read at the *nearest* pixel
+  (its projected (u, v) rounded), which keeps class boundaries sharp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from intentnav.errors import ConfigError, DataError
+from intentnav.geometry.camera import MIN_DEPTH
+
+
+@dataclass(frozen=True)
+class TraversabilityConfig:
+    """How waypoints are scored. Distances in metres."""
+
+    traversable: tuple[str, ...] = ("road", "sidewalk")
+    foot_radius: float = 0.5
+    blind_zone: bool = True
+    outside_value: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.traversable:
+            raise ConfigError("the traversable class set is empty")
+        if self.foot_radius < 0 or not 0 <= self.outside_value <= 1:
+            raise ConfigError("foot_radius must be >= 0 and outside_value in [0, 1]")
+
+
+def traversable_indices(labels: tuple[str, ...], traversable: tuple[str, ...]) -> list[int]:
+    """Indices of the traversable class names in a segmenter's label set."""
+    missing = [name for name in traversable if name not in labels]
+    if missing:
+        raise ConfigError(
+            f"traversable classes {missing} are not in the segmenter's labels ({', '.join(labels)})"
+        )
+    return [labels.index(name) for name in traversable]
+
+
+def traversability_map(probs: np.ndarray, indices: list[int]) -> np.ndarray:
+    """(C, H, W) class probabilities -> (H, W) float32 P(traversable) in [0, 1]."""
+    if probs.ndim != 3:
+        raise DataError(f"class probabilities must be (C, H, W), got {probs.shape}")
+    return np.clip(probs[indices].sum(axis=0, dtype=np.float32), 0.0, 1.0)
+
+
+def waypoint_likelihood(
+    points: np.ndarray,
+    current: np.ndarray,
+    ground_to_pixel: np.ndarray,
+    maps: np.ndarray,
+    map_index: np.ndarray | None = None,
+    cfg: TraversabilityConfig = TraversabilityConfig(),
+) -> np.ndarray:
+    """Likelihood of every waypoint, vectorised over windows x samples x waypoints.
+
+    points: (B, K, N, 2) metres, world frame (waypoints of K samples for B windows).
+    current: (B, 2) metres, the current position of each window.
+    ground_to_pixel: (B, 3, 3) or (3, 3) ground homographies (see geometry.camera).
+    maps: (T, H, W) float32 traversability maps; ``map_index`` (B,) picks window b's map
+        (default: map b).
+    Returns (B, K, N) float64 in [0, 1].
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 4 or points.shape[-1] != 2:
+        raise ValueError(f"points must be (B, K, N, 2), got {points.shape}")
+    b = points.shape[0]
+    if maps.ndim != 3:
+        raise ValueError(f"maps must be (T, H, W), got {maps.shape}")
+    idx = np.arange(b) if map_index is None else np.asarray(map_index)
+    height, width = maps.shape[1:]
+    g = np.asarray(ground_to_pixel, dtype=np.float64)
+    g = np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g
+    x, y = points[..., 0], points[..., 1]
+    gg = g[:, None, None]  # (B, 1, 1, 3, 3)
+    w = gg[..., 2, 0] * x + gg[..., 2, 1] * y + gg[..., 2, 2]
+    front = w > MIN_DEPTH
+    inv = 1.0 / np.where(front, w, 1.0)
+    u = (gg[..., 0, 0] * x + gg[..., 0, 1] * y + gg[..., 0, 2]) * inv
+    v = (gg[..., 1, 0] * x + gg[..., 1, 1] * y + gg[..., 1, 2]) * inv
+    ui, vi = np.rint(u), np.rint(v)
+    in_cols = (ui >= 0) & (ui <= width - 1)
+    visible = front & in_cols & (vi >= 0) & (vi <= height - 1)
+    out = np.full(points.shape[:3], cfg.outside_value)
+    sel = np.nonzero(visible)
+    out[sel] = maps[idx[sel[0]], vi[sel].astype(np.intp), ui[sel].astype(np.intp)]
+    foot = np.hypot(x - current[:, None, None, 0], y - current[:, None, None, 1]) <= cfg.foot_radius
+    if cfg.blind_zone:
+        foot |= front & in_cols & (vi > height - 1)
+    out[foot] = 1.0
+    return out
+
+
+def trajectory_likelihood(waypoints: np.ndarray) -> np.ndarray:
+    """(..., N) per-waypoint likelihoods -> (...,) their product, P(X~ | I) up to scale."""
+    return np.prod(waypoints, axis=-1)

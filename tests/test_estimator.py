@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from intentnav.errors import DataError
+from intentnav.estimator import IntentEstimator
+from intentnav.fusion.rejection import FusionConfig
+from intentnav.geometry.camera import Camera, look_at
+from intentnav.model.config import GanConfig
+from intentnav.model.generator import Generator
+from intentnav.scene.segmenters import CITYSCAPES_PALETTE, OracleSegmenter
+from intentnav.scene.traversability import TraversabilityConfig
+
+
+def _setup():
+    K = np.array([[160.0, 0, 160], [0, 160, 120], [0, 0, 1]])
+    cam = Camera.from_matrices(K, *look_at([0, 0, 1.2], 0.0, 0.3), 320, 240)
+    labels = np.full((240, 320), 2, dtype=np.int64)  # building everywhere...
+    labels[:, 160:] = 1  # ...but the right half of the image is sidewalk
+    gen = Generator(GanConfig(obs_len=8, pred_len=8))
+    est = IntentEstimator(
+        gen, OracleSegmenter(), TraversabilityConfig(foot_radius=0.3), FusionConfig(k=10, seed=0)
+    )
+    past = np.stack([np.linspace(-3.5, 0, 8), np.zeros(8)], 1)  # driving along +x at 0.5 m/step
+    return est, cam, CITYSCAPES_PALETTE[labels], past
+
+
+def test_estimate_is_scene_compliant_with_diagnostics():
+    est, cam, image, past = _setup()
+    out = est.estimate(past, image, cam, seed=1)
+    assert out.trajectories.shape == (10, 8, 2)
+    assert out.proposals >= 10 and out.accepted == 10 and not out.capped
+    assert out.acceptance_rate == pytest.approx(10 / out.proposals, abs=0.5)
+    assert out.traversability.shape == (240, 320)
+    assert (out.likelihood > 0).all()
+    # Accepted waypoints that are visible land on the traversable half (u >= 160).
+    pix, _, vis = cam.project(out.trajectories)
+    assert (pix[vis][:, 0] >= 159.5).all()
+    # Same seed, same answer.
+    again = est.estimate(past, image, cam, seed=1)
+    np.testing.assert_array_equal(out.trajectories, again.trajectories)
+    # A precomputed map gives the same result without segmentation.
+    pre = est.estimate(past, None, cam, traversability=out.traversability, seed=1)
+    np.testing.assert_array_equal(out.trajectories, pre.trajectories)
+
+
+def test_nothing_traversable_hits_the_cap_and_says_so():
+    est, cam, image, past = _setup()
+    blocked = np.zeros((240, 320), dtype=np.float32)
+    est.fusion = FusionConfig(k=10, max_proposals=64)
+    far = past + np.array([0.0, 50.0])  # far from the foot radius, the window starts elsewhere
+    out = est.estimate(far, None, cam, traversability=blocked)
+    assert out.proposals == 64 and out.capped and out.trajectories.shape == (10, 8, 2)
+    assert np.isfinite(out.trajectories).all()
+
+
+def test_bad_inputs():
+    est, cam, image, past = _setup()
+    with pytest.raises(DataError, match="image is 160 x 120 pixels but the camera is 320 x 240"):
+        est.estimate(past, image[:120, :160], cam)
+    with pytest.raises(DataError, match=r"past must be finite \(8, 2\)"):
+        est.estimate(past[:5], image, cam)
+    sky = Camera.from_matrices(cam.K, *look_at([0, 0, 1.2], 0.0, -1.2), 320, 240)
+    with pytest.raises(DataError, match="sees no ground"):
+        est.estimate(past, image, sky)
+    with pytest.raises(DataError, match="grayscale"):
+        est.estimate(past, image[..., 0], cam)
