@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from intentnav.errors import DataError
 from intentnav.estimator import IntentEstimator
@@ -16,6 +17,7 @@ def _setup():
     cam = Camera.from_matrices(K, *look_at([0, 0, 1.2], 0.0, 0.3), 320, 240)
     labels = np.full((240, 320), 2, dtype=np.int64)  # building everywhere...
     labels[:, 160:] = 1  # ...but the right half of the image is sidewalk
+    torch.manual_seed(0)
     gen = Generator(GanConfig(obs_len=8, pred_len=8))
     est = IntentEstimator(
         gen, OracleSegmenter(), TraversabilityConfig(foot_radius=0.3), FusionConfig(k=10, seed=0)
@@ -29,7 +31,8 @@ def test_estimate_is_scene_compliant_with_diagnostics():
     out = est.estimate(past, image, cam, seed=1)
     assert out.trajectories.shape == (10, 8, 2)
     assert out.proposals >= 10 and out.accepted == 10 and not out.capped
-    assert out.acceptance_rate == pytest.approx(10 / out.proposals, abs=0.5)
+    assert out.acceptance_rate * out.proposals >= 10  # every acceptance counts, beyond k too
+    assert out.acceptance_rate < 1  # the untrained GAN also proposes into the building
     assert out.traversability.shape == (240, 320)
     assert (out.likelihood > 0).all()
     # Accepted waypoints that are visible land on the traversable half (u >= 160).
