@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from intentnav.errors import ConfigError, IntentNavError
 
 
@@ -103,17 +105,46 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_estimator(args: argparse.Namespace, model: Any) -> tuple[Any, Any, Any]:
+    """The estimator, maps and homography of the dataset's scene information (ETH/UCY: the
+    scene's walkable mask as an oracle segmentation, its homography as the camera)."""
+    from intentnav.data.eth_ucy import load_scene_map
+    from intentnav.estimator import IntentEstimator
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.scene.segmenters import OracleSegmenter
+    from intentnav.scene.traversability import TraversabilityConfig
+
+    mask, camera = load_scene_map(args.data, args.scene)
+    trav = TraversabilityConfig(("walkable",), foot_radius=args.foot_radius, blind_zone=False)
+    fusion = FusionConfig(k=args.k, max_proposals=args.max_proposals, seed=args.seed)
+    est = IntentEstimator(model, OracleSegmenter.binary(), trav, fusion)
+    return est, mask[None], camera.ground_to_pixel
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from intentnav.evaluation.experiments import evaluate_generator, format_table, write_json
+    from intentnav.evaluation.experiments import (
+        evaluate_generator,
+        evaluate_with_scene,
+        format_scene_table,
+        format_table,
+        write_json,
+    )
     from intentnav.model.training import load_generator
 
     _threads(args)
     model = load_generator(args.checkpoint)
     args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
     windows = _adapter(args).load(args.split)
-    result, _ = evaluate_generator(model, windows, args.k, args.seed)
+    if args.with_scene:
+        est, maps, g = _scene_estimator(args, model)
+        result, _, _ = evaluate_with_scene(
+            est, windows, maps, g, np.zeros(len(windows), int), args.seed
+        )
+        print(format_scene_table(result, f"{windows.name}, without and with scene information"))
+    else:
+        result, _ = evaluate_generator(model, windows, args.k, args.seed)
+        print(format_table(result, f"{windows.name}, no scene information, k = {args.k}"))
     result.update(checkpoint=str(args.checkpoint), split=windows.name, seed=args.seed)
-    print(format_table(result, f"{windows.name}, no scene information, k = {args.k}"))
     if args.json:
         write_json(result, args.json)
         print(f"wrote {args.json}")
@@ -130,7 +161,11 @@ def cmd_predict(args: argparse.Namespace) -> int:
     args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
     windows = _adapter(args).load(args.split)
     samples = sample_futures(model, windows.past, args.k, seed=args.seed)
-    export_predictions(args.out, windows, samples)
+    fused = None
+    if args.with_scene:
+        est, maps, g = _scene_estimator(args, model)
+        fused = est.estimate_batch(windows.past, maps, g, np.zeros(len(windows), int), args.seed)
+    export_predictions(args.out, windows, samples, fused)
     print(f"wrote {args.out}: {len(windows)} windows x {args.k} samples")
     return 0
 
@@ -203,6 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--split", choices=["train", "val", "test"], default="test")
         p.add_argument("--k", type=int, default=20, help="samples per window")
         p.add_argument("--seed", type=int, default=0, help="sampling seed")
+        p.add_argument("--with-scene", action="store_true",
+                       help="also fuse scene information (ETH/UCY: the walkable mask)")  # fmt: skip
+        p.add_argument("--foot-radius", type=float, default=0.5,
+                       help="metres around the current position counted traversable")  # fmt: skip
+        p.add_argument("--max-proposals", type=int, default=2000, help="cap per window")
         if name == "evaluate":
             p.add_argument("--json", type=Path, default=None, help="also write the result here")
         else:

@@ -19,6 +19,7 @@ import numpy as np
 
 from intentnav.data.windows import SPLITS, WindowSet, require_nonempty
 from intentnav.errors import DataError
+from intentnav.geometry.camera import Camera
 
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 DEFAULT_ROOT = Path("../shared/data/eth_ucy")
@@ -163,3 +164,24 @@ class EthUcy:
                 f"{self.name}/{split}",
             )
         )
+
+
+def load_scene_map(root: str | Path, scene: str) -> tuple[np.ndarray, Camera]:
+    """A scene's walkable mask and camera (``<root>/scenes/<scene>/``, SOURCE.md section 2).
+
+    Returns the mask (H, W) float32 in {0, 1} (1 = walkable; ``oracle.png``) and a
+    homography camera of that size: the inverse of ``H_pix2world_sgan.txt``, which takes
+    pixels (col, row, 1) to Social-GAN world metres.
+    """
+    from PIL import Image
+
+    folder = Path(root) / "scenes" / scene
+    try:
+        mask = np.asarray(Image.open(folder / "oracle.png"))
+        h_pix2world = np.loadtxt(folder / "H_pix2world_sgan.txt")
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{folder}: cannot read the scene files ({exc})") from None
+    if mask.ndim != 2 or h_pix2world.shape != (3, 3):
+        raise DataError(f"{folder}: expected a 2-D oracle.png and a 3 x 3 homography")
+    camera = Camera.from_homography(np.linalg.inv(h_pix2world), mask.shape[1], mask.shape[0])
+    return (mask > 0).astype(np.float32), camera

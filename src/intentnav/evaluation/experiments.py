@@ -10,7 +10,9 @@ from typing import Any
 import numpy as np
 
 from intentnav.data.windows import WindowSet
+from intentnav.estimator import IntentEstimator
 from intentnav.evaluation.metrics import PROTOCOLS, evaluate_samples, min_k_curve
+from intentnav.fusion.rejection import FusionResult
 from intentnav.model.generator import Generator, sample_futures
 
 PREDICTION_KEYS = {
@@ -19,6 +21,12 @@ PREDICTION_KEYS = {
     "samples": "(W, K, N, 2) float64, metres, world frame: K predicted futures per window",
     "group": "(W,) int64: windows observed over the same span share a value (joint protocol)",
     "dt": "() float64, seconds between consecutive positions",
+    # with scene information (--with-scene):
+    "samples_scene": "(W, K, N, 2) float64, metres: K scene-compliant (accepted) futures",
+    "likelihood_scene": "(W, K) float64: scene likelihood of each of samples_scene",
+    "accepted": "(W,) int64: genuinely accepted samples (K unless the proposal cap was hit)",
+    "proposals": "(W,) int64: proposals drawn from the GAN",
+    "acceptance_rate": "(W,) float64: accepted / proposals",
 }
 
 
@@ -69,8 +77,19 @@ def write_json(obj: Any, path: str | Path) -> None:
     os.replace(tmp, path)
 
 
-def export_predictions(path: str | Path, windows: WindowSet, samples: np.ndarray) -> None:
-    """Save past, ground truth and samples to .npz with the keys of PREDICTION_KEYS."""
+def export_predictions(
+    path: str | Path, windows: WindowSet, samples: np.ndarray, fused: FusionResult | None = None
+) -> None:
+    """Save past, ground truth and samples (and the fused ones) to .npz: PREDICTION_KEYS."""
+    extra = {}
+    if fused is not None:
+        extra = {
+            "samples_scene": fused.samples,
+            "likelihood_scene": fused.likelihood,
+            "accepted": fused.accepted,
+            "proposals": fused.proposals,
+            "acceptance_rate": fused.acceptance_rate,
+        }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
@@ -81,5 +100,70 @@ def export_predictions(path: str | Path, windows: WindowSet, samples: np.ndarray
         samples=samples,
         group=windows.group,
         dt=np.float64(windows.dt),
+        **extra,
     )
     os.replace(tmp, path)
+
+
+def evaluate_with_scene(
+    estimator: IntentEstimator,
+    windows: WindowSet,
+    maps: np.ndarray,
+    ground_to_pixel: np.ndarray,
+    map_index: np.ndarray | None = None,
+    seed: int = 0,
+) -> tuple[dict[str, Any], np.ndarray, FusionResult]:
+    """The paper's Table 1: the same generator without scene information, P(X~ | X), and
+    with it, P(X~ | X, I) by rejection sampling; k = the estimator's ``fusion.k``.
+
+    maps, ground_to_pixel, map_index: as IntentEstimator.estimate_batch.
+    Returns the report, the scene-free samples and the fusion result.
+    """
+    k = estimator.fusion.k
+    plain = estimator.propose(windows.past, k, seed)
+    fused = estimator.estimate_batch(windows.past, maps, ground_to_pixel, map_index, seed=seed)
+    without, with_scene = evaluate(plain, windows), evaluate(fused.samples, windows)
+    change = {
+        proto: {
+            m: 100.0 * (with_scene["metrics"][proto][m] / without["metrics"][proto][m] - 1.0)
+            for m in ("ade", "fde")
+        }
+        for proto in PROTOCOLS
+    }
+    report = {
+        "no_scene": without,
+        "scene": with_scene,
+        "change_pct": change,
+        "fusion": {
+            "k": k,
+            "acceptance_rate_mean": float(fused.acceptance_rate.mean()),
+            "acceptance_rate_median": float(np.median(fused.acceptance_rate)),
+            "proposals_mean": float(fused.proposals.mean()),
+            "capped_windows": int(fused.capped.sum()),
+            "max_proposals": estimator.fusion.max_proposals,
+        },
+    }
+    return report, plain, fused
+
+
+def format_scene_table(report: dict[str, Any], title: str = "") -> str:
+    """Side-by-side ADE/FDE without and with scene information, and the change in %."""
+    k = report["fusion"]["k"]
+    lines = [title] if title else []
+    lines.append(
+        f"{'selection':<24}{'ADE no scene':>13}{'ADE scene':>11}{'change':>9}"
+        f"{'FDE no scene':>14}{'FDE scene':>11}{'change':>9}"
+    )
+    for proto in PROTOCOLS:
+        a, b = report["no_scene"]["metrics"][proto], report["scene"]["metrics"][proto]
+        c = report["change_pct"][proto]
+        lines.append(
+            f"{proto.replace('min_k', f'min_{k}'):<24}{a['ade']:>13.3f}{b['ade']:>11.3f}"
+            f"{c['ade']:>+8.1f}%{a['fde']:>14.3f}{b['fde']:>11.3f}{c['fde']:>+8.1f}%"
+        )
+    f = report["fusion"]
+    lines.append(
+        f"acceptance rate {f['acceptance_rate_mean']:.3f} (mean over windows), "
+        f"{f['proposals_mean']:.1f} proposals per window, {f['capped_windows']} windows capped"
+    )
+    return "\n".join(lines)
