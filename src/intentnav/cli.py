@@ -188,7 +188,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     from intentnav.evaluation import benchmark
 
     _threads(args)
-    if args.suite == "eth-ucy":
+    if args.suite in ("eth-ucy", "eth-ucy-scene"):
         benchmark.run_eth_ucy(
             data=args.data,
             scenes=args.scenes,
@@ -198,9 +198,10 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             runs=args.runs,
             jobs=args.jobs,
             force=args.force,
+            suite=args.suite.replace("-", "_"),
         )
     else:
-        benchmark.run_inference(args.results)
+        benchmark.run_inference(args.results, args.data, args.checkpoint)
     return 0
 
 
@@ -257,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_quickstart, steps_default=1500)
 
     p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
-    p.add_argument("suite", choices=["eth-ucy", "inference"])
+    p.add_argument("suite", choices=["eth-ucy", "eth-ucy-scene", "inference"])
     p.add_argument("--data", type=Path, default=DEFAULT_ROOT)
     p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
@@ -266,6 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"))
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
+    p.add_argument("--checkpoint", type=Path, default=Path("runs/benchmark/zara1_s0/best.pt"),
+                   help="inference: the generator timed inside estimate")  # fmt: skip
     common(p)
     p.set_defaults(func=cmd_benchmark)
     return parser

@@ -6,7 +6,12 @@ process (so its peak memory is its own) and writes ``eth_ucy/runs/<scene>_s<seed
 every invocation then merges all run files into ``eth_ucy.json`` and ``eth_ucy.md``. Runs with
 a result file are skipped unless forced, so a long benchmark can be done a piece at a time.
 
-``inference``: median latency of sampling k = 20 futures for 1 and for 64 windows.
+``eth-ucy-scene``: the paper's Table 1 on each ETH/UCY test scene, with the scene's walkable
+mask as the segmentation and its homography as the camera, for the checkpoints of the
+``eth-ucy`` runs (trained first where missing); ``eth_ucy_scene/runs/`` + merged table.
+
+``inference``: median latencies on one thread: k = 20 samples for 1 and 64 windows, one
+``estimate`` call (segmentation excluded), and the traversability lookup of 10^6 waypoints.
 """
 
 from __future__ import annotations
@@ -39,7 +44,12 @@ SGAN_20V_20 = {
 SGAN_SECONDS_PER_STEP = 0.47
 SGAN_STEPS = 10_000
 DEFAULT_STEPS = 8000
+SCENE_FOOT_RADIUS = 0.5  # metres
 PROTOCOL = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
+
+
+def _run_path(results: Path, suite: str, scene: str, seed: int) -> Path:
+    return Path(results) / suite / "runs" / f"{scene}_s{seed}.json"
 
 
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -82,9 +92,47 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         "torch": torch.__version__,
         "machine": platform.machine(),
     }
-    write_json(
-        record, Path(job["results"]) / "eth_ucy" / "runs" / f"{job['scene']}_s{job['seed']}.json"
+    write_json(record, _run_path(job["results"], "eth_ucy", job["scene"], job["seed"]))
+    return record
+
+
+def _scene_one(job: dict[str, Any]) -> dict[str, Any]:
+    """Table 1 with and without the walkable mask for one (scene, seed) checkpoint."""
+    from intentnav.data.eth_ucy import EthUcy, load_scene_map
+    from intentnav.estimator import IntentEstimator
+    from intentnav.evaluation.experiments import evaluate_with_scene
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.model.training import load_generator, set_threads
+    from intentnav.scene.segmenters import OracleSegmenter
+    from intentnav.scene.traversability import TraversabilityConfig
+
+    set_threads(1)
+    ckpt = Path(job["runs"]) / f"{job['scene']}_s{job['seed']}" / "best.pt"
+    if not ckpt.exists():
+        _run_one(job)
+    test = EthUcy(job["data"], job["scene"], PROTOCOL["obs_len"], PROTOCOL["pred_len"]).load("test")
+    mask, camera = load_scene_map(job["data"], job["scene"])
+    est = IntentEstimator(
+        load_generator(ckpt),
+        OracleSegmenter.binary(),
+        TraversabilityConfig(("walkable",), foot_radius=SCENE_FOOT_RADIUS, blind_zone=False),
+        FusionConfig(k=PROTOCOL["k"], seed=0),
     )
+    w0 = time.perf_counter()
+    report, _, _ = evaluate_with_scene(
+        est, test, mask[None], camera.ground_to_pixel, np.zeros(len(test), dtype=int), seed=0
+    )
+    for part in ("no_scene", "scene"):
+        report[part].pop("curve")
+    record = {
+        "scene": job["scene"],
+        "seed": job["seed"],
+        "checkpoint": str(ckpt),
+        "foot_radius": SCENE_FOOT_RADIUS,
+        "wall_s": time.perf_counter() - w0,
+        **report,
+    }
+    write_json(record, _run_path(job["results"], "eth_ucy_scene", job["scene"], job["seed"]))
     return record
 
 
@@ -97,33 +145,34 @@ def run_eth_ucy(
     runs: Path,
     jobs: int = 1,
     force: bool = False,
+    suite: str = "eth_ucy",
 ) -> dict[str, Any]:
+    """Run the missing (scene, seed) pieces of ``suite`` ("eth_ucy" or "eth_ucy_scene") in
+    ``jobs`` processes, then merge every piece on disk into the suite's table."""
     from tqdm import tqdm
 
-    todo = []
-    for scene in scenes:
-        for seed in seeds:
-            path = results / "eth_ucy" / "runs" / f"{scene}_s{seed}.json"
-            if force or not path.exists():
-                todo.append(
-                    {"data": str(data), "scene": scene, "seed": seed, "results": str(results),
-                     "runs": str(runs), "steps": steps or DEFAULT_STEPS}
-                )  # fmt: skip
+    worker, merge = {
+        "eth_ucy": (_run_one, merge_eth_ucy),
+        "eth_ucy_scene": (_scene_one, merge_scene),
+    }[suite]
+    todo = [
+        {"data": str(data), "scene": scene, "seed": seed, "results": str(results),
+         "runs": str(runs), "steps": steps or DEFAULT_STEPS}
+        for scene in scenes
+        for seed in seeds
+        if force or not _run_path(results, suite, scene, seed).exists()
+    ]  # fmt: skip
     if todo:
         ctx = mp.get_context("spawn")
         with (
             ctx.Pool(max(1, jobs), maxtasksperchild=1) as pool,
-            tqdm(total=len(todo), desc="eth-ucy runs", unit="run") as bar,
+            tqdm(total=len(todo), desc=f"{suite} runs", unit="run") as bar,
         ):
-            for rec in pool.imap_unordered(_run_one, todo):
-                m = rec["test"]["metrics"]["min_k_joint_window"]
-                bar.write(
-                    f"{rec['scene']} seed {rec['seed']}: joint min_20 "
-                    f"{m['ade']:.3f}/{m['fde']:.3f}, {rec['train_wall_s']:.0f} s"
-                )
+            for rec in pool.imap_unordered(worker, todo):
+                bar.write(f"{rec['scene']} seed {rec['seed']} done")
                 bar.update(1)
-    table = merge_eth_ucy(results)
-    print((results / "eth_ucy.md").read_text())
+    table = merge(results)
+    print((results / f"{suite}.md").read_text())
     return table
 
 
@@ -187,9 +236,7 @@ def merge_eth_ucy(results: Path) -> dict[str, Any]:
 
 
 def _markdown(table: dict[str, Any]) -> str:
-    def f(stat: dict[str, float]) -> str:
-        return f"{stat['mean']:.3f} ± {stat['std']:.3f}" if stat["n"] > 1 else f"{stat['mean']:.3f}"
-
+    f = _fmt
     ref = table["sgan_cost_reference"]
     lines = [
         "# ETH/UCY leave-one-out benchmark",
@@ -235,6 +282,68 @@ def _markdown(table: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def merge_scene(results: Path) -> dict[str, Any]:
+    """Aggregate the eth_ucy_scene run files into eth_ucy_scene.json and .md."""
+    from intentnav.data.eth_ucy import SCENES
+    from intentnav.evaluation.metrics import PROTOCOLS
+
+    folder = results / "eth_ucy_scene" / "runs"
+    runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    per_scene: dict[str, Any] = {}
+    for scene in SCENES:
+        rs = [r for r in runs if r["scene"] == scene]
+        if not rs:
+            continue
+        entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
+        for proto in PROTOCOLS:
+            entry[proto] = {
+                part: {
+                    m: _stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")
+                }
+                for part in ("no_scene", "scene")
+            }
+            entry[proto]["change_pct"] = {
+                m: _stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")
+            }
+        for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
+            entry[key] = _stats([r["fusion"][key] for r in rs])
+        entry["windows"] = rs[0]["scene"]["windows"]
+        per_scene[scene] = entry
+    table = {"protocol": PROTOCOL, "foot_radius": SCENE_FOOT_RADIUS, "scenes": per_scene}
+    write_json(table, results / "eth_ucy_scene.json")
+    lines = [
+        "# ETH/UCY: the paper's Table 1 with real walkable maps",
+        "",
+        "Without scene information P(X~|X) vs with it P(X~|X,I): rejection sampling with the "
+        "scene's walkable mask (oracle.png) as the segmentation and its homography as the camera. "
+        "8 → 12 steps at 0.4 s, k = 20, ADE/FDE in metres, mean ± std over seeds (change: mean "
+        "of the per-seed changes). Generated by `intentnav benchmark eth-ucy-scene`.",
+        "",
+        "| scene | selection | ADE no scene | ADE scene | ADE change | FDE no scene | FDE scene "
+        "| FDE change | acceptance rate | proposals / window |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for scene, e in per_scene.items():
+        for i, proto in enumerate(PROTOCOLS):
+            p_ = e[proto]
+            acc = f"{e['acceptance_rate_mean']['mean']:.3f}" if i == 0 else ""
+            props = f"{e['proposals_mean']['mean']:.1f}" if i == 0 else ""
+            lines.append(
+                f"| {scene if i == 0 else ''} | {proto.replace('min_k', 'min_20')} "
+                f"| {_fmt(p_['no_scene']['ade'])} | {_fmt(p_['scene']['ade'])} "
+                f"| {p_['change_pct']['ade']['mean']:+.1f}% "
+                f"| {_fmt(p_['no_scene']['fde'])} | {_fmt(p_['scene']['fde'])} "
+                f"| {p_['change_pct']['fde']['mean']:+.1f}% | {acc} | {props} |"
+            )
+    lines.append("")
+    (results / "eth_ucy_scene.md").write_text("\n".join(lines))
+    return table
+
+
+def _fmt(stat: dict[str, float]) -> str:
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}" if stat["n"] > 1 else f"{stat['mean']:.3f}"
+
+
 def _median_ms(fn: Any, repeats: int) -> float:
     fn()
     times = []
@@ -245,20 +354,75 @@ def _median_ms(fn: Any, repeats: int) -> float:
     return statistics.median(times)
 
 
-def run_inference(results: Path, repeats: int = 300) -> dict[str, Any]:
-    """Median latency (ms, one thread) of k = 20 samples for 1 and 64 windows, 8 -> 12 steps."""
+def run_inference(
+    results: Path, data: Path, checkpoint: Path, repeats: int = 300
+) -> dict[str, Any]:
+    """Median latencies (ms, one thread); see the module docstring."""
+    from intentnav.estimator import IntentEstimator
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.geometry.camera import Camera, look_at
     from intentnav.model.config import GanConfig
     from intentnav.model.generator import Generator, sample_futures
+    from intentnav.scene.segmenters import OracleSegmenter
+    from intentnav.scene.traversability import waypoint_likelihood
+
+    waypoint_likelihood(np.zeros((1, 1, 1, 2)), np.zeros((1, 2)), np.eye(3), np.ones((1, 1, 1)))
 
     torch.set_num_threads(1)
-    model = Generator(GanConfig(obs_len=8, pred_len=12)).eval()
+    torch.manual_seed(0)
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {"threads": 1, "k": 20, "repeats": repeats, "torch": torch.__version__}
+    model = Generator(GanConfig(obs_len=8, pred_len=12)).eval()
     for w in (1, 64):
         past = np.cumsum(rng.normal(0, 0.3, (w, 8, 2)), axis=1)
-        out[f"median_ms_{w}_window{'s' if w > 1 else ''}"] = _median_ms(
+        out[f"sample_median_ms_{w}_windows"] = _median_ms(
             lambda p=past: sample_futures(model, p, 20, seed=0), repeats
         )
+    # One estimate per call, segmentation excluded (a precomputed map): the zara1 model of
+    # the eth-ucy benchmark on zara1's test windows with its walkable mask and homography.
+    from intentnav.data.eth_ucy import EthUcy, load_scene_map
+    from intentnav.errors import ConfigError
+    from intentnav.model.training import load_generator
+    from intentnav.scene.traversability import TraversabilityConfig
+
+    if not checkpoint.exists():
+        raise ConfigError(
+            f"{checkpoint}: missing; run `intentnav benchmark eth-ucy --scenes zara1 --seeds 0`"
+        )
+    test = EthUcy(data, "zara1").load("test")
+    mask, scene_cam = load_scene_map(data, "zara1")
+    est = IntentEstimator(
+        load_generator(checkpoint),
+        OracleSegmenter.binary(),
+        TraversabilityConfig(("walkable",), foot_radius=SCENE_FOOT_RADIUS, blind_zone=False),
+        FusionConfig(k=20),
+    )
+    pick = rng.choice(len(test), repeats, replace=False)
+    times, proposals = [], []
+    for i in pick:
+        t0 = time.perf_counter()
+        e = est.estimate(test.past[i], None, scene_cam, traversability=mask)
+        times.append((time.perf_counter() - t0) * 1e3)
+        proposals.append(e.proposals)
+    out["estimate_median_ms"] = statistics.median(times)
+    out["estimate_p90_ms"] = float(np.percentile(times, 90))
+    out["estimate_mean_proposals"] = float(np.mean(proposals))
+    out["estimate_setting"] = f"{checkpoint}, zara1 test windows, walkable mask, k = 20"
+    camera = Camera.from_matrices(
+        np.array([[160.0, 0, 160], [0, 160, 120], [0, 0, 1]]),
+        *look_at([0, 0, 1.2], 0.0, 0.25),
+        320,
+        240,
+    )
+    trav = rng.random((240, 320)).astype(np.float32)
+    pts = rng.uniform(-2, 10, (1000, 50, 20, 2))  # 10^6 waypoints, 320 x 240 vehicle camera
+    cur = np.zeros((1000, 2))
+    out["lookup_median_ms_1e6_waypoints"] = _median_ms(
+        lambda: waypoint_likelihood(
+            pts, cur, camera.ground_to_pixel, trav[None], np.zeros(1000, int)
+        ),
+        max(5, repeats // 30),
+    )
     write_json(out, results / "inference.json")
     print(json.dumps(out, indent=2))
     return out

@@ -33,7 +33,7 @@ class GanConfig:
     l2_weight: float = 1.0
     adv_weight: float = 1.0
     augment_rotation: bool = True  # random rotation of each training window about its origin
-    augment_scale: float = 0.0  # each training window scaled by U(1 - a, 1 + a): speed variety
+    augment_scale: float = 0.0  # each training window scaled by exp(U(-a, a)): speed variety
     steps: int = 10000
     val_every: int = 500
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)

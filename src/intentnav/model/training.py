@@ -158,7 +158,7 @@ class Trainer:
             fut = fut @ rot.transpose(1, 2)
         if self.cfg.augment_scale > 0:
             a = self.cfg.augment_scale
-            scale = (1 - a + 2 * a * torch.rand(b, 1, 1, generator=self.rng)).to(past.device)
+            scale = torch.exp(a * (2 * torch.rand(b, 1, 1, generator=self.rng) - 1)).to(past.device)
             past, fut = past * scale, fut * scale
         return past.to(self.device), fut.to(self.device), seg.to(self.device)
 

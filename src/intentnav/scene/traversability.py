@@ -17,13 +17,15 @@ Per waypoint:
   edge: the ground between the wheels and the first visible row;
 - 0.5 outside the visible area (behind the camera, beyond the horizon or outside the image);
 - otherwise the traversability map at the waypoint's pixel, read at the *nearest* pixel
-  (its projected (u, v) rounded), which keeps class boundaries sharp.
+  (its projected (u, v) rounded, halves up), which keeps class boundaries sharp.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from intentnav.errors import ConfigError, DataError
@@ -76,38 +78,55 @@ def waypoint_likelihood(
     points: (B, K, N, 2) metres, world frame (waypoints of K samples for B windows).
     current: (B, 2) metres, the current position of each window.
     ground_to_pixel: (B, 3, 3) or (3, 3) ground homographies (see geometry.camera).
-    maps: (T, H, W) float32 traversability maps; ``map_index`` (B,) picks window b's map
+    maps: (T, H, W) traversability maps in [0, 1]; ``map_index`` (B,) picks window b's map
         (default: map b).
-    Returns (B, K, N) float64 in [0, 1].
+    Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
+    (halves round up).
     """
-    points = np.asarray(points, dtype=np.float64)
+    points = np.ascontiguousarray(points, dtype=np.float64)
     if points.ndim != 4 or points.shape[-1] != 2:
         raise ValueError(f"points must be (B, K, N, 2), got {points.shape}")
     b = points.shape[0]
     if maps.ndim != 3:
         raise ValueError(f"maps must be (T, H, W), got {maps.shape}")
-    idx = np.arange(b) if map_index is None else np.asarray(map_index)
-    height, width = maps.shape[1:]
+    idx = np.arange(b) if map_index is None else np.asarray(map_index, dtype=np.int64)
+    if idx.shape != (b,) or (b and (idx.min() < 0 or idx.max() >= maps.shape[0])):
+        raise ValueError(f"map_index must be (B,) = ({b},) indices into {maps.shape[0]} maps")
     g = np.asarray(ground_to_pixel, dtype=np.float64)
-    g = np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g
-    x, y = points[..., 0], points[..., 1]
-    gg = g[:, None, None]  # (B, 1, 1, 3, 3)
-    w = gg[..., 2, 0] * x + gg[..., 2, 1] * y + gg[..., 2, 2]
-    front = w > MIN_DEPTH
-    inv = 1.0 / np.where(front, w, 1.0)
-    u = (gg[..., 0, 0] * x + gg[..., 0, 1] * y + gg[..., 0, 2]) * inv
-    v = (gg[..., 1, 0] * x + gg[..., 1, 1] * y + gg[..., 1, 2]) * inv
-    ui, vi = np.rint(u), np.rint(v)
-    in_cols = (ui >= 0) & (ui <= width - 1)
-    visible = front & in_cols & (vi >= 0) & (vi <= height - 1)
-    out = np.full(points.shape[:3], cfg.outside_value)
-    sel = np.nonzero(visible)
-    out[sel] = maps[idx[sel[0]], vi[sel].astype(np.intp), ui[sel].astype(np.intp)]
-    foot = np.hypot(x - current[:, None, None, 0], y - current[:, None, None, 1]) <= cfg.foot_radius
-    if cfg.blind_zone:
-        foot |= front & in_cols & (vi > height - 1)
-    out[foot] = 1.0
+    g = np.ascontiguousarray(np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g)
+    cur = np.ascontiguousarray(current, dtype=np.float64).reshape(b, 2)
+    out = np.empty(points.shape[:3])
+    _likelihood_kernel(
+        points, cur, g, np.ascontiguousarray(maps, dtype=np.float32), idx,
+        cfg.foot_radius**2, cfg.blind_zone, cfg.outside_value, out,
+    )  # fmt: skip
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _likelihood_kernel(points, current, g, maps, map_index, foot_r2, blind, outside, out):  # noqa: ANN001
+    height, width = maps.shape[1], maps.shape[2]
+    for b in range(points.shape[0]):
+        m = map_index[b]
+        cx, cy = current[b, 0], current[b, 1]
+        for k in range(points.shape[1]):
+            for n in range(points.shape[2]):
+                x, y = points[b, k, n, 0], points[b, k, n, 1]
+                if (x - cx) ** 2 + (y - cy) ** 2 <= foot_r2:
+                    out[b, k, n] = 1.0
+                    continue
+                w = g[b, 2, 0] * x + g[b, 2, 1] * y + g[b, 2, 2]
+                if not w > MIN_DEPTH:  # behind the camera or at the horizon (or NaN)
+                    out[b, k, n] = outside
+                    continue
+                u = math.floor((g[b, 0, 0] * x + g[b, 0, 1] * y + g[b, 0, 2]) / w + 0.5)
+                v = math.floor((g[b, 1, 0] * x + g[b, 1, 1] * y + g[b, 1, 2]) / w + 0.5)
+                if u < 0 or u > width - 1 or v < 0:
+                    out[b, k, n] = outside
+                elif v <= height - 1:
+                    out[b, k, n] = maps[m, int(v), int(u)]
+                else:  # below the bottom edge, within the columns: the blind zone
+                    out[b, k, n] = 1.0 if blind else outside
 
 
 def trajectory_likelihood(waypoints: np.ndarray) -> np.ndarray:
