@@ -122,7 +122,7 @@ def _scene_one(job: dict[str, Any]) -> dict[str, Any]:
     report, _, _ = evaluate_with_scene(
         est, test, mask[None], camera.ground_to_pixel, np.zeros(len(test), dtype=int), seed=0
     )
-    for part in ("no_scene", "scene"):
+    for part in ("no_scene", "with_scene"):
         report[part].pop("curve")
     record = {
         "scene": job["scene"],
@@ -300,14 +300,14 @@ def merge_scene(results: Path) -> dict[str, Any]:
                 part: {
                     m: _stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")
                 }
-                for part in ("no_scene", "scene")
+                for part in ("no_scene", "with_scene")
             }
             entry[proto]["change_pct"] = {
                 m: _stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")
             }
         for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
             entry[key] = _stats([r["fusion"][key] for r in rs])
-        entry["windows"] = rs[0]["scene"]["windows"]
+        entry["windows"] = rs[0]["with_scene"]["windows"]
         per_scene[scene] = entry
     table = {"protocol": PROTOCOL, "foot_radius": SCENE_FOOT_RADIUS, "scenes": per_scene}
     write_json(table, results / "eth_ucy_scene.json")
@@ -330,9 +330,9 @@ def merge_scene(results: Path) -> dict[str, Any]:
             props = f"{e['proposals_mean']['mean']:.1f}" if i == 0 else ""
             lines.append(
                 f"| {scene if i == 0 else ''} | {proto.replace('min_k', 'min_20')} "
-                f"| {_fmt(p_['no_scene']['ade'])} | {_fmt(p_['scene']['ade'])} "
+                f"| {_fmt(p_['no_scene']['ade'])} | {_fmt(p_['with_scene']['ade'])} "
                 f"| {p_['change_pct']['ade']['mean']:+.1f}% "
-                f"| {_fmt(p_['no_scene']['fde'])} | {_fmt(p_['scene']['fde'])} "
+                f"| {_fmt(p_['no_scene']['fde'])} | {_fmt(p_['with_scene']['fde'])} "
                 f"| {p_['change_pct']['fde']['mean']:+.1f}% | {acc} | {props} |"
             )
     lines.append("")

@@ -132,7 +132,7 @@ def evaluate_with_scene(
     }
     report = {
         "no_scene": without,
-        "scene": with_scene,
+        "with_scene": with_scene,
         "change_pct": change,
         "fusion": {
             "k": k,
@@ -155,7 +155,7 @@ def format_scene_table(report: dict[str, Any], title: str = "") -> str:
         f"{'FDE no scene':>14}{'FDE scene':>11}{'change':>9}"
     )
     for proto in PROTOCOLS:
-        a, b = report["no_scene"]["metrics"][proto], report["scene"]["metrics"][proto]
+        a, b = report["no_scene"]["metrics"][proto], report["with_scene"]["metrics"][proto]
         c = report["change_pct"][proto]
         lines.append(
             f"{proto.replace('min_k', f'min_{k}'):<24}{a['ade']:>13.3f}{b['ade']:>11.3f}"
