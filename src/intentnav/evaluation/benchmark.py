@@ -43,7 +43,6 @@ SGAN_20V_20 = {
 # batch 64, k = 20 (issue 2); its training script defaults to 10 000 iterations.
 SGAN_SECONDS_PER_STEP = 0.47
 SGAN_STEPS = 10_000
-DEFAULT_STEPS = 8000
 SCENE_FOOT_RADIUS = 0.5  # metres
 PROTOCOL = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
@@ -65,8 +64,8 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         obs_len=PROTOCOL["obs_len"],
         pred_len=PROTOCOL["pred_len"],
         k=PROTOCOL["k"],
-        steps=job["steps"],
         seed=job["seed"],
+        **({"steps": job["steps"]} if job["steps"] else {}),
     )
     out = Path(job["runs"]) / f"{job['scene']}_s{job['seed']}"
     for name in ("last.pt", "best.pt"):
@@ -157,7 +156,7 @@ def run_eth_ucy(
     }[suite]
     todo = [
         {"data": str(data), "scene": scene, "seed": seed, "results": str(results),
-         "runs": str(runs), "steps": steps or DEFAULT_STEPS}
+         "runs": str(runs), "steps": steps}
         for scene in scenes
         for seed in seeds
         if force or not _run_path(results, suite, scene, seed).exists()

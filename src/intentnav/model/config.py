@@ -11,8 +11,11 @@ from intentnav.errors import CheckpointError, ConfigError
 
 @dataclass(frozen=True)
 class GanConfig:
-    """Every hyperparameter of the conditional GAN (defaults: Social-GAN's published ones).
+    """Every hyperparameter of the conditional GAN.
 
+    Defaults are Social-GAN's published ones except where a measurement showed better (ETH/UCY
+    leave-one-out, joint min_20, see DEVELOPERS.md): generator learning rate 5e-4 (sgan 1e-4),
+    128 agents per batch, random rotation and speed-scale augmentation, 4000 steps.
     Lengths are in steps, learning rates per Adam step, ``clip`` is a gradient-norm bound.
     """
 
@@ -24,8 +27,8 @@ class GanConfig:
     noise_dim: int = 8
     d_hidden_dim: int = 48
     k: int = 20  # samples per window in the variety loss
-    batch_size: int = 64  # agents per step (whole windows are added until it is reached)
-    g_lr: float = 1e-4
+    batch_size: int = 128  # agents per step (whole windows are added until it is reached)
+    g_lr: float = 5e-4
     d_lr: float = 1e-3
     d_steps: int = 2
     g_steps: int = 1
@@ -33,8 +36,8 @@ class GanConfig:
     l2_weight: float = 1.0
     adv_weight: float = 1.0
     augment_rotation: bool = True  # random rotation of each training window about its origin
-    augment_scale: float = 0.0  # each training window scaled by exp(U(-a, a)): speed variety
-    steps: int = 10000
+    augment_scale: float = 0.7  # each training window scaled by exp(U(-a, a)): speed variety
+    steps: int = 4000
     val_every: int = 500
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
     seed: int = 0

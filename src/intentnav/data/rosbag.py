@@ -1,0 +1,391 @@
+"""ROS bags (ROS 1 or ROS 2, through rosbags' AnyReader) -> training windows with images.
+
+``build_dataset`` reads any set of bags with CARLA-bridge-like topics (names configurable,
+see ``intentnav.data.rosmsgs.Topics``), splits them by bag (default 4/1/1: train, val, test
+in the order given), resamples each bag's odometry at ``dt`` (0.5 s; gaps longer than a step
+split the track), cuts windows of M past and N future positions, pairs each window with the
+image nearest its current time (within ``tolerance``; windows without one are counted and
+dropped) and the camera pose at that time (from /tf: map -> vehicle -> camera, nearest
+transform), and writes a cache folder:
+
+    <cache>/meta.json            configuration, bags per split, counts, skips
+    <cache>/<split>.npz          per window: past (W, M, 2), future (W, N, 2) metres, map frame;
+                                 time (W,) s; bag (W,) int; image (W,) index into the images;
+                                 K (W, 3, 3); cam_R (W, 3, 3) camera-to-map rotation of the
+                                 optical frame; cam_t (W, 3) its position, metres;
+                                 width, height; and the images as the bags carry them:
+                                 rgb_data (uint8 bytes, concatenated), rgb_offsets (I + 1,),
+                                 rgb_format (I,) strings; label_* likewise when the bags have
+                                 semantic images (Cityscapes colours)
+
+Images stay compressed (decode with ``BagDataset.image``), so the cache is about the size of
+the bags and training never re-reads them. The folder is written under a temporary name
+and renamed at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
+from intentnav.data.tracks import Track, resample, sliding_windows
+from intentnav.data.windows import SPLITS, WindowSet, require_nonempty
+from intentnav.errors import DataError
+
+CACHE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    obs_len: int = 8
+    pred_len: int = 8
+    dt: float = 0.5
+    tolerance: float = 0.15  # seconds between a window's current time and its image
+    split: tuple[int, int, int] = (4, 1, 1)  # bags for train, val, test
+    topics: Topics = field(default_factory=Topics)
+
+
+@dataclass
+class BagContents:
+    """What one bag holds, decoded as far as the dataset needs.
+
+    odom_t (T,) s, odom_xy (T, 2) metres in the map frame; images: time (I,) s, rgb bytes and
+    formats, labels (or None); camera K (3, 3), width, height; camera poses at the image
+    times: cam_R (I, 3, 3), cam_t (I, 3).
+    """
+
+    path: str
+    odom_t: np.ndarray
+    odom_xy: np.ndarray
+    image_t: np.ndarray
+    rgb: list[bytes]
+    rgb_format: list[str]
+    label: list[bytes] | None
+    label_format: list[str] | None
+    K: np.ndarray
+    width: int
+    height: int
+    cam_R: np.ndarray
+    cam_t: np.ndarray
+    skipped: dict[str, int]
+
+
+def _stamp(msg: Any) -> float:
+    s = msg.header.stamp
+    return s.sec + s.nanosec * 1e-9
+
+
+def _image_bytes(msg: Any, msgtype: str) -> tuple[bytes, str]:
+    if msgtype.endswith("CompressedImage"):
+        return bytes(msg.data), str(msg.format)
+    return bytes(msg.data), f"raw:{msg.encoding}:{msg.height}:{msg.width}"
+
+
+def _transform(tr: Any) -> np.ndarray:
+    T = np.eye(4)
+    r, p = tr.rotation, tr.translation
+    T[:3, :3] = quaternion_to_matrix(r.x, r.y, r.z, r.w)
+    T[:3, 3] = p.x, p.y, p.z
+    return T
+
+
+def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
+    """Read one bag. Raises DataError naming the bag and topic on a missing topic, a corrupt
+    file, an empty bag or a bag with no usable odometry; out-of-order or duplicated
+    timestamps are sorted and counted as skips."""
+    from rosbags.highlevel import AnyReader
+
+    from intentnav.data.rosmsgs import typestore
+
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path}: no such bag")
+    wanted = {
+        "odometry": [topics.odometry],
+        "rgb": [topics.rgb + "/compressed", topics.rgb],
+        "camera_info": [topics.camera_info],
+        "tf": [topics.tf],
+        "semantic": [topics.semantic + "/compressed", topics.semantic],
+    }
+    skipped = {"odometry_duplicates": 0, "image_duplicates": 0, "out_of_order": 0}
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            present = {c.topic: c for c in reader.connections}
+            chosen: dict[str, Any] = {}
+            for key, names in wanted.items():
+                conn = next((present[n] for n in names if n in present), None)
+                if conn is None and key != "semantic":
+                    raise DataError(f"{path}: no topic {' or '.join(names)} (topics: "
+                                    f"{', '.join(sorted(present)) or 'none'})")  # fmt: skip
+                if conn is not None:
+                    chosen[key] = conn
+            by_conn = {id(c): k for k, c in chosen.items()}
+            odom, imgs, labels, tfs = [], [], [], []
+            info = None
+            for conn, _, raw in reader.messages(connections=list(chosen.values())):
+                key = by_conn[id(conn)]
+                msg = reader.deserialize(raw, conn.msgtype)
+                if key == "odometry":
+                    p = msg.pose.pose.position
+                    odom.append((_stamp(msg), p.x, p.y))
+                elif key == "rgb":
+                    imgs.append((_stamp(msg), *_image_bytes(msg, conn.msgtype)))
+                elif key == "semantic":
+                    labels.append((_stamp(msg), *_image_bytes(msg, conn.msgtype)))
+                elif key == "camera_info" and info is None:
+                    info = msg
+                elif key == "tf":
+                    for tr in msg.transforms:
+                        tfs.append(
+                            (_stamp(tr), tr.header.frame_id, tr.child_frame_id, tr.transform)
+                        )
+    except DataError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many classes for broken files
+        raise DataError(f"{path}: cannot read the bag ({exc.__class__.__name__}: {exc})") from None
+    if not odom:
+        raise DataError(f"{path}: topic {topics.odometry} has no messages (empty bag?)")
+    if not imgs:
+        raise DataError(f"{path}: topic {chosen['rgb'].topic} has no images")
+    if info is None:
+        raise DataError(f"{path}: topic {topics.camera_info} has no messages")
+    od = np.asarray(odom, dtype=np.float64)
+    if not np.isfinite(od).all():
+        raise DataError(f"{path}: topic {topics.odometry} has non-finite positions")
+    skipped["out_of_order"] += int((np.diff(od[:, 0]) < 0).sum())
+    od = od[np.argsort(od[:, 0], kind="stable")]
+    keep = np.r_[True, np.diff(od[:, 0]) > 0]
+    skipped["odometry_duplicates"] = int((~keep).sum())
+    od = od[keep]
+
+    def sort_unique(items: list[tuple]) -> list[tuple]:
+        items = sorted(items, key=lambda it: it[0])
+        out = [it for i, it in enumerate(items) if i == 0 or it[0] > items[i - 1][0]]
+        skipped["image_duplicates"] += len(items) - len(out)
+        return out
+
+    imgs = sort_unique(imgs)
+    labels = sort_unique(labels) if labels else []
+    image_t = np.array([it[0] for it in imgs])
+    lab_bytes = lab_fmt = None
+    if labels:
+        lt = np.array([it[0] for it in labels])
+        j = np.clip(np.searchsorted(lt, image_t), 0, len(lt) - 1)
+        j = np.where(
+            np.abs(lt[np.maximum(j - 1, 0)] - image_t) < np.abs(lt[j] - image_t),
+            np.maximum(j - 1, 0),
+            j,
+        )
+        lab_bytes = [labels[i][1] for i in j]
+        lab_fmt = [labels[i][2] for i in j]
+    K = np.asarray(getattr(info, "K", getattr(info, "k", None)), dtype=np.float64).reshape(3, 3)
+    cam_R, cam_t = _camera_poses(path, tfs, topics, image_t)
+    return BagContents(
+        path=str(path), odom_t=od[:, 0], odom_xy=od[:, 1:3], image_t=image_t,
+        rgb=[it[1] for it in imgs], rgb_format=[it[2] for it in imgs],
+        label=lab_bytes, label_format=lab_fmt, K=K, width=int(info.width), height=int(info.height),
+        cam_R=cam_R, cam_t=cam_t, skipped=skipped,
+    )  # fmt: skip
+
+
+def _camera_poses(
+    path: Path, tfs: list[tuple], topics: Topics, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-in-map poses at ``times``: nearest map->vehicle transform, composed with the
+    (latest) vehicle->camera transform."""
+    veh = [(t, tr) for t, parent, child, tr in tfs
+           if parent.lstrip("/") == topics.map_frame and child.lstrip("/") == topics.vehicle_frame]  # fmt: skip
+    cam = [tr for _, parent, child, tr in tfs
+           if parent.lstrip("/") == topics.vehicle_frame and child.lstrip("/") == topics.camera_frame]  # fmt: skip
+    if not veh or not cam:
+        missing = f"{topics.map_frame} -> {topics.vehicle_frame}" if not veh else (
+            f"{topics.vehicle_frame} -> {topics.camera_frame}")  # fmt: skip
+        raise DataError(f"{path}: topic {topics.tf} has no transform {missing}")
+    vt = np.array([t for t, _ in veh])
+    order = np.argsort(vt, kind="stable")
+    vt = vt[order]
+    j = np.clip(np.searchsorted(vt, times), 0, len(vt) - 1)
+    j = np.where(
+        np.abs(vt[np.maximum(j - 1, 0)] - times) < np.abs(vt[j] - times), np.maximum(j - 1, 0), j
+    )
+    T_vc = _transform(cam[-1])
+    poses = np.stack([_transform(veh[order[i]][1]) @ T_vc for i in j])
+    return poses[:, :3, :3], poses[:, :3, 3]
+
+
+def bag_windows(bag: BagContents, cfg: BuildConfig) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Windows of one bag and their image pairing; returns arrays and counts."""
+    pieces = resample(Track(bag.odom_xy, bag.odom_t, Path(bag.path).name), cfg.dt)
+    past_l, fut_l, time_l = [], [], []
+    for piece in pieces:
+        past, fut = sliding_windows(piece.positions, cfg.obs_len, cfg.pred_len)
+        past_l.append(past)
+        fut_l.append(fut)
+        time_l.append(piece.times[cfg.obs_len - 1 : cfg.obs_len - 1 + len(past)])
+    past = np.concatenate(past_l)
+    fut = np.concatenate(fut_l)
+    now = np.concatenate(time_l)
+    j = np.clip(np.searchsorted(bag.image_t, now), 0, len(bag.image_t) - 1)
+    prev = np.maximum(j - 1, 0)
+    j = np.where(np.abs(bag.image_t[prev] - now) < np.abs(bag.image_t[j] - now), prev, j)
+    ok = np.abs(bag.image_t[j] - now) <= cfg.tolerance
+    counts = {"windows": int(ok.sum()), "no_image": int((~ok).sum()), "pieces": len(pieces)}
+    return {"past": past[ok], "future": fut[ok], "time": now[ok], "image": j[ok]}, counts
+
+
+def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    offsets = np.zeros(len(items) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([len(b) for b in items])
+    data = np.frombuffer(b"".join(items), dtype=np.uint8)
+    return data, offsets
+
+
+def build_dataset(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig(),
+                  progress: Any = None) -> dict[str, Any]:  # fmt: skip
+    """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content."""
+    if sum(cfg.split) != len(bags):
+        raise DataError(f"split {cfg.split} needs {sum(cfg.split)} bags, got {len(bags)}")
+    cache = Path(cache)
+    tmp = cache.with_name(f".{cache.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    meta: dict[str, Any] = {"version": CACHE_VERSION, "config": asdict(cfg), "splits": {}}
+    start = 0
+    try:
+        for split, n in zip(SPLITS, cfg.split, strict=True):
+            parts: dict[str, list[Any]] = {
+                k: [] for k in ("past", "future", "time", "image", "bag", "K", "cam_R", "cam_t")
+            }
+            rgb, rgb_fmt, lab, lab_fmt = [], [], [], []
+            info = []
+            sizes = set()
+            for b, path in enumerate(bags[start : start + n]):
+                bag = read_bag(path, cfg.topics)
+                win, counts = bag_windows(bag, cfg)
+                w = len(win["past"])
+                parts["past"].append(win["past"])
+                parts["future"].append(win["future"])
+                parts["time"].append(win["time"])
+                parts["image"].append(win["image"] + len(rgb))
+                parts["bag"].append(np.full(w, start + b))
+                parts["K"].append(np.repeat(bag.K[None], w, 0))
+                parts["cam_R"].append(bag.cam_R[win["image"]])
+                parts["cam_t"].append(bag.cam_t[win["image"]])
+                rgb += bag.rgb
+                rgb_fmt += bag.rgb_format
+                if bag.label is not None:
+                    lab += bag.label
+                    lab_fmt += bag.label_format or []
+                sizes.add((bag.width, bag.height))
+                info.append({"bag": str(path), **counts, **bag.skipped, "images": len(bag.rgb)})
+                if progress is not None:
+                    progress(1)
+            if len(sizes) > 1:
+                raise DataError(f"{split}: bags have different image sizes {sorted(sizes)}")
+            arrays = {k: np.concatenate(v) for k, v in parts.items()}
+            if len(arrays["past"]) == 0:
+                raise DataError(
+                    f"{split}: no window in bags {[str(p) for p in bags[start : start + n]]}"
+                )
+            arrays["rgb_data"], arrays["rgb_offsets"] = _blob(rgb)
+            arrays["rgb_format"] = np.asarray(rgb_fmt)
+            if lab and len(lab) == len(rgb):
+                arrays["label_data"], arrays["label_offsets"] = _blob(lab)
+                arrays["label_format"] = np.asarray(lab_fmt)
+            ((width, height),) = sizes
+            np.savez(tmp / f"{split}.npz", width=width, height=height, **arrays)
+            meta["splits"][split] = {"bags": info, "windows": int(len(arrays["past"]))}
+            start += n
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        if cache.exists():
+            shutil.rmtree(cache)
+        os.replace(tmp, cache)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return meta
+
+
+class BagDataset:
+    """A built cache folder behind the TrajectoryAdapter interface, plus its images."""
+
+    def __init__(self, cache: str | Path) -> None:
+        self.cache = Path(cache)
+        meta_path = self.cache / "meta.json"
+        if not meta_path.is_file():
+            raise DataError(
+                f"{self.cache}: not a dataset cache (no meta.json); run `intentnav dataset build`"
+            )
+        try:
+            self.meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError:
+            raise DataError(f"{meta_path}: corrupt; rebuild the cache") from None
+        if self.meta.get("version") != CACHE_VERSION:
+            raise DataError(
+                f"{self.cache}: cache version {self.meta.get('version')}, expected {CACHE_VERSION}; rebuild it"
+            )
+        cfg = self.meta["config"]
+        self.name = f"bags/{self.cache.name}"
+        self.dt = float(cfg["dt"])
+        self.obs_len = int(cfg["obs_len"])
+        self.pred_len = int(cfg["pred_len"])
+        self._arrays: dict[str, Any] = {}
+
+    def arrays(self, split: str) -> Any:
+        if split not in SPLITS:
+            raise DataError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+        if split not in self._arrays:
+            try:
+                self._arrays[split] = dict(np.load(self.cache / f"{split}.npz", allow_pickle=False))
+            except (OSError, ValueError) as exc:
+                raise DataError(
+                    f"{self.cache / (split + '.npz')}: unreadable ({exc}); rebuild the cache"
+                ) from None
+        return self._arrays[split]
+
+    def load(self, split: str) -> WindowSet:
+        a = self.arrays(split)
+        w = len(a["past"])
+        extras = {k: a[k] for k in ("time", "bag", "image", "K", "cam_R", "cam_t")}
+        return require_nonempty(
+            WindowSet(a["past"], a["future"], np.arange(w), self.dt, f"{self.name}/{split}", extras)
+        )
+
+    def image_size(self, split: str) -> tuple[int, int]:
+        a = self.arrays(split)
+        return int(a["width"]), int(a["height"])
+
+    def num_images(self, split: str) -> int:
+        return len(self.arrays(split)["rgb_offsets"]) - 1
+
+    def has_labels(self, split: str) -> bool:
+        return "label_data" in self.arrays(split)
+
+    def image(self, split: str, index: int) -> np.ndarray:
+        """RGB image ``index`` of a split, (H, W, 3) uint8."""
+        a = self.arrays(split)
+        o = a["rgb_offsets"]
+        return decode_image(
+            a["rgb_data"][o[index] : o[index + 1]],
+            str(a["rgb_format"][index]),
+            f"{self.cache}/{split}",
+        )
+
+    def label(self, split: str, index: int) -> np.ndarray:
+        """Label image ``index`` as the bag carries it (Cityscapes colours, (H, W, 3) uint8)."""
+        a = self.arrays(split)
+        if "label_data" not in a:
+            raise DataError(f"{self.cache}/{split}: the bags had no semantic images")
+        o = a["label_offsets"]
+        return decode_image(
+            a["label_data"][o[index] : o[index + 1]],
+            str(a["label_format"][index]),
+            f"{self.cache}/{split}",
+        )

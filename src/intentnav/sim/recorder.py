@@ -1,0 +1,274 @@
+"""Record simulated drives as ROS bags laid out as CARLA's ROS bridge writes them.
+
+One bag = one rider driving for ``minutes`` through the (shared) city; odometry and /tf at
+the control rate (20 Hz), RGB, label and depth images and camera info at ``image_rate``.
+Bags are written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.data.rosmsgs import (
+    Topics,
+    encode_compressed,
+    encode_compressed_depth,
+    matrix_to_quaternion,
+    typestore,
+    yaw_quaternion,
+)
+from intentnav.errors import ConfigError
+from intentnav.geometry.camera import look_at
+from intentnav.scene.segmenters import CITYSCAPES_PALETTE
+from intentnav.sim.renderer import CameraConfig, render
+from intentnav.sim.rider import Rider, RiderConfig, VehicleState
+from intentnav.sim.world import World, WorldConfig, build_world
+
+START_NS = 1_700_000_000 * 10**9  # bag clock origin
+PALETTE = np.vstack([CITYSCAPES_PALETTE, np.zeros((256 - len(CITYSCAPES_PALETTE), 3), np.uint8)])
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    minutes: float = 10.0
+    image_rate: float = 2.0  # Hz
+    compressed: bool = True  # sensor_msgs/CompressedImage (image_transport) vs raw Image
+    rgb_format: str = "jpeg"  # jpeg or png (compressed only)
+    storage: str = "ros1"  # ros1 (.bag) or mcap (ROS 2 bag folder)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    rider: RiderConfig = field(default_factory=RiderConfig)
+    topics: Topics = field(default_factory=Topics)
+
+    def __post_init__(self) -> None:
+        if self.minutes <= 0 or self.image_rate <= 0:
+            raise ConfigError("minutes and image_rate must be positive")
+        if self.rgb_format not in ("jpeg", "png") or self.storage not in ("ros1", "mcap"):
+            raise ConfigError("rgb_format is jpeg or png; storage is ros1 or mcap")
+        ticks = 1.0 / (self.image_rate * self.rider.dt)
+        if abs(ticks - round(ticks)) > 1e-6:
+            raise ConfigError("image_rate must divide the 20 Hz control rate")
+
+
+def camera_in_vehicle(cam: CameraConfig) -> np.ndarray:
+    """4 x 4 pose of the optical frame in the vehicle frame (x forward, y left, z up)."""
+    R, t = look_at([cam.forward_offset, 0.0, cam.mount_height], 0.0, np.radians(cam.pitch_deg))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def vehicle_in_world(state: VehicleState) -> np.ndarray:
+    c, s = np.cos(state.yaw), np.sin(state.yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = state.x, state.y
+    return T
+
+
+class _BagWriter:
+    """A thin layer over rosbags' ROS 1 and ROS 2 writers."""
+
+    def __init__(self, path: Path, storage: str) -> None:
+        self.ros2 = storage == "mcap"
+        self.store = typestore(self.ros2)
+        if self.ros2:
+            from rosbags.rosbag2 import StoragePlugin, Writer
+
+            self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        else:
+            from rosbags.rosbag1 import Writer
+
+            self.writer = Writer(path)
+        self.writer.open()
+        self.conns: dict[str, Any] = {}
+
+    def add(self, topic: str, msgtype: str) -> None:
+        self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store)
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        conn = self.conns[topic]
+        ser = self.store.serialize_cdr if self.ros2 else self.store.serialize_ros1
+        self.writer.write(conn, stamp_ns, ser(msg, conn.msgtype))
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class _Messages:
+    """Builds the bridge's messages from simulator state."""
+
+    def __init__(self, store: Any, cfg: RecordConfig, ros2: bool) -> None:
+        self.t = store.types
+        self.cfg, self.ros2 = cfg, ros2
+        self.seq = 0
+
+    def header(self, ns: int, frame: str) -> Any:
+        stamp = self.t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+        if self.ros2:
+            return self.t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+        self.seq += 1
+        return self.t["std_msgs/msg/Header"](seq=self.seq, stamp=stamp, frame_id=frame)
+
+    def _pose(self, T: np.ndarray) -> tuple[Any, Any]:
+        q = matrix_to_quaternion(T[:3, :3])
+        pos = self.t["geometry_msgs/msg/Vector3"](
+            x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])
+        )
+        return pos, self.t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])
+
+    def odometry(self, ns: int, st: VehicleState) -> Any:
+        t, top = self.t, self.cfg.topics
+        q = yaw_quaternion(st.yaw)
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=st.x, y=st.y, z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+        zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        twist = t["geometry_msgs/msg/Twist"](
+            linear=t["geometry_msgs/msg/Vector3"](x=st.v, y=0.0, z=0.0),
+            angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=st.omega),
+        )
+        del zero
+        cov = np.zeros(36)
+        return t["nav_msgs/msg/Odometry"](
+            header=self.header(ns, top.map_frame),
+            child_frame_id=top.vehicle_frame,
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+            twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov),
+        )
+
+    def tf(self, ns: int, vehicle: np.ndarray, camera: np.ndarray) -> Any:
+        t, top = self.t, self.cfg.topics
+        out = []
+        for parent, child, T in ((top.map_frame, top.vehicle_frame, vehicle),
+                                 (top.vehicle_frame, top.camera_frame, camera)):  # fmt: skip
+            pos, rot = self._pose(T)
+            out.append(t["geometry_msgs/msg/TransformStamped"](
+                header=self.header(ns, parent), child_frame_id=child,
+                transform=t["geometry_msgs/msg/Transform"](translation=pos, rotation=rot),
+            ))  # fmt: skip
+        return t["tf2_msgs/msg/TFMessage"](transforms=out)
+
+    def camera_info(self, ns: int) -> Any:
+        cam, t = self.cfg.camera, self.t
+        K = cam.K
+        P = np.zeros(12)
+        P[[0, 2, 5, 6, 10]] = K[0, 0], K[0, 2], K[1, 1], K[1, 2], 1.0
+        keys = ("d", "k", "r", "p") if self.ros2 else ("D", "K", "R", "P")
+        vals = (np.zeros(5), K.ravel(), np.eye(3).ravel(), P)
+        return t["sensor_msgs/msg/CameraInfo"](
+            header=self.header(ns, self.cfg.topics.camera_frame),
+            height=cam.height, width=cam.width, distortion_model="plumb_bob",
+            binning_x=0, binning_y=0,
+            roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                      do_rectify=False),
+            **dict(zip(keys, vals, strict=True)),
+        )  # fmt: skip
+
+    def compressed(self, ns: int, fmt: str, data: bytes) -> Any:
+        return self.t["sensor_msgs/msg/CompressedImage"](
+            header=self.header(ns, self.cfg.topics.camera_frame), format=fmt,
+            data=np.frombuffer(data, dtype=np.uint8),
+        )  # fmt: skip
+
+    def raw(self, ns: int, array: np.ndarray, encoding: str) -> Any:
+        h, w = array.shape[:2]
+        data = np.ascontiguousarray(array).view(np.uint8).ravel()
+        return self.t["sensor_msgs/msg/Image"](
+            header=self.header(ns, self.cfg.topics.camera_frame), height=h, width=w,
+            encoding=encoding, is_bigendian=0, step=data.size // h, data=data,
+        )  # fmt: skip
+
+
+def record_bag(path: str | Path, cfg: RecordConfig, seed: int, world: World | None = None,
+               progress: Any = None) -> dict[str, Any]:  # fmt: skip
+    """Simulate one drive and write it to ``path`` (a .bag file, or a folder for mcap).
+
+    ``progress(n)`` is called with the number of images rendered since the last call.
+    Returns a summary: duration, odometry and image counts, distance driven.
+    """
+    import shutil
+
+    path = Path(path)
+    world = world or build_world(cfg.world)
+    rider = Rider(world, cfg.rider, np.random.default_rng(seed))
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.unlink(missing_ok=True)
+    w = _BagWriter(tmp, cfg.storage)
+    msgs = _Messages(w.store, cfg, w.ros2)
+    top = cfg.topics
+    img_type = "sensor_msgs/msg/CompressedImage" if cfg.compressed else "sensor_msgs/msg/Image"
+    rgb_t = top.rgb + ("/compressed" if cfg.compressed else "")
+    sem_t = top.semantic + ("/compressed" if cfg.compressed else "")
+    dep_t = top.depth + ("/compressedDepth" if cfg.compressed else "")
+    w.add(top.odometry, "nav_msgs/msg/Odometry")
+    w.add(top.tf, "tf2_msgs/msg/TFMessage")
+    w.add(top.camera_info, "sensor_msgs/msg/CameraInfo")
+    for topic in (rgb_t, sem_t, dep_t):
+        w.add(topic, img_type)
+    cam_T = camera_in_vehicle(cfg.camera)
+    ticks = int(round(cfg.minutes * 60 / cfg.rider.dt))
+    every = int(round(1.0 / (cfg.image_rate * cfg.rider.dt)))
+    dt_ns = int(round(cfg.rider.dt * 1e9))
+    n_img, dist, pending = 0, 0.0, 0
+    try:
+        state = rider.state
+        for k in range(ticks):
+            ns = START_NS + k * dt_ns
+            veh_T = vehicle_in_world(state)
+            w.write(top.odometry, ns, msgs.odometry(ns, state))
+            w.write(top.tf, ns, msgs.tf(ns, veh_T, cam_T))
+            if k % every == 0:
+                world_cam = veh_T @ cam_T
+                frame = render(world, world_cam[:3, :3], world_cam[:3, 3], cfg.camera)
+                colours = PALETTE[frame.label]
+                w.write(top.camera_info, ns, msgs.camera_info(ns))
+                if cfg.compressed:
+                    w.write(
+                        rgb_t,
+                        ns,
+                        msgs.compressed(ns, *encode_compressed(frame.rgb, cfg.rgb_format)),
+                    )
+                    w.write(sem_t, ns, msgs.compressed(ns, *encode_compressed(colours, "png")))
+                    w.write(dep_t, ns, msgs.compressed(ns, *encode_compressed_depth(frame.depth)))
+                else:
+                    alpha = np.full(frame.label.shape + (1,), 255, np.uint8)
+                    w.write(
+                        rgb_t,
+                        ns,
+                        msgs.raw(ns, np.concatenate([frame.rgb[..., ::-1], alpha], 2), "bgra8"),
+                    )
+                    w.write(
+                        sem_t,
+                        ns,
+                        msgs.raw(ns, np.concatenate([colours[..., ::-1], alpha], 2), "bgra8"),
+                    )
+                    w.write(dep_t, ns, msgs.raw(ns, frame.depth.astype(np.float32), "32FC1"))
+                n_img += 1
+                pending += 1
+                if progress is not None and pending >= 20:
+                    progress(pending)
+                    pending = 0
+            prev = state
+            state = rider.step()
+            dist += float(np.hypot(state.x - prev.x, state.y - prev.y))
+        w.close()
+    except BaseException:
+        w.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.unlink(missing_ok=True)
+        raise
+    if progress is not None and pending:
+        progress(pending)
+    if path.is_dir():
+        shutil.rmtree(path)
+    os.replace(tmp, path)
+    return {"bag": str(path), "seconds": ticks * cfg.rider.dt, "odometry": ticks, "images": n_img,
+            "distance_m": dist, "blocked_steps": rider.blocked_steps}  # fmt: skip
