@@ -17,16 +17,31 @@ from intentnav.errors import ConfigError, IntentNavError
 def _add_data_options(p: argparse.ArgumentParser) -> None:
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
 
-    p.add_argument("--dataset", choices=["eth_ucy"], default="eth_ucy", help="data source")
-    p.add_argument("--data", type=Path, default=DEFAULT_ROOT, help="ETH/UCY root folder")
+    p.add_argument("--dataset", choices=["eth_ucy", "bags"], default="eth_ucy",
+                   help="eth_ucy: Social-GAN files; bags: a `dataset build` cache")  # fmt: skip
+    p.add_argument("--data", type=Path, default=None,
+                   help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache folder")  # fmt: skip
     p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
     p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
     p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
 
 
 def _adapter(args: argparse.Namespace) -> Any:
-    from intentnav.data.eth_ucy import EthUcy
+    from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
+    from intentnav.data.rosbag import BagDataset
 
+    if args.dataset == "bags":
+        if args.data is None:
+            raise ConfigError("--dataset bags needs --data <cache folder>")
+        ds = BagDataset(args.data)
+        for name in ("obs_len", "pred_len"):
+            want = getattr(args, name)
+            if want is not None and want != getattr(ds, name):
+                raise ConfigError(
+                    f"the cache has {name} = {getattr(ds, name)}; rebuild it for {want}"
+                )
+        return ds
+    args.data = args.data or DEFAULT_ROOT
     return EthUcy(args.data, args.scene, args.obs_len or 8, args.pred_len or 12)
 
 
@@ -114,6 +129,8 @@ def _scene_estimator(args: argparse.Namespace, model: Any) -> tuple[Any, Any, An
     from intentnav.scene.segmenters import OracleSegmenter
     from intentnav.scene.traversability import TraversabilityConfig
 
+    if args.dataset != "eth_ucy":
+        raise ConfigError("--with-scene on bag datasets comes with `intentnav reproduce`")
     mask, camera = load_scene_map(args.data, args.scene)
     trav = TraversabilityConfig(("walkable",), foot_radius=args.foot_radius, blind_zone=False)
     fusion = FusionConfig(k=args.k, max_proposals=args.max_proposals, seed=args.seed)
@@ -205,6 +222,64 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from intentnav.sim.recorder import RecordConfig
+    from intentnav.sim.renderer import CameraConfig
+    from intentnav.sim.simulate import simulate
+    from intentnav.sim.world import WorldConfig
+
+    cfg = RecordConfig(
+        minutes=args.minutes,
+        image_rate=args.image_rate,
+        compressed=not args.raw,
+        rgb_format=args.rgb_format,
+        storage=args.storage,
+        world=WorldConfig(seed=args.seed),
+        camera=CameraConfig(width=args.width, height=args.height, hfov_deg=args.fov),
+    )
+    summary = simulate(args.out, args.bags, cfg, seed=args.seed, jobs=args.jobs, force=args.force)
+    print(f"{len(summary['bags'])} bags in {args.out}: {summary['minutes']:.1f} min, "
+          f"{summary['images']} images, {summary['bytes'] / 1e6:.0f} MB, "
+          f"{summary['wall_s']:.0f} s")  # fmt: skip
+    return 0
+
+
+def _topic_dest(field: str) -> str:
+    return field if field.endswith("_frame") else f"topic_{field}"
+
+
+def cmd_dataset_build(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from intentnav.data.rosbag import BuildConfig, build_dataset
+    from intentnav.data.rosmsgs import Topics
+
+    bags: list[Path] = []
+    for p in args.bags:
+        if p.is_dir():
+            found = sorted(
+                q for q in p.iterdir() if q.suffix == ".bag" or (q / "metadata.yaml").exists()
+            )
+            if not found:
+                raise ConfigError(f"{p}: no .bag files or ROS 2 bag folders inside")
+            bags += found
+        else:
+            bags.append(p)
+    topics = Topics(**{f.name: getattr(args, _topic_dest(f.name)) or f.default
+                       for f in dataclasses.fields(Topics)})  # fmt: skip
+    cfg = BuildConfig(
+        args.obs_len, args.pred_len, args.dt, args.tolerance, tuple(args.split), topics
+    )
+    with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
+        meta = build_dataset(bags, args.out, cfg, progress=bar.update)
+    for split, info in meta["splits"].items():
+        dropped = sum(b["no_image"] for b in info["bags"])
+        print(f"{split:>5}: {info['windows']} windows from {len(info['bags'])} bags "
+              f"({dropped} without an image dropped)")  # fmt: skip
+    print(f"wrote {args.out}")
+    return 0
+
+
 # -- parser ------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     from intentnav import __version__
@@ -256,6 +331,41 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
     p.set_defaults(func=cmd_quickstart, steps_default=1500)
+
+    p = sub.add_parser("simulate", help="drive the embedded city and record ROS bags")
+    p.add_argument("--bags", type=int, default=6)
+    p.add_argument("--minutes", type=float, default=10.0, help="per bag")
+    p.add_argument("--out", type=Path, default=Path("data/bags"))
+    p.add_argument("--seed", type=int, default=0, help="world seed; bag i's rider uses seed*100+i")
+    p.add_argument("--jobs", type=int, default=None, help="processes (default: cores, max bags)")
+    p.add_argument("--image-rate", type=float, default=2.0, help="Hz")
+    p.add_argument("--raw", action="store_true", help="raw sensor_msgs/Image, as the bridge")
+    p.add_argument("--rgb-format", choices=["jpeg", "png"], default="jpeg")
+    p.add_argument("--storage", choices=["ros1", "mcap"], default="ros1")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--fov", type=float, default=90.0, help="horizontal, degrees")
+    p.add_argument("--force", action="store_true", help="re-record bags that exist")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("dataset", help="datasets from ROS bags")
+    dsub = p.add_subparsers(dest="dataset_command", required=True)
+    p = dsub.add_parser("build", help="bags -> windows cache (split by bag)")
+    p.add_argument("bags", nargs="+", type=Path, help="bag files or folders, in split order")
+    p.add_argument("--out", type=Path, default=Path("data/cache"))
+    p.add_argument(
+        "--split", nargs=3, type=int, default=[4, 1, 1], metavar=("TRAIN", "VAL", "TEST")
+    )
+    p.add_argument("--dt", type=float, default=0.5, help="seconds per step")
+    p.add_argument("--obs-len", type=int, default=8)
+    p.add_argument("--pred-len", type=int, default=8)
+    p.add_argument("--tolerance", type=float, default=0.15, help="image-to-window seconds")
+    from intentnav.data.rosmsgs import Topics
+
+    for f in dataclasses.fields(Topics):
+        flag = "--" + _topic_dest(f.name).replace("_", "-")
+        p.add_argument(flag, default=None, help=f"default {f.default}")
+    p.set_defaults(func=cmd_dataset_build)
 
     p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
     p.add_argument("suite", choices=["eth-ucy", "eth-ucy-scene", "inference"])

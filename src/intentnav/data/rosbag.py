@@ -200,10 +200,14 @@ def _camera_poses(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera-in-map poses at ``times``: nearest map->vehicle transform, composed with the
     (latest) vehicle->camera transform."""
-    veh = [(t, tr) for t, parent, child, tr in tfs
-           if parent.lstrip("/") == topics.map_frame and child.lstrip("/") == topics.vehicle_frame]  # fmt: skip
-    cam = [tr for _, parent, child, tr in tfs
-           if parent.lstrip("/") == topics.vehicle_frame and child.lstrip("/") == topics.camera_frame]  # fmt: skip
+
+    def link(parent: str, child: str) -> list[tuple[float, Any]]:
+        return [
+            (t, tr) for t, p, c, tr in tfs if p.lstrip("/") == parent and c.lstrip("/") == child
+        ]
+
+    veh = link(topics.map_frame, topics.vehicle_frame)
+    cam = [tr for _, tr in link(topics.vehicle_frame, topics.camera_frame)]
     if not veh or not cam:
         missing = f"{topics.map_frame} -> {topics.vehicle_frame}" if not veh else (
             f"{topics.vehicle_frame} -> {topics.camera_frame}")  # fmt: skip
@@ -250,6 +254,8 @@ def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
 def build_dataset(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig(),
                   progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content."""
+    if min(cfg.split) < 1:
+        raise DataError(f"split {cfg.split}: every split (train, val, test) needs at least one bag")
     if sum(cfg.split) != len(bags):
         raise DataError(f"split {cfg.split} needs {sum(cfg.split)} bags, got {len(bags)}")
     cache = Path(cache)
@@ -329,7 +335,8 @@ class BagDataset:
             raise DataError(f"{meta_path}: corrupt; rebuild the cache") from None
         if self.meta.get("version") != CACHE_VERSION:
             raise DataError(
-                f"{self.cache}: cache version {self.meta.get('version')}, expected {CACHE_VERSION}; rebuild it"
+                f"{self.cache}: cache version {self.meta.get('version')}, "
+                f"expected {CACHE_VERSION}; rebuild it"
             )
         cfg = self.meta["config"]
         self.name = f"bags/{self.cache.name}"

@@ -69,8 +69,10 @@ def ray_directions(K: np.ndarray, R: np.ndarray, width: int, height: int) -> np.
     return cam @ R.T
 
 
-def _screen_boxes(world: World, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int,
-                  height: int, max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def _screen_boxes(
+    world: World, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int,
+    max_range: float,
+) -> tuple[np.ndarray, int, int]:  # fmt: skip
     """Per primitive (boxes then cylinders) its pixel window [u0, u1) x [v0, v1), (P, 4)
     int64, empty when culled; and the box / cylinder counts."""
     bx = world.boxes
@@ -198,8 +200,9 @@ def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                     np.maximum(tx0, tx1), np.minimum(np.maximum(ty0, ty1), np.maximum(tz0, tz1))
                 )
                 win_hit = (tn <= tf) & (tn > 0.0) & (tn < tb)
+                nrm_z = np.where(dz < 0, 4, 5)
                 nrm = np.where(tn == ax, np.where(dx < 0, 0, 1),
-                               np.where(tn == ay, np.where(dy < 0, 2, 3), np.where(dz < 0, 4, 5)))  # fmt: skip
+                               np.where(tn == ay, np.where(dy < 0, 2, 3), nrm_z))  # fmt: skip
                 best = tn
             else:
                 c = cyls[p - nb]

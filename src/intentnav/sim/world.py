@@ -343,8 +343,9 @@ class _Builder:
         for bx in range(cfg.blocks_x):
             for by in range(cfg.blocks_y):
                 x0, y0, x1, y1 = self.block_bounds(bx, by)
-                for c, (x, y) in enumerate(((x0 + off, y0 + off), (x1 - off, y0 + off),
-                                            (x1 - off, y1 - off), (x0 + off, y1 - off))):  # fmt: skip
+                corners = ((x0 + off, y0 + off), (x1 - off, y0 + off),
+                           (x1 - off, y1 - off), (x0 + off, y1 - off))  # fmt: skip
+                for c, (x, y) in enumerate(corners):
                     index[bx, by, c] = len(nodes)
                     nodes.append((x, y))
         edges, kind = [], []

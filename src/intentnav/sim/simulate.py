@@ -1,0 +1,75 @@
+"""``intentnav simulate``: several recorded drives, one bag per process."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from intentnav.sim.recorder import RecordConfig, record_bag
+
+_counter: Any = None
+
+
+def _init(counter: Any) -> None:
+    global _counter  # noqa: PLW0603 - the worker's handle on the shared progress counter
+    _counter = counter
+
+
+def _progress(n: int) -> None:
+    with _counter.get_lock():
+        _counter.value += n
+
+
+def _record(job: tuple[str, RecordConfig, int]) -> dict[str, Any]:
+    from intentnav.sim.world import build_world
+
+    path, cfg, seed = job
+    return record_bag(path, cfg, seed, build_world(cfg.world), progress=_progress)
+
+
+def bag_name(i: int, cfg: RecordConfig) -> str:
+    return f"drive_{i:02d}" + (".bag" if cfg.storage == "ros1" else "")
+
+
+def simulate(out: str | Path, bags: int, cfg: RecordConfig, seed: int = 0,
+             jobs: int | None = None, force: bool = False) -> dict[str, Any]:  # fmt: skip
+    """Record ``bags`` drives into ``out`` (rider seeds seed * 100 + i; one shared world).
+
+    Existing bags are kept unless ``force``. Returns a summary of what is on disk.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / bag_name(i, cfg) for i in range(bags)]
+    todo = [(str(p), cfg, seed * 100 + i) for i, p in enumerate(paths) if force or not p.exists()]
+    per_bag = int(round(cfg.minutes * 60 * cfg.image_rate))
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    w0 = time.perf_counter()
+    if todo:
+        ctx = mp.get_context("spawn")
+        counter = ctx.Value("q", 0)
+        with (
+            ctx.Pool(jobs, initializer=_init, initargs=(counter,)) as pool,
+            tqdm(total=per_bag * len(todo), desc=f"simulate {len(todo)} bags", unit="frame") as bar,
+        ):
+            result = pool.map_async(_record, todo, chunksize=1)
+            while not result.ready():
+                result.wait(0.5)
+                bar.update(counter.value - bar.n)
+            result.get()
+            bar.update(counter.value - bar.n)
+
+    def size(p: Path) -> int:
+        return p.stat().st_size if p.is_file() else sum(q.stat().st_size for q in p.rglob("*"))
+
+    return {
+        "bags": [str(p) for p in paths],
+        "minutes": bags * cfg.minutes,
+        "images": bags * per_bag,
+        "bytes": sum(size(p) for p in paths),
+        "wall_s": time.perf_counter() - w0,
+    }
