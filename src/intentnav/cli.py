@@ -274,8 +274,12 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
         meta = build_dataset(bags, args.out, cfg, progress=bar.update)
     for split, info in meta["splits"].items():
         dropped = sum(b["no_image"] for b in info["bags"])
+        d = info["difficulty"]
+        cv = d["constant_velocity"]
+        turns = d["turn_over_30deg_fraction"]
         print(f"{split:>5}: {info['windows']} windows from {len(info['bags'])} bags "
-              f"({dropped} without an image dropped)")  # fmt: skip
+              f"({dropped} without an image dropped); {turns:.1%} of moving windows turn "
+              f"> 30 deg; constant velocity ADE/FDE {cv['ade']:.2f}/{cv['fde']:.2f} m")  # fmt: skip
     print(f"wrote {args.out}")
     return 0
 

@@ -38,6 +38,7 @@ from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
 from intentnav.data.tracks import Track, resample, sliding_windows
 from intentnav.data.windows import SPLITS, WindowSet, require_nonempty
 from intentnav.errors import DataError
+from intentnav.evaluation.baselines import difficulty
 
 CACHE_VERSION = 1
 
@@ -307,7 +308,8 @@ def build_dataset(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildC
                 arrays["label_format"] = np.asarray(lab_fmt)
             ((width, height),) = sizes
             np.savez(tmp / f"{split}.npz", width=width, height=height, **arrays)
-            meta["splits"][split] = {"bags": info, "windows": int(len(arrays["past"]))}
+            ws = WindowSet(arrays["past"], arrays["future"], np.arange(len(arrays["past"])), cfg.dt)
+            meta["splits"][split] = {"bags": info, "windows": len(ws), "difficulty": difficulty(ws)}
             start += n
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
         if cache.exists():

@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+
+from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset, read_bag
+from intentnav.errors import DataError
+from intentnav.geometry.camera import Camera
+from intentnav.sim.recorder import RecordConfig, record_bag
+from intentnav.sim.renderer import CameraConfig
+from intentnav.sim.world import WorldConfig, build_world
+
+WORLD = WorldConfig(blocks_x=2, blocks_y=2, block_size=30.0, margin=10.0, seed=1)
+CAM = CameraConfig(width=64, height=48)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return build_world(WORLD)
+
+
+def _bag(tmp_path, world, name="a.bag", seed=0, **kw):
+    cfg = RecordConfig(minutes=kw.pop("minutes", 0.25), world=WORLD, camera=CAM, **kw)
+    path = tmp_path / name
+    record_bag(path, cfg, seed, world)
+    return path
+
+
+@pytest.mark.parametrize(
+    "kw", [{}, {"compressed": False}, {"storage": "mcap"}, {"rgb_format": "png"}]
+)
+def test_roundtrip_bag_formats(tmp_path, world, kw):
+    path = _bag(tmp_path, world, "x" if kw.get("storage") == "mcap" else "x.bag", **kw)
+    bag = read_bag(path)
+    assert len(bag.odom_t) == 300 and len(bag.image_t) == 30  # 15 s at 20 Hz and 2 Hz
+    assert np.allclose(np.diff(bag.odom_t), 0.05)
+    assert (bag.width, bag.height) == (64, 48)
+    np.testing.assert_allclose(bag.K, CAM.K)
+    from intentnav.data.rosmsgs import decode_image
+
+    rgb = decode_image(bag.rgb[3], bag.rgb_format[3])
+    assert rgb.shape == (48, 64, 3) and rgb.dtype == np.uint8
+    label = decode_image(bag.label[3], bag.label_format[3])
+    assert label.shape == (48, 64, 3)
+    # The camera sits 1.2 m above the ground, 0.3 m ahead of the odometry position.
+    assert np.allclose(bag.cam_t[:, 2], 1.2)
+    j = np.searchsorted(bag.odom_t, bag.image_t)
+    np.testing.assert_allclose(
+        np.linalg.norm(bag.cam_t[:, :2] - bag.odom_xy[j], axis=1), 0.3, atol=1e-6
+    )
+
+
+def test_build_dataset_splits_windows_and_cameras(tmp_path, world):
+    bags = [_bag(tmp_path, world, f"b{i}.bag", seed=i, minutes=0.3) for i in range(3)]
+    meta = build_dataset(
+        bags, tmp_path / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1))
+    )
+    assert {k: v["windows"] for k, v in meta["splits"].items()} == {
+        "train": 29,
+        "val": 29,
+        "test": 29,
+    }
+    ds = BagDataset(tmp_path / "cache")
+    test = ds.load("test")
+    assert test.past.shape == (29, 4, 2) and test.future.shape == (29, 4, 2) and test.dt == 0.5
+    assert (test.extras["bag"] == 2).all()
+    # Future positions project into the window's image, in front of the camera.
+    i = 10
+    cam = Camera.from_matrices(
+        test.extras["K"][i], test.extras["cam_R"][i], test.extras["cam_t"][i], 64, 48
+    )
+    _, depth, _ = cam.project(test.future[i])
+    moved = np.linalg.norm(test.future[i, -1] - test.past[i, -1]) > 0.5
+    assert not moved or depth[-1] > 0
+    assert ds.image("test", int(test.extras["image"][i])).shape == (48, 64, 3)
+    assert ds.has_labels("test") and ds.label("test", 0).shape == (48, 64, 3)
+    assert not list(tmp_path.glob(".cache.tmp*"))  # nothing half-written left behind
+
+
+def test_bad_bags_are_one_line_errors(tmp_path, world):
+    good = _bag(tmp_path, world, "good.bag")
+    (tmp_path / "corrupt.bag").write_bytes(good.read_bytes()[:5000])
+    with pytest.raises(DataError, match="corrupt.bag"):
+        read_bag(tmp_path / "corrupt.bag")
+    (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 100)
+    with pytest.raises(DataError, match="junk.bag"):
+        read_bag(tmp_path / "junk.bag")
+    with pytest.raises(DataError, match="no such bag"):
+        read_bag(tmp_path / "missing.bag")
+    from intentnav.data.rosmsgs import Topics
+
+    with pytest.raises(DataError, match=r"good.bag: no topic /nope/odom"):
+        read_bag(good, Topics(odometry="/nope/odom"))
+    with pytest.raises(DataError, match="needs 6 bags"):
+        build_dataset([good], tmp_path / "c")
+    with pytest.raises(DataError, match="no meta.json"):
+        BagDataset(tmp_path)
+
+
+def test_unknown_encoding_is_reported():
+    from intentnav.data.rosmsgs import raw_to_array
+
+    with pytest.raises(DataError, match="unknown image encoding 'yuv422'"):
+        raw_to_array(np.zeros(10, np.uint8), "yuv422", 1, 5, "bag x, topic y")
