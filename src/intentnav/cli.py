@@ -244,6 +244,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_carla_record(args: argparse.Namespace) -> int:
+    from intentnav.sim.carla_recorder import CarlaConfig, record_carla
+    from intentnav.sim.recorder import RecordConfig
+    from intentnav.sim.renderer import CameraConfig
+
+    record = RecordConfig(
+        minutes=args.minutes,
+        image_rate=args.image_rate,
+        camera=CameraConfig(width=args.width, height=args.height, hfov_deg=args.fov),
+    )
+    cfg = CarlaConfig(host=args.host, port=args.port, town=args.town, blueprint=args.blueprint)
+    summary = record_carla(args.out, record, args.seed, cfg)
+    print(f"wrote {summary['bag']}: {summary['images']} images, {summary['seconds']:.0f} s")
+    return 0
+
+
 def _topic_dest(field: str) -> str:
     return field if field.endswith("_frame") else f"topic_{field}"
 
@@ -351,6 +367,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fov", type=float, default=90.0, help="horizontal, degrees")
     p.add_argument("--force", action="store_true", help="re-record bags that exist")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("carla-record", help="record the same bags from a running CARLA server")
+    p.add_argument("--out", type=Path, required=True, help=".bag file to write")
+    p.add_argument("--host", default="localhost")
+    p.add_argument("--port", type=int, default=2000)
+    p.add_argument("--town", default=None, help="map to load (default: the current one)")
+    p.add_argument("--blueprint", default="vehicle.micro.microlino")
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--image-rate", type=float, default=2.0)
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--fov", type=float, default=90.0)
+    p.set_defaults(func=cmd_carla_record)
 
     p = sub.add_parser("dataset", help="datasets from ROS bags")
     dsub = p.add_subparsers(dest="dataset_command", required=True)

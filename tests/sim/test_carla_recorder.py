@@ -51,3 +51,54 @@ def test_sensor_data_conversions():
     sem[0, :, 2] = (1, 2, 24)  # road, sidewalk, road line
     colours = carla_semantic_to_colours(sem.tobytes(), 3, 1)
     np.testing.assert_array_equal(colours[0], CITYSCAPES_PALETTE[[0, 1, 0]])
+
+
+class _FakeCarla:
+    """Just enough of the carla module for CarlaNavigation: one straight sidewalk along
+    CARLA +x at CARLA y = 5 (ROS y = -5), beside a driving lane at y = 2."""
+
+    class LaneType:
+        Driving, Sidewalk = 1, 2
+
+    class Location:
+        def __init__(self, x=0.0, y=0.0, z=0.0):
+            self.x, self.y, self.z = x, y, z
+
+    class _T:
+        def __init__(self, x, y):
+            self.location = _FakeCarla.Location(x, y, 0.0)
+
+    class Waypoint:
+        def __init__(self, x, y, lane):
+            self.transform, self.lane_type = _FakeCarla._T(x, y), lane
+
+        def get_right_lane(self):
+            return _FakeCarla.Waypoint(self.transform.location.x, 5.0, _FakeCarla.LaneType.Sidewalk)
+
+        def next(self, d):
+            x = self.transform.location.x + d
+            return (
+                [_FakeCarla.Waypoint(x, self.transform.location.y, self.lane_type)]
+                if x <= 40
+                else []
+            )
+
+    class Map:
+        def generate_waypoints(self, d):
+            return [
+                _FakeCarla.Waypoint(x, 2.0, _FakeCarla.LaneType.Driving)
+                for x in np.arange(0, 41, d)
+            ]
+
+        def get_waypoint(self, loc, project_to_road=False, lane_type=0):
+            on = 0 <= loc.x <= 40 and 1.0 <= loc.y <= 6.5
+            return object() if on else None
+
+
+def test_carla_navigation_graph_from_a_fake_map():
+    from intentnav.sim.carla_recorder import CarlaNavigation
+
+    nav = CarlaNavigation(_FakeCarla, _FakeCarla.Map(), spacing=4.0)
+    assert len(nav.nodes) == 11 and np.allclose(nav.nodes[:, 1], -5.0)  # ROS y = -CARLA y
+    assert len(nav.edges) == 10 and (nav.edge_kind == 0).all()
+    assert nav.blocked(np.array([[10.0, -5.0], [10.0, 5.0]])).tolist() == [False, True]

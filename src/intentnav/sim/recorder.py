@@ -186,6 +186,74 @@ class _Messages:
         )  # fmt: skip
 
 
+class BagRecorder:
+    """Writes one drive: ``tick`` per control step, ``frame`` per camera frame, then
+    ``finish`` (renames the temporary bag into place) or ``abort`` (removes it)."""
+
+    def __init__(self, path: str | Path, cfg: RecordConfig) -> None:
+        self.path = Path(path)
+        self.cfg = cfg
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp{os.getpid()}")
+        _remove(self.tmp)
+        self.w = _BagWriter(self.tmp, cfg.storage)
+        self.msgs = _Messages(self.w.store, cfg, self.w.ros2)
+        top = cfg.topics
+        suffix = ("/compressed", "/compressed", "/compressedDepth") if cfg.compressed else ("",) * 3
+        self.rgb_t, self.sem_t, self.dep_t = (
+            t + x for t, x in zip((top.rgb, top.semantic, top.depth), suffix, strict=True)
+        )
+        self.w.add(top.odometry, "nav_msgs/msg/Odometry")
+        self.w.add(top.tf, "tf2_msgs/msg/TFMessage")
+        self.w.add(top.camera_info, "sensor_msgs/msg/CameraInfo")
+        img_type = "sensor_msgs/msg/CompressedImage" if cfg.compressed else "sensor_msgs/msg/Image"
+        for topic in (self.rgb_t, self.sem_t, self.dep_t):
+            self.w.add(topic, img_type)
+        self.cam_T = camera_in_vehicle(cfg.camera)
+        self.images = 0
+
+    def tick(self, ns: int, state: VehicleState) -> np.ndarray:
+        """Odometry and /tf at ``ns``; returns the camera's pose in the world (4 x 4)."""
+        veh_T = vehicle_in_world(state)
+        self.w.write(self.cfg.topics.odometry, ns, self.msgs.odometry(ns, state))
+        self.w.write(self.cfg.topics.tf, ns, self.msgs.tf(ns, veh_T, self.cam_T))
+        return veh_T @ self.cam_T
+
+    def frame(self, ns: int, rgb: np.ndarray, colours: np.ndarray, depth: np.ndarray) -> None:
+        """Camera info, RGB (H, W, 3), label colours (H, W, 3) and depth (H, W) metres."""
+        w, m = self.w, self.msgs
+        w.write(self.cfg.topics.camera_info, ns, m.camera_info(ns))
+        if self.cfg.compressed:
+            w.write(self.rgb_t, ns, m.compressed(ns, *encode_compressed(rgb, self.cfg.rgb_format)))
+            w.write(self.sem_t, ns, m.compressed(ns, *encode_compressed(colours, "png")))
+            w.write(self.dep_t, ns, m.compressed(ns, *encode_compressed_depth(depth)))
+        else:
+            alpha = np.full(rgb.shape[:2] + (1,), 255, np.uint8)
+            w.write(self.rgb_t, ns, m.raw(ns, np.concatenate([rgb[..., ::-1], alpha], 2), "bgra8"))
+            w.write(
+                self.sem_t, ns, m.raw(ns, np.concatenate([colours[..., ::-1], alpha], 2), "bgra8")
+            )
+            w.write(self.dep_t, ns, m.raw(ns, depth.astype(np.float32), "32FC1"))
+        self.images += 1
+
+    def finish(self) -> None:
+        self.w.close()
+        _remove(self.path)
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        self.w.close()
+        _remove(self.tmp)
+
+
+def _remove(path: Path) -> None:
+    import shutil
+
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+
+
 def record_bag(path: str | Path, cfg: RecordConfig, seed: int, world: World | None = None,
                progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """Simulate one drive and write it to ``path`` (a .bag file, or a folder for mcap).
@@ -193,65 +261,21 @@ def record_bag(path: str | Path, cfg: RecordConfig, seed: int, world: World | No
     ``progress(n)`` is called with the number of images rendered since the last call.
     Returns a summary: duration, odometry and image counts, distance driven.
     """
-    import shutil
-
-    path = Path(path)
     world = world or build_world(cfg.world)
     rider = Rider(world, cfg.rider, np.random.default_rng(seed))
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.unlink(missing_ok=True)
-    w = _BagWriter(tmp, cfg.storage)
-    msgs = _Messages(w.store, cfg, w.ros2)
-    top = cfg.topics
-    img_type = "sensor_msgs/msg/CompressedImage" if cfg.compressed else "sensor_msgs/msg/Image"
-    rgb_t = top.rgb + ("/compressed" if cfg.compressed else "")
-    sem_t = top.semantic + ("/compressed" if cfg.compressed else "")
-    dep_t = top.depth + ("/compressedDepth" if cfg.compressed else "")
-    w.add(top.odometry, "nav_msgs/msg/Odometry")
-    w.add(top.tf, "tf2_msgs/msg/TFMessage")
-    w.add(top.camera_info, "sensor_msgs/msg/CameraInfo")
-    for topic in (rgb_t, sem_t, dep_t):
-        w.add(topic, img_type)
-    cam_T = camera_in_vehicle(cfg.camera)
+    rec = BagRecorder(path, cfg)
     ticks = int(round(cfg.minutes * 60 / cfg.rider.dt))
     every = int(round(1.0 / (cfg.image_rate * cfg.rider.dt)))
     dt_ns = int(round(cfg.rider.dt * 1e9))
-    n_img, dist, pending = 0, 0.0, 0
+    dist, pending = 0.0, 0
     try:
         state = rider.state
         for k in range(ticks):
             ns = START_NS + k * dt_ns
-            veh_T = vehicle_in_world(state)
-            w.write(top.odometry, ns, msgs.odometry(ns, state))
-            w.write(top.tf, ns, msgs.tf(ns, veh_T, cam_T))
+            cam = rec.tick(ns, state)
             if k % every == 0:
-                world_cam = veh_T @ cam_T
-                frame = render(world, world_cam[:3, :3], world_cam[:3, 3], cfg.camera)
-                colours = PALETTE[frame.label]
-                w.write(top.camera_info, ns, msgs.camera_info(ns))
-                if cfg.compressed:
-                    w.write(
-                        rgb_t,
-                        ns,
-                        msgs.compressed(ns, *encode_compressed(frame.rgb, cfg.rgb_format)),
-                    )
-                    w.write(sem_t, ns, msgs.compressed(ns, *encode_compressed(colours, "png")))
-                    w.write(dep_t, ns, msgs.compressed(ns, *encode_compressed_depth(frame.depth)))
-                else:
-                    alpha = np.full(frame.label.shape + (1,), 255, np.uint8)
-                    w.write(
-                        rgb_t,
-                        ns,
-                        msgs.raw(ns, np.concatenate([frame.rgb[..., ::-1], alpha], 2), "bgra8"),
-                    )
-                    w.write(
-                        sem_t,
-                        ns,
-                        msgs.raw(ns, np.concatenate([colours[..., ::-1], alpha], 2), "bgra8"),
-                    )
-                    w.write(dep_t, ns, msgs.raw(ns, frame.depth.astype(np.float32), "32FC1"))
-                n_img += 1
+                f = render(world, cam[:3, :3], cam[:3, 3], cfg.camera)
+                rec.frame(ns, f.rgb, PALETTE[f.label], f.depth)
                 pending += 1
                 if progress is not None and pending >= 20:
                     progress(pending)
@@ -259,16 +283,17 @@ def record_bag(path: str | Path, cfg: RecordConfig, seed: int, world: World | No
             prev = state
             state = rider.step()
             dist += float(np.hypot(state.x - prev.x, state.y - prev.y))
-        w.close()
+        rec.finish()
     except BaseException:
-        w.close()
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.unlink(missing_ok=True)
+        rec.abort()
         raise
     if progress is not None and pending:
         progress(pending)
-    if path.is_dir():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
-    return {"bag": str(path), "seconds": ticks * cfg.rider.dt, "odometry": ticks, "images": n_img,
-            "distance_m": dist, "blocked_steps": rider.blocked_steps}  # fmt: skip
+    return {
+        "bag": str(path),
+        "seconds": ticks * cfg.rider.dt,
+        "odometry": ticks,
+        "images": rec.images,
+        "distance_m": dist,
+        "blocked_steps": rider.blocked_steps,
+    }
