@@ -52,3 +52,28 @@ def test_module_entry_point():
     out = subprocess.run([sys.executable, "-m", "intentnav", "--version"], capture_output=True,
                          text=True, check=True)  # fmt: skip
     assert out.stdout.startswith("intentnav ")
+
+
+def test_simulate_build_train_on_bags(tmp_path, capsys):
+    bags = tmp_path / "bags"
+    assert main(["simulate", "--bags", "3", "--minutes", "0.3", "--out", str(bags), "--jobs", "1",
+                 "--width", "64", "--height", "48"]) == 0  # fmt: skip
+    assert sorted(p.name for p in bags.iterdir()) == [
+        "drive_00.bag",
+        "drive_01.bag",
+        "drive_02.bag",
+    ]
+    cache = tmp_path / "cache"
+    assert main(["dataset", "build", str(bags), "--split", "1", "1", "1", "--out", str(cache)]) == 0
+    out = capsys.readouterr().out
+    assert "test: 21 windows from 1 bags" in out and "constant velocity" in out
+    run = tmp_path / "run"
+    assert main(["train", "--dataset", "bags", "--data", str(cache), "--out", str(run), "--steps",
+                 "2", "--val-every", "1", "--batch-size", "8", "--k", "3"]) == 0  # fmt: skip
+    assert main(["evaluate", "--dataset", "bags", "--data", str(cache), "--checkpoint",
+                 str(run / "best.pt"), "--k", "3"]) == 0  # fmt: skip
+    assert "8 -> 8 steps of 0.5 s" in capsys.readouterr().out
+    # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
+    assert main(["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "r2"),
+                 "--pred-len", "12"]) == 2  # fmt: skip
+    assert "the cache has pred_len = 8" in capsys.readouterr().err

@@ -120,6 +120,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model_and_windows(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The checkpoint's generator and the split's windows, with matching lengths."""
+    from intentnav.model.training import load_generator
+
+    model = load_generator(args.checkpoint)
+    if args.dataset == "eth_ucy":  # ETH/UCY windows are cut to the model's lengths
+        args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
+    windows = _adapter(args).load(args.split)
+    if (windows.obs_len, windows.pred_len) != (model.cfg.obs_len, model.cfg.pred_len):
+        raise ConfigError(
+            f"{args.checkpoint} predicts {model.cfg.obs_len} -> {model.cfg.pred_len} steps but "
+            f"{windows.name} has {windows.obs_len} -> {windows.pred_len}"
+        )
+    return windows, model
+
+
 def _scene_estimator(args: argparse.Namespace, model: Any) -> tuple[Any, Any, Any]:
     """The estimator, maps and homography of the dataset's scene information (ETH/UCY: the
     scene's walkable mask as an oracle segmentation, its homography as the camera)."""
@@ -146,12 +162,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         format_table,
         write_json,
     )
-    from intentnav.model.training import load_generator
 
     _threads(args)
-    model = load_generator(args.checkpoint)
-    args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
-    windows = _adapter(args).load(args.split)
+    windows, model = _model_and_windows(args)
     if args.with_scene:
         est, maps, g = _scene_estimator(args, model)
         result, _, _ = evaluate_with_scene(
@@ -171,12 +184,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_predict(args: argparse.Namespace) -> int:
     from intentnav.evaluation.experiments import export_predictions
     from intentnav.model.generator import sample_futures
-    from intentnav.model.training import load_generator
 
     _threads(args)
-    model = load_generator(args.checkpoint)
-    args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
-    windows = _adapter(args).load(args.split)
+    windows, model = _model_and_windows(args)
     samples = sample_futures(model, windows.past, args.k, seed=args.seed)
     fused = None
     if args.with_scene:
