@@ -227,6 +227,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             force=args.force,
             suite=args.suite.replace("-", "_"),
         )
+    elif args.suite == "simulation":
+        benchmark.run_simulation(args.results, args.runs, jobs=args.jobs, force=args.force)
     else:
         benchmark.run_inference(args.results, args.data, args.checkpoint)
     return 0
@@ -412,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_dataset_build)
 
     p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
-    p.add_argument("suite", choices=["eth-ucy", "eth-ucy-scene", "inference"])
+    p.add_argument("suite", choices=["eth-ucy", "eth-ucy-scene", "inference", "simulation"])
     p.add_argument("--data", type=Path, default=DEFAULT_ROOT)
     p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
