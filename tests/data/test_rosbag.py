@@ -100,3 +100,38 @@ def test_unknown_encoding_is_reported():
 
     with pytest.raises(DataError, match="unknown image encoding 'yuv422'"):
         raw_to_array(np.zeros(10, np.uint8), "yuv422", 1, 5, "bag x, topic y")
+
+
+def test_out_of_order_and_duplicated_stamps_are_sorted_and_counted(tmp_path):
+    from intentnav.sim.recorder import START_NS, BagRecorder
+    from intentnav.sim.rider import VehicleState
+
+    cfg = RecordConfig(minutes=1, world=WORLD, camera=CAM)
+    rec = BagRecorder(tmp_path / "odd.bag", cfg)
+    img = np.zeros((48, 64, 3), np.uint8)
+    order = [0, 1, 3, 2, 4, 4, 5]  # header stamps: one step back, one duplicate
+    for k, i in enumerate(order):
+        rec.tick(START_NS + i * 50_000_000, VehicleState(0.1 * i, 0.0, 0.0))
+        # the same odometry again, recorded in arrival order k with the out-of-order stamp
+        msg = rec.msgs.odometry(START_NS + i * 50_000_000, VehicleState(0.1 * i, 0.0, 0.0))
+        rec.w.write(cfg.topics.odometry, START_NS + k * 50_000_000 + 1, msg)
+    for i in (0, 2, 2):
+        rec.frame(START_NS + i * 50_000_000, img, img, np.ones((48, 64), np.float32))
+    rec.finish()
+    bag = read_bag(tmp_path / "odd.bag")
+    assert bag.skipped["out_of_order"] >= 1
+    assert bag.skipped["image_duplicates"] == 2  # the RGB and the label image at stamp 2
+    assert bag.skipped["odometry_duplicates"] == len(order) + 1  # every copy, and 4 twice
+    assert (np.diff(bag.odom_t) > 0).all()
+    np.testing.assert_allclose(bag.odom_xy[:, 0], [0, 0.1, 0.2, 0.3, 0.4, 0.5])
+
+
+def test_bag_without_messages_is_reported(tmp_path):
+    from intentnav.sim.recorder import BagRecorder
+
+    rec = BagRecorder(tmp_path / "empty.bag", RecordConfig(minutes=1, world=WORLD, camera=CAM))
+    rec.finish()
+    with pytest.raises(
+        DataError, match=r"empty.bag: topic /carla/ego_vehicle/odometry has no messages"
+    ):
+        read_bag(tmp_path / "empty.bag")
