@@ -22,8 +22,21 @@ def test_train_evaluate_predict_smoke(tmp_path, eth_ucy_root, capsys):
     assert main(["train", *common, "--out", str(run), "--steps", "6", *small, "--resume"]) == 0
 
     out = tmp_path / "eval.json"
-    assert main(["evaluate", *common, "--checkpoint", str(run / "best.pt"), "--k", "5",
-                 "--json", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                *common,
+                "--checkpoint",
+                str(run / "best.pt"),
+                "--k",
+                "5",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "min_5_joint_window" in text and "70 groups" in text
     result = json.loads(out.read_text())
@@ -31,8 +44,21 @@ def test_train_evaluate_predict_smoke(tmp_path, eth_ucy_root, capsys):
     assert result["metrics"]["min_k_per_agent"]["ade"] <= result["metrics"]["random"]["ade"]
 
     npz = tmp_path / "pred.npz"
-    assert main(["predict", *common, "--checkpoint", str(run / "best.pt"), "--k", "3",
-                 "--out", str(npz)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "predict",
+                *common,
+                "--checkpoint",
+                str(run / "best.pt"),
+                "--k",
+                "3",
+                "--out",
+                str(npz),
+            ]
+        )
+        == 0
+    )
     with np.load(npz) as d:
         assert d["samples"].shape == (181, 3, 12, 2) and d["past"].shape == (181, 8, 2)
         assert d["future"].shape == (181, 12, 2) and d["group"].shape == (181,)
@@ -49,15 +75,34 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
 
 
 def test_module_entry_point():
-    out = subprocess.run([sys.executable, "-m", "intentnav", "--version"], capture_output=True,
-                         text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "intentnav", "--version"], capture_output=True, text=True, check=True
+    )
     assert out.stdout.startswith("intentnav ")
 
 
 def test_simulate_build_train_on_bags(tmp_path, capsys):
     bags = tmp_path / "bags"
-    assert main(["simulate", "--bags", "3", "--minutes", "0.3", "--out", str(bags), "--jobs", "1",
-                 "--width", "64", "--height", "48"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--bags",
+                "3",
+                "--minutes",
+                "0.3",
+                "--out",
+                str(bags),
+                "--jobs",
+                "1",
+                "--width",
+                "64",
+                "--height",
+                "48",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in bags.iterdir()) == [
         "drive_00.bag",
         "drive_01.bag",
@@ -68,12 +113,60 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "test: 21 windows from 1 bags" in out and "constant velocity" in out
     run = tmp_path / "run"
-    assert main(["train", "--dataset", "bags", "--data", str(cache), "--out", str(run), "--steps",
-                 "2", "--val-every", "1", "--batch-size", "8", "--k", "3"]) == 0  # fmt: skip
-    assert main(["evaluate", "--dataset", "bags", "--data", str(cache), "--checkpoint",
-                 str(run / "best.pt"), "--k", "3"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                "bags",
+                "--data",
+                str(cache),
+                "--out",
+                str(run),
+                "--steps",
+                "2",
+                "--val-every",
+                "1",
+                "--batch-size",
+                "8",
+                "--k",
+                "3",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "evaluate",
+                "--dataset",
+                "bags",
+                "--data",
+                str(cache),
+                "--checkpoint",
+                str(run / "best.pt"),
+                "--k",
+                "3",
+            ]
+        )
+        == 0
+    )
     assert "8 -> 8 steps of 0.5 s" in capsys.readouterr().out
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
-    assert main(["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "r2"),
-                 "--pred-len", "12"]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                "bags",
+                "--data",
+                str(cache),
+                "--out",
+                str(tmp_path / "r2"),
+                "--pred-len",
+                "12",
+            ]
+        )
+        == 2
+    )
     assert "the cache has pred_len = 8" in capsys.readouterr().err

@@ -17,10 +17,18 @@ from intentnav.errors import ConfigError, IntentNavError
 def _add_data_options(p: argparse.ArgumentParser) -> None:
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
 
-    p.add_argument("--dataset", choices=["eth_ucy", "bags"], default="eth_ucy",
-                   help="eth_ucy: Social-GAN files; bags: a `dataset build` cache")  # fmt: skip
-    p.add_argument("--data", type=Path, default=None,
-                   help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache folder")  # fmt: skip
+    p.add_argument(
+        "--dataset",
+        choices=["eth_ucy", "bags"],
+        default="eth_ucy",
+        help="eth_ucy: Social-GAN files; bags: a `dataset build` cache",
+    )
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache folder",
+    )
     p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
     p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
     p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
@@ -250,9 +258,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         camera=CameraConfig(width=args.width, height=args.height, hfov_deg=args.fov),
     )
     summary = simulate(args.out, args.bags, cfg, seed=args.seed, jobs=args.jobs, force=args.force)
-    print(f"{len(summary['bags'])} bags in {args.out}: {summary['minutes']:.1f} min, "
-          f"{summary['images']} images, {summary['bytes'] / 1e6:.0f} MB, "
-          f"{summary['wall_s']:.0f} s")  # fmt: skip
+    print(
+        f"{len(summary['bags'])} bags in {args.out}: {summary['minutes']:.1f} min, "
+        f"{summary['images']} images, {summary['bytes'] / 1e6:.0f} MB, "
+        f"{summary['wall_s']:.0f} s"
+    )
     return 0
 
 
@@ -269,6 +279,112 @@ def cmd_carla_record(args: argparse.Namespace) -> int:
     cfg = CarlaConfig(host=args.host, port=args.port, town=args.town, blueprint=args.blueprint)
     summary = record_carla(args.out, record, args.seed, cfg)
     print(f"wrote {summary['bag']}: {summary['images']} images, {summary['seconds']:.0f} s")
+    return 0
+
+
+def cmd_segmenter_train(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.scene.export import export_onnx
+    from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
+
+    _threads(args)
+    ds = BagDataset(args.data)
+    cfg = SegTrainConfig(
+        steps=args.steps,
+        batch=args.batch,
+        lr=args.lr,
+        every=args.every,
+        seed=args.seed,
+        val_every=args.val_every,
+    )
+    n_train = len(range(0, ds.num_images("train"), cfg.every))
+    with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
+        train = load_split(ds, "train", cfg.every, progress=bar.update)
+        val = load_split(ds, "val", limit=cfg.val_images, progress=bar.update)
+    bar = tqdm(total=cfg.steps, desc="train segmenter", unit="step")
+    shown: dict[str, float] = {}
+
+    def progress(step: int, info: dict[str, float]) -> None:
+        shown.update(info)
+        bar.update(1)
+        if step % 20 == 0 or "val_miou" in info:
+            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
+
+    best = train_segmenter(cfg, train, val, args.out, progress)
+    bar.close()
+    print(f"best validation mIoU {best['miou']:.3f} at step {best['step']}; weights in {args.out}")
+    export_onnx(args.out / "best.pt", args.out / "best.onnx")
+    print(f"exported {args.out / 'best.onnx'}")
+    return 0
+
+
+def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.experiments import write_json
+    from intentnav.scene.network import load_weights
+    from intentnav.scene.training import evaluate_segmenter, load_split
+
+    _threads(args)
+    ds = BagDataset(args.data)
+    model, _ = (
+        load_weights(str(args.weights)) if args.weights else load_weights(str(_default_weights()))
+    )
+    images, labels = load_split(ds, args.split, limit=args.limit)
+    result = evaluate_segmenter(model, images, labels)
+    for name, v in result["iou"].items():
+        print(f"{name:<14}{v:.3f}")
+    print(f"{'mIoU':<14}{result['miou']:.3f}  ({result['images']} images of {args.split})")
+    if args.json:
+        write_json(result, args.json)
+    return 0
+
+
+def _default_weights() -> Path:
+    from intentnav.scene.weights import default_weights
+
+    return default_weights()
+
+
+def cmd_segment(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.scene.segment import make_segmenter, segment_split
+
+    _threads(args)
+    ds = BagDataset(args.data)
+    seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
+    with tqdm(total=ds.num_images(args.split), desc=f"segment {args.split}", unit="img") as bar:
+        path = segment_split(
+            ds,
+            args.split,
+            seg,
+            args.out,
+            tuple(args.traversable),
+            oracle=args.backend == "oracle",
+            progress=bar.update,
+        )
+    print(f"wrote {path}")
+    if args.figure is not None:
+        from intentnav.scene.traversability import traversability_map, traversable_indices
+        from intentnav.viz.figures import scene_figure
+
+        i = args.figure
+        img = ds.label(args.split, i) if args.backend == "oracle" else ds.image(args.split, i)
+        probs = seg(img)
+        trav = traversability_map(
+            probs, traversable_indices(tuple(seg.labels), tuple(args.traversable))
+        )
+        fig = scene_figure(
+            ds.image(args.split, i),
+            probs,
+            tuple(seg.labels),
+            trav,
+            args.out / f"fig3_{args.split}_{i}.png",
+        )
+        print(f"wrote {fig}")
     return 0
 
 
@@ -293,8 +409,12 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
             bags += found
         else:
             bags.append(p)
-    topics = Topics(**{f.name: getattr(args, _topic_dest(f.name)) or f.default
-                       for f in dataclasses.fields(Topics)})  # fmt: skip
+    topics = Topics(
+        **{
+            f.name: getattr(args, _topic_dest(f.name)) or f.default
+            for f in dataclasses.fields(Topics)
+        }
+    )
     cfg = BuildConfig(
         args.obs_len, args.pred_len, args.dt, args.tolerance, tuple(args.split), topics
     )
@@ -305,9 +425,11 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
         d = info["difficulty"]
         cv = d["constant_velocity"]
         turns = d["turn_over_30deg_fraction"]
-        print(f"{split:>5}: {info['windows']} windows from {len(info['bags'])} bags "
-              f"({dropped} without an image dropped); {turns:.1%} of moving windows turn "
-              f"> 30 deg; constant velocity ADE/FDE {cv['ade']:.2f}/{cv['fde']:.2f} m")  # fmt: skip
+        print(
+            f"{split:>5}: {info['windows']} windows from {len(info['bags'])} bags "
+            f"({dropped} without an image dropped); {turns:.1%} of moving windows turn "
+            f"> 30 deg; constant velocity ADE/FDE {cv['ade']:.2f}/{cv['fde']:.2f} m"
+        )
     print(f"wrote {args.out}")
     return 0
 
@@ -346,10 +468,17 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--split", choices=["train", "val", "test"], default="test")
         p.add_argument("--k", type=int, default=20, help="samples per window")
         p.add_argument("--seed", type=int, default=0, help="sampling seed")
-        p.add_argument("--with-scene", action="store_true",
-                       help="also fuse scene information (ETH/UCY: the walkable mask)")  # fmt: skip
-        p.add_argument("--foot-radius", type=float, default=0.5,
-                       help="metres around the current position counted traversable")  # fmt: skip
+        p.add_argument(
+            "--with-scene",
+            action="store_true",
+            help="also fuse scene information (ETH/UCY: the walkable mask)",
+        )
+        p.add_argument(
+            "--foot-radius",
+            type=float,
+            default=0.5,
+            help="metres around the current position counted traversable",
+        )
         p.add_argument("--max-proposals", type=int, default=2000, help="cap per window")
         if name == "evaluate":
             p.add_argument("--json", type=Path, default=None, help="also write the result here")
@@ -394,6 +523,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fov", type=float, default=90.0)
     p.set_defaults(func=cmd_carla_record)
 
+    p = sub.add_parser("segmenter", help="the built-in segmentation network")
+    ssub = p.add_subparsers(dest="segmenter_command", required=True)
+    p = ssub.add_parser("train", help="train it on a dataset cache's labelled images")
+    p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
+    p.add_argument("--out", type=Path, default=Path("runs/segmenter"))
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--every", type=int, default=1, help="use every n-th training image")
+    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    common(p)
+    p.set_defaults(func=cmd_segmenter_train)
+    p = ssub.add_parser("evaluate", help="per-class IoU and mIoU on a split")
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--weights", type=Path, default=None, help="default: the shipped weights")
+    p.add_argument("--split", choices=["train", "val", "test"], default="test")
+    p.add_argument("--limit", type=int, default=None, help="at most this many images")
+    p.add_argument("--json", type=Path, default=None)
+    common(p)
+    p.set_defaults(func=cmd_segmenter_evaluate)
+
+    p = sub.add_parser("segment", help="store P(traversable) of a cache split's images")
+    p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
+    p.add_argument("--split", choices=["train", "val", "test"], default="test")
+    p.add_argument(
+        "--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin"
+    )
+    p.add_argument("--weights", type=Path, default=None, help="weights / model / checkpoint folder")
+    p.add_argument("--traversable", nargs="+", default=["road", "sidewalk"])
+    p.add_argument("--out", type=Path, default=None, help="default: <data>/segment_<backend>")
+    p.add_argument("--figure", type=int, default=None, help="also draw Fig. 3 for this image")
+    common(p)
+    p.set_defaults(func=cmd_segment)
+
     p = sub.add_parser("dataset", help="datasets from ROS bags")
     dsub = p.add_subparsers(dest="dataset_command", required=True)
     p = dsub.add_parser("build", help="bags -> windows cache (split by bag)")
@@ -423,8 +587,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"))
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
-    p.add_argument("--checkpoint", type=Path, default=Path("runs/benchmark/zara1_s0/best.pt"),
-                   help="inference: the generator timed inside estimate")  # fmt: skip
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=Path("runs/benchmark/zara1_s0/best.pt"),
+        help="inference: the generator timed inside estimate",
+    )
     common(p)
     p.set_defaults(func=cmd_benchmark)
     return parser
@@ -435,6 +603,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "steps_default", None) and args.steps is None:
         args.steps = args.steps_default
+    if getattr(args, "func", None) is cmd_segment and args.out is None:
+        args.out = args.data / f"segment_{args.backend}"
     try:
         return int(args.func(args))
     except IntentNavError as exc:

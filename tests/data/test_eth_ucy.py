@@ -5,8 +5,13 @@ from intentnav.data.eth_ucy import SCENES, EthUcy, read_sgan_file, sgan_windows
 from intentnav.errors import DataError
 
 # SOURCE.md section 3: windows / pedestrian trajectories per test split.
-EXPECTED_TEST = {"eth": (70, 181), "hotel": (301, 1053), "univ": (947, 24334),
-                 "zara1": (602, 2253), "zara2": (921, 5833)}  # fmt: skip
+EXPECTED_TEST = {
+    "eth": (70, 181),
+    "hotel": (301, 1053),
+    "univ": (947, 24334),
+    "zara1": (602, 2253),
+    "zara2": (921, 5833),
+}
 
 
 @pytest.mark.parametrize("scene", SCENES)

@@ -5,8 +5,14 @@ from intentnav.evaluation import benchmark
 
 def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     """One tiny (scene, seed) piece of each suite, run in-process, merged into the tables."""
-    job = {"data": str(eth_ucy_root), "scene": "eth", "seed": 0, "results": str(tmp_path / "res"),
-           "runs": str(tmp_path / "runs"), "steps": 3}  # fmt: skip
+    job = {
+        "data": str(eth_ucy_root),
+        "scene": "eth",
+        "seed": 0,
+        "results": str(tmp_path / "res"),
+        "runs": str(tmp_path / "runs"),
+        "steps": 3,
+    }
     monkeypatch.setattr(benchmark, "PROTOCOL", {**benchmark.PROTOCOL, "k": 3})
     rec = benchmark._run_one(job)
     assert rec["test"]["windows"] == 181 and rec["peak_rss_mb"] > 0

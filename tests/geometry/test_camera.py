@@ -12,8 +12,11 @@ def _random_camera(rng: np.random.Generator) -> Camera:
     K = np.array(
         [[f, 0, w / 2 + rng.normal(0, 5)], [0, f * rng.uniform(0.9, 1.1), h / 2], [0, 0, 1]]
     )
-    R, t = look_at([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0.8, 2.0)],
-                   rng.uniform(-np.pi, np.pi), rng.uniform(0.05, 0.6))  # fmt: skip
+    R, t = look_at(
+        [rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0.8, 2.0)],
+        rng.uniform(-np.pi, np.pi),
+        rng.uniform(0.05, 0.6),
+    )
     return Camera.from_matrices(K, R, t, w, h)
 
 

@@ -54,11 +54,19 @@ def test_segformer_from_a_tiny_local_checkpoint(tmp_path):
     )
 
     cfg = SegformerConfig(
-        num_encoder_blocks=2, depths=[1, 1], sr_ratios=[2, 1], hidden_sizes=[8, 16],
-        patch_sizes=[7, 3], strides=[4, 2], num_attention_heads=[1, 1], mlp_ratios=[2, 2],
-        decoder_hidden_size=16, num_labels=19,
-        id2label=dict(enumerate(CITYSCAPES)), label2id={n: i for i, n in enumerate(CITYSCAPES)},
-    )  # fmt: skip
+        num_encoder_blocks=2,
+        depths=[1, 1],
+        sr_ratios=[2, 1],
+        hidden_sizes=[8, 16],
+        patch_sizes=[7, 3],
+        strides=[4, 2],
+        num_attention_heads=[1, 1],
+        mlp_ratios=[2, 2],
+        decoder_hidden_size=16,
+        num_labels=19,
+        id2label=dict(enumerate(CITYSCAPES)),
+        label2id={n: i for i, n in enumerate(CITYSCAPES)},
+    )
     torch.manual_seed(0)
     SegformerForSemanticSegmentation(cfg).save_pretrained(tmp_path)
     SegformerImageProcessorPil(size={"height": 64, "width": 64}).save_pretrained(tmp_path)
@@ -77,8 +85,14 @@ def test_onnx_from_a_tiny_exported_model(tmp_path):
     path = tmp_path / "tiny.onnx"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(net, (torch.randn(1, 3, 48, 64),), str(path), dynamo=False,
-                          input_names=["image"], output_names=["logits"])  # fmt: skip
+        torch.onnx.export(
+            net,
+            (torch.randn(1, 3, 48, 64),),
+            str(path),
+            dynamo=False,
+            input_names=["image"],
+            output_names=["logits"],
+        )
     seg = OnnxSegmenter(path)
     img = _image()
     probs = seg(img)

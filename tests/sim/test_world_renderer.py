@@ -28,8 +28,16 @@ def test_same_seed_same_world_and_pixels(world):
 
 def test_world_has_the_classes_the_issue_names(world):
     labels = set(np.unique(world.ground_label)) | set(world.box_label) | set(world.cyl_label)
-    for name in ("road", "sidewalk", "terrain", "building", "pole", "vegetation", "car",
-                 "traffic light"):  # fmt: skip
+    for name in (
+        "road",
+        "sidewalk",
+        "terrain",
+        "building",
+        "pole",
+        "vegetation",
+        "car",
+        "traffic light",
+    ):
         assert ID[name] in labels, name
 
 

@@ -123,8 +123,10 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
             for key, names in wanted.items():
                 conn = next((present[n] for n in names if n in present), None)
                 if conn is None and key != "semantic":
-                    raise DataError(f"{path}: no topic {' or '.join(names)} (topics: "
-                                    f"{', '.join(sorted(present)) or 'none'})")  # fmt: skip
+                    raise DataError(
+                        f"{path}: no topic {' or '.join(names)} (topics: "
+                        f"{', '.join(sorted(present)) or 'none'})"
+                    )
                 if conn is not None:
                     chosen[key] = conn
             by_conn = {id(c): k for k, c in chosen.items()}
@@ -189,11 +191,21 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     K = np.asarray(getattr(info, "K", getattr(info, "k", None)), dtype=np.float64).reshape(3, 3)
     cam_R, cam_t = _camera_poses(path, tfs, topics, image_t)
     return BagContents(
-        path=str(path), odom_t=od[:, 0], odom_xy=od[:, 1:3], image_t=image_t,
-        rgb=[it[1] for it in imgs], rgb_format=[it[2] for it in imgs],
-        label=lab_bytes, label_format=lab_fmt, K=K, width=int(info.width), height=int(info.height),
-        cam_R=cam_R, cam_t=cam_t, skipped=skipped,
-    )  # fmt: skip
+        path=str(path),
+        odom_t=od[:, 0],
+        odom_xy=od[:, 1:3],
+        image_t=image_t,
+        rgb=[it[1] for it in imgs],
+        rgb_format=[it[2] for it in imgs],
+        label=lab_bytes,
+        label_format=lab_fmt,
+        K=K,
+        width=int(info.width),
+        height=int(info.height),
+        cam_R=cam_R,
+        cam_t=cam_t,
+        skipped=skipped,
+    )
 
 
 def _camera_poses(
@@ -210,8 +222,11 @@ def _camera_poses(
     veh = link(topics.map_frame, topics.vehicle_frame)
     cam = [tr for _, tr in link(topics.vehicle_frame, topics.camera_frame)]
     if not veh or not cam:
-        missing = f"{topics.map_frame} -> {topics.vehicle_frame}" if not veh else (
-            f"{topics.vehicle_frame} -> {topics.camera_frame}")  # fmt: skip
+        missing = (
+            f"{topics.map_frame} -> {topics.vehicle_frame}"
+            if not veh
+            else (f"{topics.vehicle_frame} -> {topics.camera_frame}")
+        )
         raise DataError(f"{path}: topic {topics.tf} has no transform {missing}")
     vt = np.array([t for t, _ in veh])
     order = np.argsort(vt, kind="stable")
@@ -252,8 +267,9 @@ def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     return data, offsets
 
 
-def build_dataset(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig(),
-                  progress: Any = None) -> dict[str, Any]:  # fmt: skip
+def build_dataset(
+    bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig(), progress: Any = None
+) -> dict[str, Any]:
     """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content."""
     if min(cfg.split) < 1:
         raise DataError(f"split {cfg.split}: every split (train, val, test) needs at least one bag")

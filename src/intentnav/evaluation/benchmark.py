@@ -155,12 +155,18 @@ def run_eth_ucy(
         "eth_ucy_scene": (_scene_one, merge_scene),
     }[suite]
     todo = [
-        {"data": str(data), "scene": scene, "seed": seed, "results": str(results),
-         "runs": str(runs), "steps": steps}
+        {
+            "data": str(data),
+            "scene": scene,
+            "seed": seed,
+            "results": str(results),
+            "runs": str(runs),
+            "steps": steps,
+        }
         for scene in scenes
         for seed in seeds
         if force or not _run_path(results, suite, scene, seed).exists()
-    ]  # fmt: skip
+    ]
     if todo:
         ctx = mp.get_context("spawn")
         with (
@@ -427,8 +433,14 @@ def run_inference(
     return out
 
 
-def run_simulation(results: Path, runs: Path, bags: int = 6, minutes: float = 10.0,
-                   jobs: int = 2, force: bool = False) -> dict[str, Any]:  # fmt: skip
+def run_simulation(
+    results: Path,
+    runs: Path,
+    bags: int = 6,
+    minutes: float = 10.0,
+    jobs: int = 2,
+    force: bool = False,
+) -> dict[str, Any]:
     """Simulate and record the paper's dataset shape, build the dataset, and report the wall
     times, the disk use, the split counts and how multi-modal the windows are."""
     from intentnav.data.rosbag import build_dataset

@@ -128,9 +128,13 @@ class Camera:
         rectangle if and only if it contains one of the four corners.
         """
         corners = np.array(
-            [[-0.5, -0.5, 1], [self.width - 0.5, -0.5, 1], [-0.5, self.height - 0.5, 1],
-             [self.width - 0.5, self.height - 0.5, 1]]
-        )  # fmt: skip
+            [
+                [-0.5, -0.5, 1],
+                [self.width - 0.5, -0.5, 1],
+                [-0.5, self.height - 0.5, 1],
+                [self.width - 0.5, self.height - 0.5, 1],
+            ]
+        )
         ground = np.linalg.solve(self.ground_to_pixel, corners.T).T  # (4, 3) homogeneous
         # Reprojecting gives corners * s with s = 1 / ground[:, 2]; in front iff depth > 0.
         return bool((1.0 / ground[:, 2] > MIN_DEPTH).any())

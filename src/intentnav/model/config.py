@@ -44,9 +44,17 @@ class GanConfig:
 
     def __post_init__(self) -> None:
         positive = [
-            "obs_len", "pred_len", "embedding_dim", "hidden_dim", "mlp_dim", "d_hidden_dim",
-            "k", "batch_size", "steps", "val_every",
-        ]  # fmt: skip
+            "obs_len",
+            "pred_len",
+            "embedding_dim",
+            "hidden_dim",
+            "mlp_dim",
+            "d_hidden_dim",
+            "k",
+            "batch_size",
+            "steps",
+            "val_every",
+        ]
         for name in positive:
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -71,9 +79,14 @@ class GanConfig:
 
     # Fields that change the network's shape or the meaning of its inputs and outputs.
     ARCHITECTURE = (
-        "obs_len", "pred_len", "embedding_dim", "hidden_dim", "mlp_dim", "noise_dim",
+        "obs_len",
+        "pred_len",
+        "embedding_dim",
+        "hidden_dim",
+        "mlp_dim",
+        "noise_dim",
         "d_hidden_dim",
-    )  # fmt: skip
+    )
 
     def mismatches(self, other: GanConfig) -> list[str]:
         """Architecture fields where the two configs differ, as ``name: a != b``."""

@@ -80,9 +80,16 @@ class Generator(nn.Module):
         w_ih = w_hh.new_zeros(w_hh.shape[0], 1)
         zeros = h.new_zeros(h.shape[0], steps, 1)
         out, _, _ = torch.lstm(
-            zeros, (h[None], c[None]), [w_ih, w_hh, torch.zeros_like(bias), bias],
-            True, 1, 0.0, self.training, False, True,
-        )  # fmt: skip
+            zeros,
+            (h[None], c[None]),
+            [w_ih, w_hh, torch.zeros_like(bias), bias],
+            True,
+            1,
+            0.0,
+            self.training,
+            False,
+            True,
+        )
         return out
 
 

@@ -97,9 +97,16 @@ def waypoint_likelihood(
     cur = np.ascontiguousarray(current, dtype=np.float64).reshape(b, 2)
     out = np.empty(points.shape[:3])
     _likelihood_kernel(
-        points, cur, g, np.ascontiguousarray(maps, dtype=np.float32), idx,
-        cfg.foot_radius**2, cfg.blind_zone, cfg.outside_value, out,
-    )  # fmt: skip
+        points,
+        cur,
+        g,
+        np.ascontiguousarray(maps, dtype=np.float32),
+        idx,
+        cfg.foot_radius**2,
+        cfg.blind_zone,
+        cfg.outside_value,
+        out,
+    )
     return out
 
 

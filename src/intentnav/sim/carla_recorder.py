@@ -44,15 +44,18 @@ def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
         np.cos(yaw),
         np.sin(yaw),
     )
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
-def carla_transform_to_ros(location: tuple[float, float, float],
-                           rotation: tuple[float, float, float]) -> np.ndarray:  # fmt: skip
+def carla_transform_to_ros(
+    location: tuple[float, float, float], rotation: tuple[float, float, float]
+) -> np.ndarray:
     """A CARLA (x, y, z) location and (roll, pitch, yaw) rotation in degrees -> 4 x 4 ROS
     pose (of the CARLA body frame, x forward, y left, z up in ROS)."""
     T = np.eye(4)
@@ -83,9 +86,27 @@ def carla_depth_to_metres(raw: bytes, width: int, height: int) -> np.ndarray:
 
 # CARLA 0.9.16 semantic tags (CityScapesPalette order of its own) -> Cityscapes train ids.
 CARLA_TAG_TO_TRAIN_ID = {
-    1: 0, 2: 1, 3: 2, 4: 3, 5: 4, 6: 5, 7: 6, 8: 7, 9: 8, 10: 9, 11: 10, 12: 11, 13: 12,
-    14: 13, 15: 14, 16: 15, 17: 16, 18: 17, 19: 18, 24: 0,  # RoadLine -> road
-}  # fmt: skip
+    1: 0,
+    2: 1,
+    3: 2,
+    4: 3,
+    5: 4,
+    6: 5,
+    7: 6,
+    8: 7,
+    9: 8,
+    10: 9,
+    11: 10,
+    12: 11,
+    13: 12,
+    14: 13,
+    15: 14,
+    16: 15,
+    17: 16,
+    18: 17,
+    19: 18,
+    24: 0,  # RoadLine -> road
+}
 
 
 def carla_semantic_to_colours(raw: bytes, width: int, height: int) -> np.ndarray:
@@ -133,8 +154,12 @@ class CarlaNavigation:
                 if r.lane_type == carla.LaneType.Sidewalk:
                     side.append(r)
                     break
-        pts = np.array([carla_to_ros_position(w.transform.location.x, w.transform.location.y, 0)[:2]
-                        for w in side])  # fmt: skip
+        pts = np.array(
+            [
+                carla_to_ros_position(w.transform.location.x, w.transform.location.y, 0)[:2]
+                for w in side
+            ]
+        )
         if len(pts) < 2:
             raise ConfigError("this CARLA map has no sidewalk lanes to drive on")
         keep = np.unique(np.round(pts / (spacing / 2)), axis=0, return_index=True)[1]
@@ -204,8 +229,9 @@ def record_carla(  # pragma: no cover - needs a CARLA server
         ego_bp = lib.find(cfg.blueprint)
         ego_bp.set_attribute("role_name", "ego_vehicle")
         st = rider.state
-        start = carla.Transform(ros_to_carla_location(carla, st.x, st.y, 0.3),
-                                carla.Rotation(yaw=-np.degrees(st.yaw)))  # fmt: skip
+        start = carla.Transform(
+            ros_to_carla_location(carla, st.x, st.y, 0.3), carla.Rotation(yaw=-np.degrees(st.yaw))
+        )
         ego = world.spawn_actor(ego_bp, start)
         ego.set_simulate_physics(False)
         actors.append(ego)
@@ -233,8 +259,12 @@ def record_carla(  # pragma: no cover - needs a CARLA server
         dt_ns = int(round(record.rider.dt * 1e9))
         for k in range(ticks):
             st = rider.state
-            ego.set_transform(carla.Transform(ros_to_carla_location(carla, st.x, st.y, 0.3),
-                                              carla.Rotation(yaw=-np.degrees(st.yaw))))  # fmt: skip
+            ego.set_transform(
+                carla.Transform(
+                    ros_to_carla_location(carla, st.x, st.y, 0.3),
+                    carla.Rotation(yaw=-np.degrees(st.yaw)),
+                )
+            )
             frame_id = world.tick()
             ns = START_NS + k * dt_ns
             rec.tick(ns, st)
@@ -246,9 +276,12 @@ def record_carla(  # pragma: no cover - needs a CARLA server
                         img = q.get(timeout=cfg.timeout)
                     data[kind] = bytes(img.raw_data)
                 w, h = cam.width, cam.height
-                rec.frame(ns, carla_bgra_to_rgb(data["rgb"], w, h),
-                          carla_semantic_to_colours(data["semantic_segmentation"], w, h),
-                          carla_depth_to_metres(data["depth"], w, h))  # fmt: skip
+                rec.frame(
+                    ns,
+                    carla_bgra_to_rgb(data["rgb"], w, h),
+                    carla_semantic_to_colours(data["semantic_segmentation"], w, h),
+                    carla_depth_to_metres(data["depth"], w, h),
+                )
             rider.step()
         rec.finish()
     except BaseException:

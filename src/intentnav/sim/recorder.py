@@ -146,13 +146,18 @@ class _Messages:
     def tf(self, ns: int, vehicle: np.ndarray, camera: np.ndarray) -> Any:
         t, top = self.t, self.cfg.topics
         out = []
-        for parent, child, T in ((top.map_frame, top.vehicle_frame, vehicle),
-                                 (top.vehicle_frame, top.camera_frame, camera)):  # fmt: skip
+        for parent, child, T in (
+            (top.map_frame, top.vehicle_frame, vehicle),
+            (top.vehicle_frame, top.camera_frame, camera),
+        ):
             pos, rot = self._pose(T)
-            out.append(t["geometry_msgs/msg/TransformStamped"](
-                header=self.header(ns, parent), child_frame_id=child,
-                transform=t["geometry_msgs/msg/Transform"](translation=pos, rotation=rot),
-            ))  # fmt: skip
+            out.append(
+                t["geometry_msgs/msg/TransformStamped"](
+                    header=self.header(ns, parent),
+                    child_frame_id=child,
+                    transform=t["geometry_msgs/msg/Transform"](translation=pos, rotation=rot),
+                )
+            )
         return t["tf2_msgs/msg/TFMessage"](transforms=out)
 
     def camera_info(self, ns: int) -> Any:
@@ -164,26 +169,36 @@ class _Messages:
         vals = (np.zeros(5), K.ravel(), np.eye(3).ravel(), P)
         return t["sensor_msgs/msg/CameraInfo"](
             header=self.header(ns, self.cfg.topics.camera_frame),
-            height=cam.height, width=cam.width, distortion_model="plumb_bob",
-            binning_x=0, binning_y=0,
-            roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                      do_rectify=False),
+            height=cam.height,
+            width=cam.width,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=t["sensor_msgs/msg/RegionOfInterest"](
+                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+            ),
             **dict(zip(keys, vals, strict=True)),
-        )  # fmt: skip
+        )
 
     def compressed(self, ns: int, fmt: str, data: bytes) -> Any:
         return self.t["sensor_msgs/msg/CompressedImage"](
-            header=self.header(ns, self.cfg.topics.camera_frame), format=fmt,
+            header=self.header(ns, self.cfg.topics.camera_frame),
+            format=fmt,
             data=np.frombuffer(data, dtype=np.uint8),
-        )  # fmt: skip
+        )
 
     def raw(self, ns: int, array: np.ndarray, encoding: str) -> Any:
         h, w = array.shape[:2]
         data = np.ascontiguousarray(array).view(np.uint8).ravel()
         return self.t["sensor_msgs/msg/Image"](
-            header=self.header(ns, self.cfg.topics.camera_frame), height=h, width=w,
-            encoding=encoding, is_bigendian=0, step=data.size // h, data=data,
-        )  # fmt: skip
+            header=self.header(ns, self.cfg.topics.camera_frame),
+            height=h,
+            width=w,
+            encoding=encoding,
+            is_bigendian=0,
+            step=data.size // h,
+            data=data,
+        )
 
 
 class BagRecorder:
@@ -254,8 +269,9 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def record_bag(path: str | Path, cfg: RecordConfig, seed: int, world: World | None = None,
-               progress: Any = None) -> dict[str, Any]:  # fmt: skip
+def record_bag(
+    path: str | Path, cfg: RecordConfig, seed: int, world: World | None = None, progress: Any = None
+) -> dict[str, Any]:
     """Simulate one drive and write it to ``path`` (a .bag file, or a folder for mcap).
 
     ``progress(n)`` is called with the number of images rendered since the last call.

@@ -70,9 +70,14 @@ def ray_directions(K: np.ndarray, R: np.ndarray, width: int, height: int) -> np.
 
 
 def _screen_boxes(
-    world: World, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int,
+    world: World,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    width: int,
+    height: int,
     max_range: float,
-) -> tuple[np.ndarray, int, int]:  # fmt: skip
+) -> tuple[np.ndarray, int, int]:
     """Per primitive (boxes then cylinders) its pixel window [u0, u1) x [v0, v1), (P, 4)
     int64, empty when culled; and the box / cylinder counts."""
     bx = world.boxes
@@ -92,7 +97,7 @@ def _screen_boxes(
             for m in range(8)
         ],
         1,
-    )  # fmt: skip  (P, 8, 3)
+    )  # (P, 8, 3)
     cam = (corners - t) @ R  # world -> optical frame
     z = cam[..., 2]
     near = np.min(z, axis=1)
@@ -201,8 +206,11 @@ def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                 )
                 win_hit = (tn <= tf) & (tn > 0.0) & (tn < tb)
                 nrm_z = np.where(dz < 0, 4, 5)
-                nrm = np.where(tn == ax, np.where(dx < 0, 0, 1),
-                               np.where(tn == ay, np.where(dy < 0, 2, 3), nrm_z))  # fmt: skip
+                nrm = np.where(
+                    tn == ax,
+                    np.where(dx < 0, 0, 1),
+                    np.where(tn == ay, np.where(dy < 0, 2, 3), nrm_z),
+                )
                 best = tn
             else:
                 c = cyls[p - nb]
@@ -249,8 +257,14 @@ def _hash_noise(p: np.ndarray, cell: float) -> np.ndarray:
     return (h & 1023) / 1023.0 - 0.5
 
 
-def render(world: World, R: np.ndarray, t: np.ndarray, camera: CameraConfig = CameraConfig(),
-           backend: str = "numba", max_range: float = 90.0) -> Frame:  # fmt: skip
+def render(
+    world: World,
+    R: np.ndarray,
+    t: np.ndarray,
+    camera: CameraConfig = CameraConfig(),
+    backend: str = "numba",
+    max_range: float = 90.0,
+) -> Frame:
     """Render the view of an optical frame with camera-to-world rotation R at position t."""
     K = camera.K
     h, w = camera.height, camera.width
@@ -272,8 +286,16 @@ def render(world: World, R: np.ndarray, t: np.ndarray, camera: CameraConfig = Ca
     return _shade(world, o, dirs, t_best, kind, prim, normal, nb)
 
 
-def _shade(world: World, o: np.ndarray, dirs: np.ndarray, t_best: np.ndarray, kind: np.ndarray,
-           prim: np.ndarray, normal: np.ndarray, nb: int) -> Frame:  # fmt: skip
+def _shade(
+    world: World,
+    o: np.ndarray,
+    dirs: np.ndarray,
+    t_best: np.ndarray,
+    kind: np.ndarray,
+    prim: np.ndarray,
+    normal: np.ndarray,
+    nb: int,
+) -> Frame:
     h, w = kind.shape
     label = np.full((h, w), ID["sky"], dtype=np.uint8)
     base = np.zeros((h, w, 3))

@@ -34,8 +34,14 @@ def bag_name(i: int, cfg: RecordConfig) -> str:
     return f"drive_{i:02d}" + (".bag" if cfg.storage == "ros1" else "")
 
 
-def simulate(out: str | Path, bags: int, cfg: RecordConfig, seed: int = 0,
-             jobs: int | None = None, force: bool = False) -> dict[str, Any]:  # fmt: skip
+def simulate(
+    out: str | Path,
+    bags: int,
+    cfg: RecordConfig,
+    seed: int = 0,
+    jobs: int | None = None,
+    force: bool = False,
+) -> dict[str, Any]:
     """Record ``bags`` drives into ``out`` (rider seeds seed * 100 + i; one shared world).
 
     Existing bags are kept unless ``force``. Returns a summary of what is on disk.

@@ -27,8 +27,17 @@ import numpy as np
 from intentnav.scene.segmenters import CITYSCAPES
 
 ID = {name: i for i, name in enumerate(CITYSCAPES)}
-SOLID = (ID["building"], ID["wall"], ID["fence"], ID["pole"], ID["traffic light"],
-         ID["traffic sign"], ID["vegetation"], ID["person"], ID["car"])  # fmt: skip
+SOLID = (
+    ID["building"],
+    ID["wall"],
+    ID["fence"],
+    ID["pole"],
+    ID["traffic light"],
+    ID["traffic sign"],
+    ID["vegetation"],
+    ID["person"],
+    ID["car"],
+)
 
 
 @dataclass(frozen=True)
@@ -136,14 +145,31 @@ class _Builder:
         self.ys = self.origin[1] + (np.arange(self.gy) + 0.5) * r
 
     # -- primitives ----------------------------------------------------------------------
-    def box(self, x0: float, y0: float, x1: float, y1: float, z0: float, z1: float,
-            label: str, color: tuple[int, int, int]) -> None:  # fmt: skip
+    def box(
+        self,
+        x0: float,
+        y0: float,
+        x1: float,
+        y1: float,
+        z0: float,
+        z1: float,
+        label: str,
+        color: tuple[int, int, int],
+    ) -> None:
         self.boxes.append([min(x0, x1), min(y0, y1), z0, max(x0, x1), max(y0, y1), z1])
         self.box_label.append(ID[label])
         self.box_color.append(_jitter(self.rng, color))
 
-    def cyl(self, cx: float, cy: float, r: float, z0: float, z1: float, label: str,
-            color: tuple[int, int, int]) -> None:  # fmt: skip
+    def cyl(
+        self,
+        cx: float,
+        cy: float,
+        r: float,
+        z0: float,
+        z1: float,
+        label: str,
+        color: tuple[int, int, int],
+    ) -> None:
         self.cyls.append([cx, cy, r, z0, z1])
         self.cyl_label.append(ID[label])
         self.cyl_color.append(_jitter(self.rng, color))
@@ -209,8 +235,15 @@ class _Builder:
         x0, y0, x1, y1 = self.block_bounds(bx, by)
         sw = cfg.sidewalk_width
         self.paint(x0, y0, x1, y1, "sidewalk", (150, 146, 140))
-        self.paint(x0, y0, x1, y1, "sidewalk", (132, 128, 124),  # paving joints every 1.5 m
-                   lambda X, Y: ((X % 1.5) < 0.06) | ((Y % 1.5) < 0.06))  # fmt: skip
+        self.paint(
+            x0,
+            y0,
+            x1,
+            y1,
+            "sidewalk",
+            (132, 128, 124),  # paving joints every 1.5 m
+            lambda X, Y: ((X % 1.5) < 0.06) | ((Y % 1.5) < 0.06),
+        )
         curb = (118, 116, 112)  # a darker 0.3 m band along the road
         self.paint(x0, y0, x1, y0 + 0.3, "sidewalk", curb)
         self.paint(x0, y1 - 0.3, x1, y1, "sidewalk", curb)
@@ -281,14 +314,18 @@ class _Builder:
         rng = self.rng
         inset = 0.8
         sides = [  # (start, end, fixed coordinate, along x?)
-            ((x0, x1), y0 + inset, True), ((x0, x1), y1 - inset, True),
-            ((y0, y1), x0 + inset, False), ((y0, y1), x1 - inset, False),
-        ]  # fmt: skip
+            ((x0, x1), y0 + inset, True),
+            ((x0, x1), y1 - inset, True),
+            ((y0, y1), x0 + inset, False),
+            ((y0, y1), x1 - inset, False),
+        ]
         for (a, b), c, along_x in sides:
             s = a + rng.uniform(5, 9)
             while s < b - 5:
-                kind = rng.choice(["pole", "tree", "bench", "sign", "person", "none"],
-                                  p=[0.2, 0.3, 0.15, 0.1, 0.05, 0.2])  # fmt: skip
+                kind = rng.choice(
+                    ["pole", "tree", "bench", "sign", "person", "none"],
+                    p=[0.2, 0.3, 0.15, 0.1, 0.05, 0.2],
+                )
                 x, y = (s, c) if along_x else (c, s)
                 if kind == "pole":
                     self.cyl(x, y, 0.1, 0, 4.5, "pole", (150, 150, 150))
@@ -343,8 +380,12 @@ class _Builder:
         for bx in range(cfg.blocks_x):
             for by in range(cfg.blocks_y):
                 x0, y0, x1, y1 = self.block_bounds(bx, by)
-                corners = ((x0 + off, y0 + off), (x1 - off, y0 + off),
-                           (x1 - off, y1 - off), (x0 + off, y1 - off))  # fmt: skip
+                corners = (
+                    (x0 + off, y0 + off),
+                    (x1 - off, y0 + off),
+                    (x1 - off, y1 - off),
+                    (x0 + off, y1 - off),
+                )
                 for c, (x, y) in enumerate(corners):
                     index[bx, by, c] = len(nodes)
                     nodes.append((x, y))

@@ -1,0 +1,175 @@
+"""The built-in segmentation network: a small encoder-decoder in plain torch.
+
+Input (B, 3, H, W) float32 RGB normalised with ImageNet's mean and std; output (B, C, H, W)
+logits at the input resolution (the decoder works at 1/4 and is upsampled bilinearly).
+Encoder: a stride-4 stem, then inverted-residual (MobileNetV2-style) stages at 1/8 and 1/16
+with a pooled context branch; decoder: the 1/16 and 1/8 features upsampled and fused with the
+1/4 features, a 3x3 refinement and a 1x1 classifier. About 0.5 M parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from intentnav.errors import ConfigError, DataError
+from intentnav.scene.segmenters import CITYSCAPES, check_image, check_probs
+
+MEAN = (0.485, 0.456, 0.406)
+STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class SegNetConfig:
+    labels: tuple[str, ...] = CITYSCAPES
+    width: int = 32  # channels at 1/4; 1/8 and 1/16 use 2x and 3x
+    blocks: tuple[int, int] = (2, 3)  # inverted residual blocks at 1/8 and 1/16
+    expand: int = 4
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SegNetConfig:
+        d = dict(d)
+        d["labels"] = tuple(d["labels"])
+        d["blocks"] = tuple(d["blocks"])
+        return cls(**d)
+
+
+def _cbr(cin: int, cout: int, k: int = 3, s: int = 1, groups: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, s, k // 2, groups=groups, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class _InvertedResidual(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int, expand: int) -> None:
+        super().__init__()
+        mid = cin * expand
+        self.body = nn.Sequential(
+            _cbr(cin, mid, 1),
+            _cbr(mid, mid, 3, stride, groups=mid),
+            nn.Conv2d(mid, cout, 1, bias=False),
+            nn.BatchNorm2d(cout),
+        )
+        self.skip = stride == 1 and cin == cout
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.body(x)
+        return x + y if self.skip else y
+
+
+class SegNet(nn.Module):
+    def __init__(self, cfg: SegNetConfig = SegNetConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        w = cfg.width
+        self.stem = nn.Sequential(
+            _cbr(3, 16, 3, 2), _cbr(16, 16, 3, 1, groups=16), _cbr(16, w, 1), _cbr(w, w, 3, 2)
+        )
+        s8 = [_InvertedResidual(w, 2 * w, 2, cfg.expand)]
+        s8 += [_InvertedResidual(2 * w, 2 * w, 1, cfg.expand) for _ in range(cfg.blocks[0] - 1)]
+        s16 = [_InvertedResidual(2 * w, 3 * w, 2, cfg.expand)]
+        s16 += [_InvertedResidual(3 * w, 3 * w, 1, cfg.expand) for _ in range(cfg.blocks[1] - 1)]
+        self.s8, self.s16 = nn.Sequential(*s8), nn.Sequential(*s16)
+        self.context = _cbr(3 * w, 3 * w, 1)
+        self.fuse16 = _cbr(3 * w, w, 1)
+        self.fuse8 = _cbr(2 * w, w, 1)
+        self.refine = nn.Sequential(_cbr(w, w, 3, groups=w), _cbr(w, w, 1))
+        self.classify = nn.Conv2d(w, len(cfg.labels), 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        f4 = self.stem(x)
+        f8 = self.s8(f4)
+        f16 = self.s16(f8)
+        f16 = f16 + self.context(F.adaptive_avg_pool2d(f16, 1))
+        size = f4.shape[-2:]
+        y = f4 + F.interpolate(self.fuse16(f16), size=size, mode="bilinear", align_corners=False)
+        y = y + F.interpolate(self.fuse8(f8), size=size, mode="bilinear", align_corners=False)
+        logits = self.classify(self.refine(y))
+        return F.interpolate(logits, size=(h, w), mode="bilinear", align_corners=False)
+
+
+def normalise(images: np.ndarray) -> torch.Tensor:
+    """(B, H, W, 3) uint8 RGB -> (B, 3, H, W) float32 network input."""
+    x = torch.as_tensor(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
+    """A torch file holding the config, float16 weights and training metrics (``weights_only``
+    loadable)."""
+    import os
+    from pathlib import Path
+
+    state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    blob = {
+        "format": "intentnav-segnet-1",
+        "config": model.cfg.to_dict(),
+        "state": state,
+        "metrics": metrics or {},
+    }
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
+    torch.save(blob, tmp)
+    os.replace(tmp, p)
+
+
+def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegNet, dict]:
+    """Load a SegNet; with ``labels``, refuse weights trained for another label set."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file() or p.stat().st_size == 0:
+        raise ConfigError(f"{p}: missing or empty segmenter weights")
+    try:
+        blob = torch.load(p, map_location="cpu", weights_only=True)
+        if blob.get("format") != "intentnav-segnet-1":
+            raise ValueError("not an intentnav segnet file")
+        cfg = SegNetConfig.from_dict(blob["config"])
+    except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
+        raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from None
+    if labels is not None and tuple(labels) != cfg.labels:
+        raise ConfigError(
+            f"{p}: weights are for labels {cfg.labels[:4]}..., not {tuple(labels)[:4]}..."
+        )
+    model = SegNet(cfg)
+    model.load_state_dict(
+        {k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()}
+    )
+    return model.eval(), blob.get("metrics", {})
+
+
+class NetworkSegmenter:
+    """The built-in network behind the Segmenter interface (default: the shipped weights)."""
+
+    def __init__(self, path: str | None = None, threads: int | None = None) -> None:
+        from intentnav.scene.weights import default_weights
+
+        self.path = str(path or default_weights())
+        self.model, self.metrics = load_weights(self.path)
+        self.labels = self.model.cfg.labels
+        if threads is not None:
+            torch.set_num_threads(threads)
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        img = check_image(image)
+        h, w = img.shape[:2]
+        if h % 16 or w % 16:
+            raise DataError(
+                f"image is {w} x {h}; the built-in segmenter needs sides divisible by 16"
+            )
+        with torch.inference_mode():
+            probs = self.model(normalise(img[None])).softmax(1)[0].numpy()
+        return check_probs(probs, self.labels, (h, w))

@@ -1,0 +1,103 @@
+"""``intentnav segment``: run a segmenter over a dataset cache and store P(traversable).
+
+Output folder: ``trav_<split>.npy`` (I, H, W) uint8, P(traversable) x 255 per image of the
+split (the same image indices as the cache), plus ``segment.json`` (backend, traversable
+classes). Work is saved in chunks (``.chunk_<split>_<n>.npy``) so an interrupted run resumes
+where it stopped; the final file is written under a temporary name and renamed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.data.rosbag import BagDataset
+from intentnav.scene.segmenters import Segmenter, check_probs
+from intentnav.scene.traversability import traversability_map, traversable_indices
+
+CHUNK = 64
+
+
+def make_segmenter(backend: str, path: str | None = None) -> Segmenter:
+    """``builtin`` (shipped weights or ``path``), ``onnx`` (shipped export or ``path``),
+    ``segformer`` (a checkpoint folder at ``path``) or ``oracle`` (ground-truth labels)."""
+    from intentnav.errors import ConfigError
+
+    if backend == "builtin":
+        from intentnav.scene.network import NetworkSegmenter
+
+        return NetworkSegmenter(path)
+    if backend == "onnx":
+        from intentnav.scene.segmenters import OnnxSegmenter
+        from intentnav.scene.weights import default_onnx
+
+        return OnnxSegmenter(path or default_onnx())
+    if backend == "segformer":
+        from intentnav.scene.segmenters import SegformerSegmenter
+
+        if path is None:
+            raise ConfigError("the segformer backend needs --weights <checkpoint folder>")
+        return SegformerSegmenter(path)
+    if backend == "oracle":
+        from intentnav.scene.segmenters import OracleSegmenter
+
+        return OracleSegmenter()
+    raise ConfigError(f"unknown segmenter backend {backend!r}")
+
+
+def segment_split(
+    ds: BagDataset,
+    split: str,
+    segmenter: Segmenter,
+    out: str | Path,
+    traversable: tuple[str, ...] = ("road", "sidewalk"),
+    oracle: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """P(traversable) of every image of ``split``; returns the .npy path. ``oracle`` feeds
+    the label images instead of the RGB ones."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    final = out / f"trav_{split}.npy"
+    n = ds.num_images(split)
+    w, h = ds.image_size(split)
+    idx = traversable_indices(tuple(segmenter.labels), traversable)
+    chunks = []
+    for c, start in enumerate(range(0, n, CHUNK)):
+        path = out / f".chunk_{split}_{c:05d}.npy"
+        chunks.append(path)
+        stop = min(start + CHUNK, n)
+        if path.exists():
+            if progress is not None:
+                progress(stop - start)
+            continue
+        block = np.empty((stop - start, h, w), dtype=np.uint8)
+        for k, i in enumerate(range(start, stop)):
+            img = ds.label(split, i) if oracle else ds.image(split, i)
+            probs = check_probs(segmenter(img), tuple(segmenter.labels), (h, w))
+            block[k] = np.round(traversability_map(probs, idx) * 255).astype(np.uint8)
+            if progress is not None:
+                progress(1)
+        tmp = path.with_name(path.name + ".tmp.npy")
+        np.save(tmp, block)
+        os.replace(tmp, path)
+    full = np.concatenate([np.load(p) for p in chunks]) if chunks else np.zeros((0, h, w), np.uint8)
+    tmp = out / f".trav_{split}.tmp.npy"
+    np.save(tmp, full)
+    os.replace(tmp, final)
+    for p in chunks:
+        p.unlink()
+    meta_path = out / "segment.json"
+    meta: dict[str, Any] = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    meta[split] = {
+        "segmenter": type(segmenter).__name__,
+        "traversable": list(traversable),
+        "images": n,
+    }
+    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+    return final

@@ -1,0 +1,190 @@
+"""Training the built-in segmenter on a dataset cache's RGB + label images.
+
+Augmentation imitates what a real camera adds and the renderer lacks, so the network does not
+learn the renderer's exact colours: per-image gamma, contrast, brightness and colour gains,
+Gaussian blur, sensor noise, and horizontal flips (a mirrored street keeps its classes).
+Training uses random crops at full resolution, so small classes such as poles keep their size.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from intentnav.data.rosbag import BagDataset
+from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights
+from intentnav.scene.segmenters import IGNORE, OracleSegmenter
+
+
+@dataclass(frozen=True)
+class SegTrainConfig:
+    steps: int = 4000
+    batch: int = 8
+    crop: tuple[int, int] = (128, 160)  # height, width
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    every: int = 1  # use every n-th image of the training split
+    val_every: int = 500
+    val_images: int = 200
+    seed: int = 0
+    net: SegNetConfig = SegNetConfig()
+
+
+def load_split(
+    ds: BagDataset,
+    split: str,
+    every: int = 1,
+    limit: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Decoded images (n, H, W, 3) uint8 and label ids (n, H, W) uint8 of a cache split."""
+    if not ds.has_labels(split):
+        from intentnav.errors import DataError
+
+        raise DataError(f"{ds.cache}/{split}: the bags have no semantic images to train on")
+    idx = np.arange(0, ds.num_images(split), every)
+    if limit is not None and len(idx) > limit:
+        idx = idx[np.linspace(0, len(idx) - 1, limit).astype(int)]
+    oracle = OracleSegmenter()
+    w, h = ds.image_size(split)
+    images = np.empty((len(idx), h, w, 3), dtype=np.uint8)
+    labels = np.empty((len(idx), h, w), dtype=np.uint8)
+    for n, i in enumerate(idx):
+        images[n] = ds.image(split, int(i))
+        labels[n] = oracle.label_ids(ds.label(split, int(i)))
+        if progress is not None:
+            progress(1)
+    return images, labels
+
+
+def _blur(x: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
+    """Per-image separable Gaussian blur of (B, 3, H, W); sigma (B,) pixels (0 = none)."""
+    radius = 2
+    t = torch.arange(-radius, radius + 1, dtype=x.dtype)
+    k = torch.exp(-(t[None] ** 2) / (2 * sigma[:, None].clamp_min(1e-3) ** 2))
+    k = k / k.sum(1, keepdim=True)
+    b, c, h, w = x.shape
+    xs = x.reshape(1, b * c, h, w)
+    kx = k.repeat_interleave(c, 0)[:, None, None, :]
+    ky = k.repeat_interleave(c, 0)[:, None, :, None]
+    xs = F.conv2d(F.pad(xs, (radius, radius, 0, 0), mode="replicate"), kx, groups=b * c)
+    xs = F.conv2d(F.pad(xs, (0, 0, radius, radius), mode="replicate"), ky, groups=b * c)
+    return xs.reshape(b, c, h, w)
+
+
+def augment(images: np.ndarray, gen: torch.Generator) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> augmented (B, 3, H, W) float32 in [0, 1]."""
+    x = torch.as_tensor(images).permute(0, 3, 1, 2).float() / 255.0
+    b = x.shape[0]
+
+    def u(lo: float, hi: float, *shape: int) -> torch.Tensor:
+        return lo + (hi - lo) * torch.rand(b, *shape, generator=gen)
+
+    x = x ** u(0.7, 1.4, 1, 1, 1)  # gamma
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = (x - mean) * u(0.6, 1.4, 1, 1, 1) + mean  # contrast
+    x = x * u(0.6, 1.4, 1, 1, 1) * u(0.85, 1.15, 3, 1, 1)  # brightness, colour gains
+    x = _blur(x, u(0.0, 1.3) * (torch.rand(b, generator=gen) < 0.6))
+    x = x + torch.randn(x.shape, generator=gen) * u(0.0, 0.04, 1, 1, 1)  # sensor noise
+    return x.clamp(0.0, 1.0)
+
+
+def iou(pred: np.ndarray, truth: np.ndarray, num_classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-class intersection and union counts (C,), ignoring truth == 255."""
+    valid = truth != IGNORE
+    p, t = pred[valid].astype(np.int64), truth[valid].astype(np.int64)
+    inter = np.bincount(t[p == t], minlength=num_classes)[:num_classes]
+    area_p = np.bincount(p, minlength=num_classes)[:num_classes]
+    area_t = np.bincount(t, minlength=num_classes)[:num_classes]
+    return inter, area_p + area_t - inter
+
+
+def evaluate_segmenter(
+    model: SegNet, images: np.ndarray, labels: np.ndarray, batch: int = 8
+) -> dict[str, Any]:
+    """Per-class IoU and mIoU over the classes present in ``labels``."""
+    c = len(model.cfg.labels)
+    inter, union = np.zeros(c, np.int64), np.zeros(c, np.int64)
+    present = np.zeros(c, bool)
+    model.eval()
+    with torch.inference_mode():
+        for a in range(0, len(images), batch):
+            pred = model(normalise(images[a : a + batch])).argmax(1).numpy()
+            i, u = iou(pred, labels[a : a + batch], c)
+            inter += i
+            union += u
+            ids = np.unique(labels[a : a + batch])
+            present[ids[ids != IGNORE]] = True
+    per_class = {
+        model.cfg.labels[k]: float(inter[k] / union[k]) for k in range(c) if present[k] and union[k]
+    }
+    return {
+        "miou": float(np.mean(list(per_class.values()))),
+        "iou": per_class,
+        "images": len(images),
+    }
+
+
+def train_segmenter(
+    cfg: SegTrainConfig,
+    train: tuple[np.ndarray, np.ndarray],
+    val: tuple[np.ndarray, np.ndarray],
+    out: str | Path,
+    progress: Callable[[int, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Train from scratch; writes ``out``/best.pt and last.pt. Returns the best metrics."""
+    out = Path(out)
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    model = SegNet(cfg.net)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.steps, pct_start=0.1)
+    images, labels = train
+    n, h, w = labels.shape
+    ch, cw = cfg.crop
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    vsel = np.linspace(0, len(val[0]) - 1, min(cfg.val_images, len(val[0]))).astype(int)
+    best: dict[str, Any] = {"miou": -math.inf}
+    w0 = time.perf_counter()
+    for step in range(1, cfg.steps + 1):
+        model.train()
+        idx = torch.randint(0, n, (cfg.batch,), generator=gen).numpy()
+        y0 = torch.randint(0, h - ch + 1, (1,), generator=gen).item()
+        x0 = torch.randint(0, w - cw + 1, (1,), generator=gen).item()
+        img = images[idx, y0 : y0 + ch, x0 : x0 + cw]
+        lab = torch.as_tensor(labels[idx, y0 : y0 + ch, x0 : x0 + cw].astype(np.int64))
+        x = augment(img, gen)
+        if torch.rand(1, generator=gen).item() < 0.5:
+            x, lab = x.flip(-1), lab.flip(-1)
+        logits = model((x - mean) / std)
+        loss = F.cross_entropy(logits, lab, ignore_index=IGNORE)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        info = {"loss": float(loss.detach())}
+        if step % cfg.val_every == 0 or step == cfg.steps:
+            metrics = evaluate_segmenter(model, val[0][vsel], val[1][vsel])
+            info["val_miou"] = metrics["miou"]
+            meta = {
+                "step": step,
+                "train_config": asdict(cfg),
+                "val": metrics,
+                "train_wall_s": time.perf_counter() - w0,
+            }
+            if metrics["miou"] > best["miou"]:
+                best = {**metrics, "step": step}
+                save_weights(model, str(out / "best.pt"), meta)
+            save_weights(model, str(out / "last.pt"), meta)
+        if progress is not None:
+            progress(step, info)
+    return best
