@@ -1,0 +1,135 @@
+import numpy as np
+import pytest
+import torch
+
+from intentnav.errors import ConfigError, DataError
+from intentnav.scene.export import export_onnx
+from intentnav.scene.network import (
+    NetworkSegmenter,
+    SegNet,
+    SegNetConfig,
+    load_weights,
+    save_weights,
+)
+from intentnav.scene.segmenters import OnnxSegmenter
+from intentnav.scene.training import SegTrainConfig, augment, iou, train_segmenter
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("w") / "w.pt"
+    save_weights(SegNet(), str(path))
+    return path
+
+
+def _image(h=48, w=64, seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+
+
+def test_shapes_probabilities_and_roundtrip(weights):
+    seg = NetworkSegmenter(str(weights))
+    probs = seg(_image())
+    assert probs.shape == (19, 48, 64) and probs.dtype == np.float32
+    np.testing.assert_allclose(probs.sum(0), 1.0, atol=1e-5)
+    model, _ = load_weights(str(weights))
+    assert sum(p.numel() for p in model.parameters()) < 1_500_000
+
+
+def test_onnx_export_agrees_with_torch(weights, tmp_path):
+    onnx = export_onnx(weights, tmp_path / "w.onnx", 48, 64)
+    a = NetworkSegmenter(str(weights))(_image(96, 128))  # dynamic size
+    b = OnnxSegmenter(onnx)(_image(96, 128))
+    assert np.abs(a - b).max() < 1e-4
+
+
+def test_bad_images_and_weights(weights, tmp_path):
+    seg = NetworkSegmenter(str(weights))
+    with pytest.raises(DataError, match="grayscale"):
+        seg(np.zeros((48, 64), np.uint8))
+    with pytest.raises(DataError, match="RGBA"):
+        seg(np.zeros((48, 64, 4), np.uint8))
+    with pytest.raises(DataError, match="divisible by 16"):
+        seg(_image(50, 64))
+    (tmp_path / "empty.pt").write_bytes(b"")
+    with pytest.raises(ConfigError, match="missing or empty"):
+        load_weights(str(tmp_path / "empty.pt"))
+    (tmp_path / "junk.pt").write_bytes(b"junk" * 100)
+    with pytest.raises(ConfigError, match="corrupt"):
+        load_weights(str(tmp_path / "junk.pt"))
+    other = SegNet(SegNetConfig(labels=("a", "b")))
+    save_weights(other, str(tmp_path / "ab.pt"))
+    with pytest.raises(ConfigError, match="weights are for labels"):
+        load_weights(str(tmp_path / "ab.pt"), labels=("road", "sidewalk"))
+
+
+def test_iou_by_hand():
+    pred = np.array([[0, 0, 1, 1]])
+    truth = np.array([[0, 1, 1, 255]])
+    inter, union = iou(pred, truth, 3)
+    assert inter.tolist() == [1, 1, 0] and union.tolist() == [2, 2, 0]
+
+
+def test_augment_keeps_range_and_is_seeded():
+    imgs = np.stack([_image(seed=i) for i in range(3)])
+    a = augment(imgs, torch.Generator().manual_seed(1))
+    b = augment(imgs, torch.Generator().manual_seed(1))
+    assert torch.equal(a, b) and a.shape == (3, 3, 48, 64)
+    assert a.min() >= 0 and a.max() <= 1
+
+
+def test_training_learns_a_two_class_scene(tmp_path):
+    """Left half road, right half building, random textures: a few steps learn it."""
+    rng = np.random.default_rng(0)
+    imgs = rng.integers(0, 60, (16, 48, 64, 3), dtype=np.uint8)
+    imgs[:, :, 32:] += 150
+    labels = np.zeros((16, 48, 64), np.uint8)
+    labels[:, :, 32:] = 2
+    cfg = SegTrainConfig(steps=60, batch=4, crop=(48, 64), val_every=60, val_images=4)
+    best = train_segmenter(cfg, (imgs, labels), (imgs[:4], labels[:4]), tmp_path)
+    assert best["miou"] > 0.9 and (tmp_path / "best.pt").exists()
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_segment_split_is_resumable(tmp_path, monkeypatch):
+    """An interrupted segment run keeps its finished chunks and resumes after them."""
+    from intentnav.data.rosbag import BuildConfig, build_dataset
+    from intentnav.scene import segment as seg_mod
+    from intentnav.scene.segmenters import OracleSegmenter
+    from intentnav.sim.recorder import RecordConfig, record_bag
+    from intentnav.sim.renderer import CameraConfig
+    from intentnav.sim.world import WorldConfig, build_world
+
+    wc = WorldConfig(blocks_x=2, blocks_y=2, block_size=30.0, margin=10.0, seed=1)
+    cfg = RecordConfig(minutes=0.3, world=wc, camera=CameraConfig(width=64, height=48))
+    world = build_world(wc)
+    bags = [tmp_path / f"{i}.bag" for i in range(3)]
+    for i, b in enumerate(bags):
+        record_bag(b, cfg, i, world)
+    from intentnav.data.rosbag import BagDataset
+
+    build_dataset(bags, tmp_path / "cache", BuildConfig(split=(1, 1, 1)))
+    ds = BagDataset(tmp_path / "cache")
+    calls = []
+    stop_at = [20]
+
+    class Counting(OracleSegmenter):
+        def __call__(self, img):
+            calls.append(1)
+            if len(calls) == stop_at[0]:
+                raise _Stop  # stands in for Ctrl-C or a killed process
+            return super().__call__(img)
+
+    monkeypatch.setattr(seg_mod, "CHUNK", 8)
+    with pytest.raises(_Stop):
+        seg_mod.segment_split(ds, "test", Counting(), tmp_path / "seg", oracle=True)
+    assert len(list((tmp_path / "seg").glob(".chunk_test_*.npy"))) == 2
+    calls.clear()
+    stop_at[0] = -1
+    path = seg_mod.segment_split(ds, "test", Counting(), tmp_path / "seg", oracle=True)
+    assert len(calls) == ds.num_images("test") - 16  # the two saved chunks are not redone
+    trav = np.load(path)
+    assert trav.shape == (36, 48, 64) and trav.dtype == np.uint8 and trav.max() == 255
