@@ -11,12 +11,28 @@ import torch
 from intentnav.scene.network import load_weights
 
 
-def export_onnx(weights: str | Path, out: str | Path, height: int = 240, width: int = 320) -> Path:
-    """Write ``out`` (opset 17, dynamic height and width); returns its path."""
+class _WithSoftmax(torch.nn.Module):
+    def __init__(self, net: torch.nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).softmax(1)
+
+
+def export_onnx(
+    weights: str | Path, out: str | Path, height: int = 240, width: int = 320, softmax: bool = True
+) -> Path:
+    """Write ``out`` (opset 17, dynamic height and width); returns its path. With
+    ``softmax`` the graph ends in probabilities (output "probabilities"), which saves the
+    runtime a NumPy softmax; otherwise in logits."""
     model, _ = load_weights(str(weights))
+    if softmax:
+        model = _WithSoftmax(model).eval()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    name = "probabilities" if softmax else "logits"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(
@@ -26,8 +42,8 @@ def export_onnx(weights: str | Path, out: str | Path, height: int = 240, width: 
             dynamo=False,
             opset_version=17,
             input_names=["image"],
-            output_names=["logits"],
-            dynamic_axes={"image": {2: "height", 3: "width"}, "logits": {2: "height", 3: "width"}},
+            output_names=[name],
+            dynamic_axes={"image": {2: "height", 3: "width"}, name: {2: "height", 3: "width"}},
         )
     os.replace(tmp, out)
     return out

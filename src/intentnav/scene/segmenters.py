@@ -212,7 +212,8 @@ class SegformerSegmenter:
 
 
 class OnnxSegmenter:
-    """An ONNX segmentation model: input (1, 3, h, w) float32, output (1, C, h', w') logits.
+    """An ONNX segmentation model: input (1, 3, h, w) float32, output (1, C, h', w') logits,
+    or probabilities when the output is named ``probabilities`` (as intentnav exports).
 
     Input normalisation: ``(rgb / 255 - mean) / std``; ``size`` (h, w) resizes the input first
     (None = feed the image size).
@@ -243,6 +244,7 @@ class OnnxSegmenter:
                 f"{path}: not a loadable ONNX model ({exc.__class__.__name__})"
             ) from None
         self.input = self.session.get_inputs()[0].name
+        self.outputs_probabilities = self.session.get_outputs()[0].name == "probabilities"
         self.labels = tuple(labels)
         self.size = size
         self.mean = np.asarray(mean, dtype=np.float32)[:, None, None]
@@ -257,5 +259,7 @@ class OnnxSegmenter:
         (logits,) = self.session.run(None, {self.input: x.astype(np.float32)})
         if logits.ndim != 4 or logits.shape[0] != 1:
             raise DataError(f"ONNX model output has shape {logits.shape}, expected (1, C, h, w)")
-        logits = _resize_logits(logits[0], *img.shape[:2])
-        return check_probs(_softmax(logits), self.labels, img.shape[:2])
+        out = _resize_logits(logits[0], *img.shape[:2])
+        return check_probs(
+            out if self.outputs_probabilities else _softmax(out), self.labels, img.shape[:2]
+        )
