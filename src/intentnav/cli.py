@@ -144,22 +144,30 @@ def _model_and_windows(args: argparse.Namespace) -> tuple[Any, Any]:
     return windows, model
 
 
-def _scene_estimator(args: argparse.Namespace, model: Any) -> tuple[Any, Any, Any]:
-    """The estimator, maps and homography of the dataset's scene information (ETH/UCY: the
-    scene's walkable mask as an oracle segmentation, its homography as the camera)."""
+def _scene_estimator(
+    args: argparse.Namespace, model: Any, windows: Any
+) -> tuple[Any, Any, Any, Any]:
+    """The estimator and the maps, homographies and map indices of the windows' scenes.
+
+    ETH/UCY: the scene's walkable mask as an oracle segmentation and its homography as the
+    camera. Bags: the traversability stored by `intentnav segment` and each window's camera.
+    """
     from intentnav.data.eth_ucy import load_scene_map
     from intentnav.estimator import IntentEstimator
+    from intentnav.evaluation.experiments import bag_scene_inputs
     from intentnav.fusion.rejection import FusionConfig
-    from intentnav.scene.segmenters import OracleSegmenter
     from intentnav.scene.traversability import TraversabilityConfig
 
-    if args.dataset != "eth_ucy":
-        raise ConfigError("--with-scene on bag datasets comes with `intentnav reproduce`")
-    mask, camera = load_scene_map(args.data, args.scene)
-    trav = TraversabilityConfig(("walkable",), foot_radius=args.foot_radius, blind_zone=False)
     fusion = FusionConfig(k=args.k, max_proposals=args.max_proposals, seed=args.seed)
-    est = IntentEstimator(model, OracleSegmenter.binary(), trav, fusion)
-    return est, mask[None], camera.ground_to_pixel
+    if args.dataset == "eth_ucy":
+        mask, camera = load_scene_map(args.data, args.scene)
+        trav = TraversabilityConfig(("walkable",), foot_radius=args.foot_radius, blind_zone=False)
+        maps, g, index = mask[None], camera.ground_to_pixel, np.zeros(len(windows), int)
+    else:
+        trav = TraversabilityConfig(foot_radius=args.foot_radius)
+        seg_dir = args.segmentation or args.data / "segment_builtin"
+        maps, g, index = bag_scene_inputs(_adapter(args), args.split, windows, seg_dir)
+    return IntentEstimator(model, None, trav, fusion), maps, g, index
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -174,10 +182,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     _threads(args)
     windows, model = _model_and_windows(args)
     if args.with_scene:
-        est, maps, g = _scene_estimator(args, model)
-        result, _, _ = evaluate_with_scene(
-            est, windows, maps, g, np.zeros(len(windows), int), args.seed
-        )
+        est, maps, g, index = _scene_estimator(args, model, windows)
+        result, _, _ = evaluate_with_scene(est, windows, maps, g, index, args.seed)
         print(format_scene_table(result, f"{windows.name}, without and with scene information"))
     else:
         result, _ = evaluate_generator(model, windows, args.k, args.seed)
@@ -198,8 +204,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     samples = sample_futures(model, windows.past, args.k, seed=args.seed)
     fused = None
     if args.with_scene:
-        est, maps, g = _scene_estimator(args, model)
-        fused = est.estimate_batch(windows.past, maps, g, np.zeros(len(windows), int), args.seed)
+        est, maps, g, index = _scene_estimator(args, model, windows)
+        fused = est.estimate_batch(windows.past, maps, g, index, args.seed)
     export_predictions(args.out, windows, samples, fused)
     print(f"wrote {args.out}: {len(windows)} windows x {args.k} samples")
     return 0
@@ -480,6 +486,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="metres around the current position counted traversable",
         )
         p.add_argument("--max-proposals", type=int, default=2000, help="cap per window")
+        p.add_argument(
+            "--segmentation",
+            type=Path,
+            default=None,
+            help="bags: folder of `intentnav segment` (default <data>/segment_builtin)",
+        )
         if name == "evaluate":
             p.add_argument("--json", type=Path, default=None, help="also write the result here")
         else:

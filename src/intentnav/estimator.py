@@ -52,12 +52,15 @@ class Estimate:
 
 
 class IntentEstimator:
-    """A trained generator, a segmenter and the traversability and fusion settings."""
+    """A trained generator, a segmenter and the traversability and fusion settings.
+
+    ``segmenter`` may be None when traversability maps are always given precomputed.
+    """
 
     def __init__(
         self,
         generator: Generator,
-        segmenter: Segmenter,
+        segmenter: Segmenter | None,
         traversability: TraversabilityConfig = TraversabilityConfig(),
         fusion: FusionConfig = FusionConfig(),
     ) -> None:
@@ -65,10 +68,16 @@ class IntentEstimator:
         self.segmenter = segmenter
         self.trav_cfg = traversability
         self.fusion = fusion
-        self.trav_idx = traversable_indices(tuple(segmenter.labels), traversability.traversable)
+        self.trav_idx = (
+            None
+            if segmenter is None
+            else traversable_indices(tuple(segmenter.labels), traversability.traversable)
+        )
 
     def traversability(self, image: np.ndarray, camera: Camera) -> np.ndarray:
         """(H, W) float32 P(traversable) of an image taken by ``camera``."""
+        if self.segmenter is None or self.trav_idx is None:
+            raise DataError("this estimator has no segmenter; pass a traversability map")
         probs = self.segmenter(image)
         shape = np.asarray(image).shape[:2]
         if shape != (camera.height, camera.width):

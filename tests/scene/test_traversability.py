@@ -56,3 +56,12 @@ def test_nearest_pixel_lookup_and_map_index():
     lik = waypoint_likelihood(pts, cur, cam.ground_to_pixel, maps, np.array([0, 1]))
     np.testing.assert_allclose(lik[0, 0], [5 / 12, 11 / 12, 0.5])  # (1, 1), (3, 2), outside
     np.testing.assert_allclose(lik[1, 0], [1.0, 1.0, 0.5])
+
+
+def test_uint8_maps_read_as_value_over_255():
+    cam = Camera.from_homography(np.eye(3), 4, 3)
+    maps = np.full((1, 3, 4), 51, dtype=np.uint8)
+    lik = waypoint_likelihood(
+        np.array([[[[1.0, 1.0]]]]), np.full((1, 2), 100.0), cam.ground_to_pixel, maps
+    )
+    assert lik[0, 0, 0] == pytest.approx(0.2)

@@ -9,10 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from intentnav.data.rosbag import BagDataset
 from intentnav.data.windows import WindowSet
+from intentnav.errors import DataError
 from intentnav.estimator import IntentEstimator
 from intentnav.evaluation.metrics import PROTOCOLS, evaluate_samples, min_k_curve
 from intentnav.fusion.rejection import FusionResult
+from intentnav.geometry.camera import ground_homographies
 from intentnav.model.generator import Generator, sample_futures
 
 PREDICTION_KEYS = {
@@ -167,3 +170,21 @@ def format_scene_table(report: dict[str, Any], title: str = "") -> str:
         f"{f['proposals_mean']:.1f} proposals per window, {f['capped_windows']} windows capped"
     )
     return "\n".join(lines)
+
+
+def bag_scene_inputs(
+    ds: BagDataset, split: str, windows: WindowSet, segmentation: str | Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Traversability maps (I, H, W) uint8 of a split (from ``intentnav segment``), and per
+    window its ground homography (W, 3, 3) and map index (W,)."""
+    path = Path(segmentation) / f"trav_{split}.npy"
+    if not path.is_file():
+        raise DataError(
+            f"{path}: missing; run `intentnav segment --data {ds.cache} --split {split}`"
+        )
+    maps = np.load(path)
+    w, h = ds.image_size(split)
+    if maps.shape != (ds.num_images(split), h, w):
+        raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
+    e = windows.extras
+    return maps, ground_homographies(e["K"], e["cam_R"], e["cam_t"]), e["image"]

@@ -189,3 +189,16 @@ def look_at(
     right = np.array([sy, -cy, 0.0])
     down = np.cross(forward, right)
     return np.column_stack([right, down, forward]), np.asarray(position, dtype=np.float64)
+
+
+def ground_homographies(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Vectorised ground homographies G = K R^T [e1, e2, -t] of B cameras.
+
+    K: (B, 3, 3) intrinsics; R: (B, 3, 3) camera-to-world rotations; t: (B, 3) positions,
+    metres. Returns (B, 3, 3), as ``Camera.from_matrices(...).ground_to_pixel``.
+    """
+    Rt = np.swapaxes(np.asarray(R, dtype=np.float64), 1, 2)
+    t = np.asarray(t, dtype=np.float64)
+    M = np.concatenate([Rt[:, :, :2], -(Rt @ t[:, :, None])], axis=2)
+    K = np.asarray(K, dtype=np.float64)
+    return (K / K[:, 2:3, 2:3]) @ M

@@ -78,8 +78,8 @@ def waypoint_likelihood(
     points: (B, K, N, 2) metres, world frame (waypoints of K samples for B windows).
     current: (B, 2) metres, the current position of each window.
     ground_to_pixel: (B, 3, 3) or (3, 3) ground homographies (see geometry.camera).
-    maps: (T, H, W) traversability maps in [0, 1]; ``map_index`` (B,) picks window b's map
-        (default: map b).
+    maps: (T, H, W) traversability maps, float in [0, 1] or uint8 (value / 255, a quarter of
+        the memory for many frames); ``map_index`` (B,) picks window b's map (default: map b).
     Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
     (halves round up).
     """
@@ -96,11 +96,13 @@ def waypoint_likelihood(
     g = np.ascontiguousarray(np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g)
     cur = np.ascontiguousarray(current, dtype=np.float64).reshape(b, 2)
     out = np.empty(points.shape[:3])
+    quantised = maps.dtype == np.uint8
     _likelihood_kernel(
         points,
         cur,
         g,
-        np.ascontiguousarray(maps, dtype=np.float32),
+        np.ascontiguousarray(maps if quantised else maps.astype(np.float32, copy=False)),
+        1.0 / 255.0 if quantised else 1.0,
         idx,
         cfg.foot_radius**2,
         cfg.blind_zone,
@@ -111,7 +113,7 @@ def waypoint_likelihood(
 
 
 @numba.njit(cache=True, nogil=True)
-def _likelihood_kernel(points, current, g, maps, map_index, foot_r2, blind, outside, out):  # noqa: ANN001
+def _likelihood_kernel(points, current, g, maps, scale, map_index, foot_r2, blind, outside, out):
     height, width = maps.shape[1], maps.shape[2]
     for b in range(points.shape[0]):
         m = map_index[b]
@@ -131,7 +133,7 @@ def _likelihood_kernel(points, current, g, maps, map_index, foot_r2, blind, outs
                 if u < 0 or u > width - 1 or v < 0:
                     out[b, k, n] = outside
                 elif v <= height - 1:
-                    out[b, k, n] = maps[m, int(v), int(u)]
+                    out[b, k, n] = maps[m, int(v), int(u)] * scale
                 else:  # below the bottom edge, within the columns: the blind zone
                     out[b, k, n] = 1.0 if blind else outside
 
