@@ -12,9 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption(
         "--eth-ucy",
-        default=os.environ.get(
-            "INTENTNAV_ETH_UCY", str(REPO.parent / "shared" / "data" / "eth_ucy")
-        ),
+        default=os.environ.get("INTENTNAV_ETH_UCY", str(REPO.parent / "shared" / "data" / "eth_ucy")),
         help="ETH/UCY root (default ../shared/data/eth_ucy beside the repository)",
     )
 

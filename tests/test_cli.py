@@ -75,9 +75,7 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
 
 
 def test_module_entry_point():
-    out = subprocess.run(
-        [sys.executable, "-m", "intentnav", "--version"], capture_output=True, text=True, check=True
-    )
+    out = subprocess.run([sys.executable, "-m", "intentnav", "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("intentnav ")
 
 

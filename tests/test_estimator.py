@@ -19,9 +19,7 @@ def _setup():
     labels[:, 160:] = 1  # ...but the right half of the image is sidewalk
     torch.manual_seed(0)
     gen = Generator(GanConfig(obs_len=8, pred_len=8))
-    est = IntentEstimator(
-        gen, OracleSegmenter(), TraversabilityConfig(foot_radius=0.3), FusionConfig(k=10, seed=0)
-    )
+    est = IntentEstimator(gen, OracleSegmenter(), TraversabilityConfig(foot_radius=0.3), FusionConfig(k=10, seed=0))
     past = np.stack([np.linspace(-3.5, 0, 8), np.zeros(8)], 1)  # driving along +x at 0.5 m/step
     return est, cam, CITYSCAPES_PALETTE[labels], past
 

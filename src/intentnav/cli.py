@@ -45,9 +45,7 @@ def _adapter(args: argparse.Namespace) -> Any:
         for name in ("obs_len", "pred_len"):
             want = getattr(args, name)
             if want is not None and want != getattr(ds, name):
-                raise ConfigError(
-                    f"the cache has {name} = {getattr(ds, name)}; rebuild it for {want}"
-                )
+                raise ConfigError(f"the cache has {name} = {getattr(ds, name)}; rebuild it for {want}")
         return ds
     args.data = args.data or DEFAULT_ROOT
     return EthUcy(args.data, args.scene, args.obs_len or 8, args.pred_len or 12)
@@ -64,18 +62,14 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         if isinstance(f.default, bool):
             group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None)
         else:
-            group.add_argument(
-                flag, type=type(f.default), default=None, help=f"default {f.default}"
-            )
+            group.add_argument(flag, type=type(f.default), default=None, help=f"default {f.default}")
 
 
 def _config(args: argparse.Namespace, adapter: Any) -> Any:
     from intentnav.model.config import GanConfig
 
     over = {
-        f.name: getattr(args, f.name)
-        for f in dataclasses.fields(GanConfig)
-        if getattr(args, f.name, None) is not None
+        f.name: getattr(args, f.name) for f in dataclasses.fields(GanConfig) if getattr(args, f.name, None) is not None
     }
     over.update(obs_len=adapter.obs_len, pred_len=adapter.pred_len)
     return GanConfig(**over)
@@ -118,8 +112,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         bar.close()
         print(
-            f"interrupted at step {trainer.state.step}; state saved to {out}/last.pt, "
-            "continue with --resume",
+            f"interrupted at step {trainer.state.step}; state saved to {out}/last.pt, continue with --resume",
             file=sys.stderr,
         )
         return 130
@@ -144,9 +137,7 @@ def _model_and_windows(args: argparse.Namespace) -> tuple[Any, Any]:
     return windows, model
 
 
-def _scene_estimator(
-    args: argparse.Namespace, model: Any, windows: Any
-) -> tuple[Any, Any, Any, Any]:
+def _scene_estimator(args: argparse.Namespace, model: Any, windows: Any) -> tuple[Any, Any, Any, Any]:
     """The estimator and the maps, homographies and map indices of the windows' scenes.
 
     ETH/UCY: the scene's walkable mask as an oracle segmentation and its homography as the
@@ -334,9 +325,7 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
-    model, _ = (
-        load_weights(str(args.weights)) if args.weights else load_weights(str(_default_weights()))
-    )
+    model, _ = load_weights(str(args.weights)) if args.weights else load_weights(str(_default_weights()))
     images, labels = load_split(ds, args.split, limit=args.limit)
     result = evaluate_segmenter(model, images, labels)
     for name, v in result["iou"].items():
@@ -380,9 +369,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
         i = args.figure
         img = ds.label(args.split, i) if args.backend == "oracle" else ds.image(args.split, i)
         probs = seg(img)
-        trav = traversability_map(
-            probs, traversable_indices(tuple(seg.labels), tuple(args.traversable))
-        )
+        trav = traversability_map(probs, traversable_indices(tuple(seg.labels), tuple(args.traversable)))
         fig = scene_figure(
             ds.image(args.split, i),
             probs,
@@ -391,6 +378,34 @@ def cmd_segment(args: argparse.Namespace) -> int:
             args.out / f"fig3_{args.split}_{i}.png",
         )
         print(f"wrote {fig}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    import shutil
+
+    from intentnav.report import update_readme
+    from intentnav.reproduce import Pipeline, ReproduceConfig
+
+    _threads(args)
+    kw = {"seeds": tuple(args.seeds), "jobs": args.jobs, "train_segmenter": args.train_segmenter}
+    if args.quick:
+        cfg = ReproduceConfig.quick_run(args.out or Path("runs/reproduce-quick"), **kw)
+    else:
+        cfg = ReproduceConfig(out=args.out or Path("runs/reproduce"), **kw)
+    out = Pipeline(cfg, force=args.force).run()
+    report = Path(out["report"])
+    print(f"report: {report} (and {report.with_suffix('.html')})")
+    if args.publish is not None:
+        dest = args.publish
+        if dest.exists():
+            shutil.rmtree(dest)
+        shutil.copytree(report.parent, dest, ignore=shutil.ignore_patterns("stage.json"))
+        shutil.copy(out["results"], dest / "results.json")
+        import json
+
+        update_readme(Path("README.md"), json.loads(Path(out["results"]).read_text()), f"{dest}/report.md")
+        print(f"published to {dest}; README.md results updated")
     return 0
 
 
@@ -407,23 +422,14 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
     bags: list[Path] = []
     for p in args.bags:
         if p.is_dir():
-            found = sorted(
-                q for q in p.iterdir() if q.suffix == ".bag" or (q / "metadata.yaml").exists()
-            )
+            found = sorted(q for q in p.iterdir() if q.suffix == ".bag" or (q / "metadata.yaml").exists())
             if not found:
                 raise ConfigError(f"{p}: no .bag files or ROS 2 bag folders inside")
             bags += found
         else:
             bags.append(p)
-    topics = Topics(
-        **{
-            f.name: getattr(args, _topic_dest(f.name)) or f.default
-            for f in dataclasses.fields(Topics)
-        }
-    )
-    cfg = BuildConfig(
-        args.obs_len, args.pred_len, args.dt, args.tolerance, tuple(args.split), topics
-    )
+    topics = Topics(**{f.name: getattr(args, _topic_dest(f.name)) or f.default for f in dataclasses.fields(Topics)})
+    cfg = BuildConfig(args.obs_len, args.pred_len, args.dt, args.tolerance, tuple(args.split), topics)
     with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
         meta = build_dataset(bags, args.out, cfg, progress=bar.update)
     for split, info in meta["splits"].items():
@@ -535,6 +541,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fov", type=float, default=90.0)
     p.set_defaults(func=cmd_carla_record)
 
+    p = sub.add_parser("reproduce", help="the paper end to end: simulate, train, fuse, evaluate, report")
+    p.add_argument("--out", type=Path, default=None, help="default runs/reproduce (quick: runs/reproduce-quick)")
+    p.add_argument("--quick", action="store_true", help="short bags and few steps (tests, CI)")
+    p.add_argument("--force", action="store_true", help="redo every stage")
+    p.add_argument("--train-segmenter", action="store_true", help="train the segmenter instead of the shipped one")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--jobs", type=int, default=2, help="processes for simulation and GAN training")
+    p.add_argument("--publish", type=Path, default=None, help="copy the report here and update README.md")
+    common(p)
+    p.set_defaults(func=cmd_reproduce)
+
     p = sub.add_parser("segmenter", help="the built-in segmentation network")
     ssub = p.add_subparsers(dest="segmenter_command", required=True)
     p = ssub.add_parser("train", help="train it on a dataset cache's labelled images")
@@ -560,9 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("segment", help="store P(traversable) of a cache split's images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--split", choices=["train", "val", "test"], default="test")
-    p.add_argument(
-        "--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin"
-    )
+    p.add_argument("--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin")
     p.add_argument("--weights", type=Path, default=None, help="weights / model / checkpoint folder")
     p.add_argument("--traversable", nargs="+", default=["road", "sidewalk"])
     p.add_argument("--out", type=Path, default=None, help="default: <data>/segment_<backend>")
@@ -575,9 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = dsub.add_parser("build", help="bags -> windows cache (split by bag)")
     p.add_argument("bags", nargs="+", type=Path, help="bag files or folders, in split order")
     p.add_argument("--out", type=Path, default=Path("data/cache"))
-    p.add_argument(
-        "--split", nargs=3, type=int, default=[4, 1, 1], metavar=("TRAIN", "VAL", "TEST")
-    )
+    p.add_argument("--split", nargs=3, type=int, default=[4, 1, 1], metavar=("TRAIN", "VAL", "TEST"))
     p.add_argument("--dt", type=float, default=0.5, help="seconds per step")
     p.add_argument("--obs-len", type=int, default=8)
     p.add_argument("--pred-len", type=int, default=8)

@@ -69,9 +69,7 @@ class IntentEstimator:
         self.trav_cfg = traversability
         self.fusion = fusion
         self.trav_idx = (
-            None
-            if segmenter is None
-            else traversable_indices(tuple(segmenter.labels), traversability.traversable)
+            None if segmenter is None else traversable_indices(tuple(segmenter.labels), traversability.traversable)
         )
 
     def traversability(self, image: np.ndarray, camera: Camera) -> np.ndarray:
@@ -82,16 +80,11 @@ class IntentEstimator:
         shape = np.asarray(image).shape[:2]
         if shape != (camera.height, camera.width):
             raise DataError(
-                f"image is {shape[1]} x {shape[0]} pixels but the camera is "
-                f"{camera.width} x {camera.height}"
+                f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )
-        return traversability_map(
-            check_probs(probs, tuple(self.segmenter.labels), shape), self.trav_idx
-        )
+        return traversability_map(check_probs(probs, tuple(self.segmenter.labels), shape), self.trav_idx)
 
-    def propose(
-        self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0
-    ) -> np.ndarray:
+    def propose(self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0) -> np.ndarray:
         """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres."""
         return sample_futures(self.generator, past, k, seed)
 
@@ -111,9 +104,7 @@ class IntentEstimator:
         """
         past = np.asarray(past, dtype=np.float64)
         if past.shape != (self.generator.cfg.obs_len, 2) or not np.isfinite(past).all():
-            raise DataError(
-                f"past must be finite ({self.generator.cfg.obs_len}, 2), got {past.shape}"
-            )
+            raise DataError(f"past must be finite ({self.generator.cfg.obs_len}, 2), got {past.shape}")
         camera.require_ground()
         if traversability is None:
             if image is None:
@@ -154,9 +145,7 @@ class IntentEstimator:
         past: (B, M, 2) metres; maps: (T, H, W) traversability; ground_to_pixel: (B, 3, 3) or
         (3, 3); map_index: (B,) which map each window uses (default: window b uses map b).
         """
-        cfg = (
-            self.fusion if seed is None else FusionConfig(**{**self.fusion.__dict__, "seed": seed})
-        )
+        cfg = self.fusion if seed is None else FusionConfig(**{**self.fusion.__dict__, "seed": seed})
         gen = torch.Generator().manual_seed(cfg.seed)
         g = np.asarray(ground_to_pixel, dtype=np.float64)
         g = np.broadcast_to(g, (past.shape[0], 3, 3)) if g.ndim == 2 else g
@@ -167,9 +156,7 @@ class IntentEstimator:
             return sample_futures(self.generator, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
-            way = waypoint_likelihood(
-                props, current[active], g[active], maps, idx_map[active], self.trav_cfg
-            )
+            way = waypoint_likelihood(props, current[active], g[active], maps, idx_map[active], self.trav_cfg)
             return trajectory_likelihood(way)
 
         return rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)

@@ -24,9 +24,7 @@ def _bag(tmp_path, world, name="a.bag", seed=0, **kw):
     return path
 
 
-@pytest.mark.parametrize(
-    "kw", [{}, {"compressed": False}, {"storage": "mcap"}, {"rgb_format": "png"}]
-)
+@pytest.mark.parametrize("kw", [{}, {"compressed": False}, {"storage": "mcap"}, {"rgb_format": "png"}])
 def test_roundtrip_bag_formats(tmp_path, world, kw):
     path = _bag(tmp_path, world, "x" if kw.get("storage") == "mcap" else "x.bag", **kw)
     bag = read_bag(path)
@@ -43,16 +41,12 @@ def test_roundtrip_bag_formats(tmp_path, world, kw):
     # The camera sits 1.2 m above the ground, 0.3 m ahead of the odometry position.
     assert np.allclose(bag.cam_t[:, 2], 1.2)
     j = np.searchsorted(bag.odom_t, bag.image_t)
-    np.testing.assert_allclose(
-        np.linalg.norm(bag.cam_t[:, :2] - bag.odom_xy[j], axis=1), 0.3, atol=1e-6
-    )
+    np.testing.assert_allclose(np.linalg.norm(bag.cam_t[:, :2] - bag.odom_xy[j], axis=1), 0.3, atol=1e-6)
 
 
 def test_build_dataset_splits_windows_and_cameras(tmp_path, world):
     bags = [_bag(tmp_path, world, f"b{i}.bag", seed=i, minutes=0.3) for i in range(3)]
-    meta = build_dataset(
-        bags, tmp_path / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1))
-    )
+    meta = build_dataset(bags, tmp_path / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1)))
     assert {k: v["windows"] for k, v in meta["splits"].items()} == {
         "train": 29,
         "val": 29,
@@ -64,9 +58,7 @@ def test_build_dataset_splits_windows_and_cameras(tmp_path, world):
     assert (test.extras["bag"] == 2).all()
     # Future positions project into the window's image, in front of the camera.
     i = 10
-    cam = Camera.from_matrices(
-        test.extras["K"][i], test.extras["cam_R"][i], test.extras["cam_t"][i], 64, 48
-    )
+    cam = Camera.from_matrices(test.extras["K"][i], test.extras["cam_R"][i], test.extras["cam_t"][i], 64, 48)
     _, depth, _ = cam.project(test.future[i])
     moved = np.linalg.norm(test.future[i, -1] - test.past[i, -1]) > 0.5
     assert not moved or depth[-1] > 0
@@ -131,7 +123,5 @@ def test_bag_without_messages_is_reported(tmp_path):
 
     rec = BagRecorder(tmp_path / "empty.bag", RecordConfig(minutes=1, world=WORLD, camera=CAM))
     rec.finish()
-    with pytest.raises(
-        DataError, match=r"empty.bag: topic /carla/ego_vehicle/odometry has no messages"
-    ):
+    with pytest.raises(DataError, match=r"empty.bag: topic /carla/ego_vehicle/odometry has no messages"):
         read_bag(tmp_path / "empty.bag")

@@ -20,9 +20,7 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     benchmark._run_one(job2)
     table = benchmark.merge_eth_ucy(tmp_path / "res")
     eth = table["scenes"]["eth"]
-    runs = [
-        json.loads((tmp_path / "res/eth_ucy/runs" / f"eth_s{s}.json").read_text()) for s in (0, 1)
-    ]
+    runs = [json.loads((tmp_path / "res/eth_ucy/runs" / f"eth_s{s}.json").read_text()) for s in (0, 1)]
     ade = [r["test"]["metrics"]["min_k_joint_window"]["ade"] for r in runs]
     assert eth["min_k_joint_window"]["ade"]["mean"] == sum(ade) / 2
     assert eth["seeds"] == [0, 1] and table["average"] == {}  # average needs every scene

@@ -52,9 +52,7 @@ def test_cap_reports_and_falls_back_to_most_likely():
         lik[(active[:, None] == 0) & (props[:, :, 0, 0] == 3)] = 1e-12  # window 0's best
         return lik
 
-    res = rejection_sample(
-        propose, likelihood, 2, FusionConfig(k=4, batch=5, max_proposals=12), keep_rejected=True
-    )
+    res = rejection_sample(propose, likelihood, 2, FusionConfig(k=4, batch=5, max_proposals=12), keep_rejected=True)
     assert res.capped.tolist() == [True, False]
     assert res.accepted.tolist() == [0, 4]
     assert res.proposals.tolist() == [12, 5]

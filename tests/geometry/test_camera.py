@@ -9,9 +9,7 @@ from intentnav.geometry.camera import Camera, look_at, project_ground
 def _random_camera(rng: np.random.Generator) -> Camera:
     w, h = 320, 240
     f = rng.uniform(150, 400)
-    K = np.array(
-        [[f, 0, w / 2 + rng.normal(0, 5)], [0, f * rng.uniform(0.9, 1.1), h / 2], [0, 0, 1]]
-    )
+    K = np.array([[f, 0, w / 2 + rng.normal(0, 5)], [0, f * rng.uniform(0.9, 1.1), h / 2], [0, 0, 1]])
     R, t = look_at(
         [rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0.8, 2.0)],
         rng.uniform(-np.pi, np.pi),
@@ -112,7 +110,5 @@ def test_ground_homographies_match_cameras():
 
     rng = np.random.default_rng(5)
     cams = [_random_camera(rng) for _ in range(4)]
-    g = ground_homographies(
-        np.stack([c.K for c in cams]), np.stack([c.R for c in cams]), np.stack([c.t for c in cams])
-    )
+    g = ground_homographies(np.stack([c.K for c in cams]), np.stack([c.R for c in cams]), np.stack([c.t for c in cams]))
     np.testing.assert_allclose(g, np.stack([c.ground_to_pixel for c in cams]), rtol=1e-12)

@@ -100,8 +100,7 @@ def test_onnx_from_a_tiny_exported_model(tmp_path):
     np.testing.assert_allclose(probs.sum(0), 1.0, atol=1e-5)
     # Same numbers as the torch model it came from (logits at half size, upsampled).
     x = (
-        torch.as_tensor(img).permute(2, 0, 1).float() / 255
-        - torch.tensor(seg.mean[:, 0, 0])[:, None, None]
+        torch.as_tensor(img).permute(2, 0, 1).float() / 255 - torch.tensor(seg.mean[:, 0, 0])[:, None, None]
     ) / torch.tensor(seg.std[:, 0, 0])[:, None, None]  # noqa: E501
     ref = torch.nn.functional.interpolate(net(x[None]), size=(48, 64), mode="bilinear").softmax(1)
     np.testing.assert_allclose(probs, ref[0].detach().numpy(), atol=1e-5)

@@ -61,7 +61,5 @@ def test_nearest_pixel_lookup_and_map_index():
 def test_uint8_maps_read_as_value_over_255():
     cam = Camera.from_homography(np.eye(3), 4, 3)
     maps = np.full((1, 3, 4), 51, dtype=np.uint8)
-    lik = waypoint_likelihood(
-        np.array([[[[1.0, 1.0]]]]), np.full((1, 2), 100.0), cam.ground_to_pixel, maps
-    )
+    lik = waypoint_likelihood(np.array([[[[1.0, 1.0]]]]), np.full((1, 2), 100.0), cam.ground_to_pixel, maps)
     assert lik[0, 0, 0] == pytest.approx(0.2)

@@ -41,9 +41,7 @@ def test_body_to_optical_axes():
 
 def test_sensor_data_conversions():
     bgra = np.array([[[1, 2, 3, 255], [10, 20, 30, 255]]], dtype=np.uint8)
-    np.testing.assert_array_equal(
-        carla_bgra_to_rgb(bgra.tobytes(), 2, 1), [[[3, 2, 1], [30, 20, 10]]]
-    )
+    np.testing.assert_array_equal(carla_bgra_to_rgb(bgra.tobytes(), 2, 1), [[[3, 2, 1], [30, 20, 10]]])
     # depth: R + 256 G + 65536 B normalised to 1000 m; B = 255, G = 255, R = 255 -> 1000 m
     d = np.array([[[0, 0, 0, 255], [255, 255, 255, 255]]], dtype=np.uint8)
     np.testing.assert_allclose(carla_depth_to_metres(d.tobytes(), 2, 1), [[0.0, 1000.0]])
@@ -77,18 +75,11 @@ class _FakeCarla:
 
         def next(self, d):
             x = self.transform.location.x + d
-            return (
-                [_FakeCarla.Waypoint(x, self.transform.location.y, self.lane_type)]
-                if x <= 40
-                else []
-            )
+            return [_FakeCarla.Waypoint(x, self.transform.location.y, self.lane_type)] if x <= 40 else []
 
     class Map:
         def generate_waypoints(self, d):
-            return [
-                _FakeCarla.Waypoint(x, 2.0, _FakeCarla.LaneType.Driving)
-                for x in np.arange(0, 41, d)
-            ]
+            return [_FakeCarla.Waypoint(x, 2.0, _FakeCarla.LaneType.Driving) for x in np.arange(0, 41, d)]
 
         def get_waypoint(self, loc, project_to_road=False, lane_type=0):
             on = 0 <= loc.x <= 40 and 1.0 <= loc.y <= 6.5

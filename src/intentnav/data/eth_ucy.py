@@ -63,9 +63,7 @@ def read_sgan_file(path: Path) -> np.ndarray:
     if (counts > 1).any():
         dup = data[first[counts > 1][0], :2]
         i = int(np.flatnonzero((data[:, :2] == dup).all(1))[1])
-        raise DataError(
-            f"{path}:{lines[i]}: pedestrian {dup[1]:g} appears twice in frame {dup[0]:g}"
-        )
+        raise DataError(f"{path}:{lines[i]}: pedestrian {dup[1]:g} appears twice in frame {dup[0]:g}")
     return data
 
 
@@ -146,9 +144,7 @@ class EthUcy:
     def load(self, split: str) -> WindowSet:
         trajs, groups, offset = [], [], 0
         for path in self.files(split):
-            traj, window = sgan_windows(
-                read_sgan_file(path), self.obs_len, self.pred_len, self.skip, self.min_agents
-            )
+            traj, window = sgan_windows(read_sgan_file(path), self.obs_len, self.pred_len, self.skip, self.min_agents)
             trajs.append(traj)
             groups.append(window + offset)
             offset += int(window.max()) + 1 if window.size else 0

@@ -124,8 +124,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
                 conn = next((present[n] for n in names if n in present), None)
                 if conn is None and key != "semantic":
                     raise DataError(
-                        f"{path}: no topic {' or '.join(names)} (topics: "
-                        f"{', '.join(sorted(present)) or 'none'})"
+                        f"{path}: no topic {' or '.join(names)} (topics: {', '.join(sorted(present)) or 'none'})"
                     )
                 if conn is not None:
                     chosen[key] = conn
@@ -146,9 +145,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
                     info = msg
                 elif key == "tf":
                     for tr in msg.transforms:
-                        tfs.append(
-                            (_stamp(tr), tr.header.frame_id, tr.child_frame_id, tr.transform)
-                        )
+                        tfs.append((_stamp(tr), tr.header.frame_id, tr.child_frame_id, tr.transform))
     except DataError:
         raise
     except Exception as exc:  # noqa: BLE001 - rosbags raises many classes for broken files
@@ -208,16 +205,12 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     )
 
 
-def _camera_poses(
-    path: Path, tfs: list[tuple], topics: Topics, times: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _camera_poses(path: Path, tfs: list[tuple], topics: Topics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-in-map poses at ``times``: nearest map->vehicle transform, composed with the
     (latest) vehicle->camera transform."""
 
     def link(parent: str, child: str) -> list[tuple[float, Any]]:
-        return [
-            (t, tr) for t, p, c, tr in tfs if p.lstrip("/") == parent and c.lstrip("/") == child
-        ]
+        return [(t, tr) for t, p, c, tr in tfs if p.lstrip("/") == parent and c.lstrip("/") == child]
 
     veh = link(topics.map_frame, topics.vehicle_frame)
     cam = [tr for _, tr in link(topics.vehicle_frame, topics.camera_frame)]
@@ -232,9 +225,7 @@ def _camera_poses(
     order = np.argsort(vt, kind="stable")
     vt = vt[order]
     j = np.clip(np.searchsorted(vt, times), 0, len(vt) - 1)
-    j = np.where(
-        np.abs(vt[np.maximum(j - 1, 0)] - times) < np.abs(vt[j] - times), np.maximum(j - 1, 0), j
-    )
+    j = np.where(np.abs(vt[np.maximum(j - 1, 0)] - times) < np.abs(vt[j] - times), np.maximum(j - 1, 0), j)
     T_vc = _transform(cam[-1])
     poses = np.stack([_transform(veh[order[i]][1]) @ T_vc for i in j])
     return poses[:, :3, :3], poses[:, :3, 3]
@@ -314,9 +305,7 @@ def build_dataset(
                 raise DataError(f"{split}: bags have different image sizes {sorted(sizes)}")
             arrays = {k: np.concatenate(v) for k, v in parts.items()}
             if len(arrays["past"]) == 0:
-                raise DataError(
-                    f"{split}: no window in bags {[str(p) for p in bags[start : start + n]]}"
-                )
+                raise DataError(f"{split}: no window in bags {[str(p) for p in bags[start : start + n]]}")
             arrays["rgb_data"], arrays["rgb_offsets"] = _blob(rgb)
             arrays["rgb_format"] = np.asarray(rgb_fmt)
             if lab and len(lab) == len(rgb):
@@ -344,17 +333,14 @@ class BagDataset:
         self.cache = Path(cache)
         meta_path = self.cache / "meta.json"
         if not meta_path.is_file():
-            raise DataError(
-                f"{self.cache}: not a dataset cache (no meta.json); run `intentnav dataset build`"
-            )
+            raise DataError(f"{self.cache}: not a dataset cache (no meta.json); run `intentnav dataset build`")
         try:
             self.meta = json.loads(meta_path.read_text())
         except json.JSONDecodeError:
             raise DataError(f"{meta_path}: corrupt; rebuild the cache") from None
         if self.meta.get("version") != CACHE_VERSION:
             raise DataError(
-                f"{self.cache}: cache version {self.meta.get('version')}, "
-                f"expected {CACHE_VERSION}; rebuild it"
+                f"{self.cache}: cache version {self.meta.get('version')}, expected {CACHE_VERSION}; rebuild it"
             )
         cfg = self.meta["config"]
         self.name = f"bags/{self.cache.name}"
@@ -370,9 +356,7 @@ class BagDataset:
             try:
                 self._arrays[split] = dict(np.load(self.cache / f"{split}.npz", allow_pickle=False))
             except (OSError, ValueError) as exc:
-                raise DataError(
-                    f"{self.cache / (split + '.npz')}: unreadable ({exc}); rebuild the cache"
-                ) from None
+                raise DataError(f"{self.cache / (split + '.npz')}: unreadable ({exc}); rebuild the cache") from None
         return self._arrays[split]
 
     def load(self, split: str) -> WindowSet:

@@ -38,8 +38,7 @@ class WindowSet:
         group = np.asarray(self.group, dtype=np.int64)
         if past.ndim != 3 or past.shape[2] != 2 or future.ndim != 3 or future.shape[2] != 2:
             raise DataError(
-                f"{self.name}: past and future must be (W, M, 2) and (W, N, 2), "
-                f"got {past.shape} and {future.shape}"
+                f"{self.name}: past and future must be (W, M, 2) and (W, N, 2), got {past.shape} and {future.shape}"
             )
         if not (past.shape[0] == future.shape[0] == group.shape[0]):
             raise DataError(f"{self.name}: past, future and group disagree on the window count")

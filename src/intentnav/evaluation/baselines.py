@@ -40,8 +40,6 @@ def difficulty(windows: WindowSet, turn_deg: float = 30.0) -> dict[str, float]:
     return {
         "windows": len(windows),
         "moving_fraction": float(moving.mean()),
-        f"turn_over_{turn_deg:g}deg_fraction": float((ang[moving] > turn_deg).mean())
-        if moving.any()
-        else 0.0,
+        f"turn_over_{turn_deg:g}deg_fraction": float((ang[moving] > turn_deg).mean()) if moving.any() else 0.0,
         "constant_velocity": constant_velocity_errors(windows),
     }

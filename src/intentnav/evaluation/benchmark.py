@@ -196,9 +196,7 @@ def merge_eth_ucy(results: Path) -> dict[str, Any]:
     from intentnav.data.eth_ucy import SCENES
     from intentnav.evaluation.metrics import PROTOCOLS
 
-    runs = [
-        json.loads(p.read_text()) for p in sorted((results / "eth_ucy" / "runs").glob("*.json"))
-    ]
+    runs = [json.loads(p.read_text()) for p in sorted((results / "eth_ucy" / "runs").glob("*.json"))]
     per_scene: dict[str, Any] = {}
     for scene in SCENES:
         rs = [r for r in runs if r["scene"] == scene]
@@ -206,9 +204,7 @@ def merge_eth_ucy(results: Path) -> dict[str, Any]:
             continue
         entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
         for proto in PROTOCOLS:
-            entry[proto] = {
-                m: _stats([r["test"]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")
-            }
+            entry[proto] = {m: _stats([r["test"]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
         for key in ("train_wall_s", "train_cpu_s", "seconds_per_step", "peak_rss_mb"):
             entry[key] = _stats([r[key] for r in rs])
         entry["steps"] = sorted({r["config"]["steps"] for r in rs})
@@ -218,12 +214,10 @@ def merge_eth_ucy(results: Path) -> dict[str, Any]:
     if len(per_scene) == len(SCENES):
         for proto in PROTOCOLS:
             average[proto] = {
-                m: float(np.mean([per_scene[s][proto][m]["mean"] for s in SCENES]))
-                for m in ("ade", "fde")
+                m: float(np.mean([per_scene[s][proto][m]["mean"] for s in SCENES])) for m in ("ade", "fde")
             }
         average["sgan_20v_20"] = {
-            m: float(np.mean([SGAN_20V_20[s][i] for s in SCENES]))
-            for i, m in enumerate(("ade", "fde"))
+            m: float(np.mean([SGAN_20V_20[s][i] for s in SCENES])) for i, m in enumerate(("ade", "fde"))
         }
     table = {
         "protocol": PROTOCOL,
@@ -302,14 +296,10 @@ def merge_scene(results: Path) -> dict[str, Any]:
         entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
         for proto in PROTOCOLS:
             entry[proto] = {
-                part: {
-                    m: _stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")
-                }
+                part: {m: _stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
                 for part in ("no_scene", "with_scene")
             }
-            entry[proto]["change_pct"] = {
-                m: _stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")
-            }
+            entry[proto]["change_pct"] = {m: _stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")}
         for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
             entry[key] = _stats([r["fusion"][key] for r in rs])
         entry["windows"] = rs[0]["with_scene"]["windows"]
@@ -359,9 +349,7 @@ def _median_ms(fn: Any, repeats: int) -> float:
     return statistics.median(times)
 
 
-def run_inference(
-    results: Path, data: Path, checkpoint: Path, repeats: int = 300
-) -> dict[str, Any]:
+def run_inference(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict[str, Any]:
     """Median latencies (ms, one thread); see the module docstring."""
     from intentnav.estimator import IntentEstimator
     from intentnav.fusion.rejection import FusionConfig
@@ -380,9 +368,7 @@ def run_inference(
     model = Generator(GanConfig(obs_len=8, pred_len=12)).eval()
     for w in (1, 64):
         past = np.cumsum(rng.normal(0, 0.3, (w, 8, 2)), axis=1)
-        out[f"sample_median_ms_{w}_windows"] = _median_ms(
-            lambda p=past: sample_futures(model, p, 20, seed=0), repeats
-        )
+        out[f"sample_median_ms_{w}_windows"] = _median_ms(lambda p=past: sample_futures(model, p, 20, seed=0), repeats)
     # One estimate per call, segmentation excluded (a precomputed map): the zara1 model of
     # the eth-ucy benchmark on zara1's test windows with its walkable mask and homography.
     from intentnav.data.eth_ucy import EthUcy, load_scene_map
@@ -391,9 +377,7 @@ def run_inference(
     from intentnav.scene.traversability import TraversabilityConfig
 
     if not checkpoint.exists():
-        raise ConfigError(
-            f"{checkpoint}: missing; run `intentnav benchmark eth-ucy --scenes zara1 --seeds 0`"
-        )
+        raise ConfigError(f"{checkpoint}: missing; run `intentnav benchmark eth-ucy --scenes zara1 --seeds 0`")
     test = EthUcy(data, "zara1").load("test")
     mask, scene_cam = load_scene_map(data, "zara1")
     est = IntentEstimator(
@@ -423,9 +407,7 @@ def run_inference(
     pts = rng.uniform(-2, 10, (1000, 50, 20, 2))  # 10^6 waypoints, 320 x 240 vehicle camera
     cur = np.zeros((1000, 2))
     out["lookup_median_ms_1e6_waypoints"] = _median_ms(
-        lambda: waypoint_likelihood(
-            pts, cur, camera.ground_to_pixel, trav[None], np.zeros(1000, int)
-        ),
+        lambda: waypoint_likelihood(pts, cur, camera.ground_to_pixel, trav[None], np.zeros(1000, int)),
         max(5, repeats // 30),
     )
     write_json(out, results / "inference.json")
@@ -462,10 +444,7 @@ def run_simulation(
         "images": sim["images"],
         "disk_mb": sim["bytes"] / 1e6,
         "dataset_build_wall_s": build_s,
-        "splits": {
-            split: {"windows": info["windows"], **info["difficulty"]}
-            for split, info in meta["splits"].items()
-        },
+        "splits": {split: {"windows": info["windows"], **info["difficulty"]} for split, info in meta["splits"].items()},
         "paper_windows": {"train": 5252, "val": 1308, "test": 1261},
     }
     write_json(out, results / "simulation.json")
@@ -475,8 +454,7 @@ def run_simulation(
         f"{bags} bags × {minutes:g} min, default settings (320 × 240, 2 Hz images, compressed), "
         f"{jobs} processes. Generated by `intentnav benchmark simulation`.",
         "",
-        f"- simulate + record: {sim['wall_s']:.0f} s wall, {sim['images']} frames, "
-        f"{out['disk_mb']:.0f} MB on disk",
+        f"- simulate + record: {sim['wall_s']:.0f} s wall, {sim['images']} frames, {out['disk_mb']:.0f} MB on disk",
         f"- dataset build: {build_s:.1f} s wall",
         "",
         "| split | windows (paper) | moving | turn > 30° | constant-velocity ADE / FDE (m) |",

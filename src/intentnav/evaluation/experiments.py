@@ -128,8 +128,7 @@ def evaluate_with_scene(
     without, with_scene = evaluate(plain, windows), evaluate(fused.samples, windows)
     change = {
         proto: {
-            m: 100.0 * (with_scene["metrics"][proto][m] / without["metrics"][proto][m] - 1.0)
-            for m in ("ade", "fde")
+            m: 100.0 * (with_scene["metrics"][proto][m] / without["metrics"][proto][m] - 1.0) for m in ("ade", "fde")
         }
         for proto in PROTOCOLS
     }
@@ -179,9 +178,7 @@ def bag_scene_inputs(
     window its ground homography (W, 3, 3) and map index (W,)."""
     path = Path(segmentation) / f"trav_{split}.npy"
     if not path.is_file():
-        raise DataError(
-            f"{path}: missing; run `intentnav segment --data {ds.cache} --split {split}`"
-        )
+        raise DataError(f"{path}: missing; run `intentnav segment --data {ds.cache} --split {split}`")
     maps = np.load(path)
     w, h = ds.image_size(split)
     if maps.shape != (ds.num_images(split), h, w):

@@ -62,9 +62,7 @@ def evaluate_samples(
     }
 
 
-def min_k_curve(
-    samples: np.ndarray, truth: np.ndarray, group: np.ndarray | None = None
-) -> dict[str, list[float]]:
+def min_k_curve(samples: np.ndarray, truth: np.ndarray, group: np.ndarray | None = None) -> dict[str, list[float]]:
     """min_k ADE/FDE for k = 1..K (the first k samples), both protocols (the paper's Fig. 4)."""
     ade, fde = sample_errors(samples, truth)
     if group is None:

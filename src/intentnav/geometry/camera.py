@@ -63,18 +63,14 @@ class Camera:
 
     # -- constructors --------------------------------------------------------------------
     @classmethod
-    def from_matrices(
-        cls, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int
-    ) -> Camera:
+    def from_matrices(cls, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int) -> Camera:
         """From intrinsics K, the camera-to-world rotation R (columns: the optical frame's axes
         in world coordinates) and the camera position t in the world (metres)."""
         K = _finite("K", np.asarray(K, dtype=np.float64))
         R = _finite("R", np.asarray(R, dtype=np.float64))
         t = _finite("t", np.asarray(t, dtype=np.float64).reshape(-1))
         if K.shape != (3, 3) or R.shape != (3, 3) or t.shape != (3,):
-            raise DataError(
-                f"camera: K, R, t must be 3x3, 3x3, 3; got {K.shape}, {R.shape}, {t.shape}"
-            )
+            raise DataError(f"camera: K, R, t must be 3x3, 3x3, 3; got {K.shape}, {R.shape}, {t.shape}")
         if abs(np.linalg.det(K)) < 1e-9 or K[2, 2] == 0:
             raise DataError("camera: K is singular")
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
@@ -178,9 +174,7 @@ def project_ground(
     return np.stack([u, v], axis=-1), w, visible
 
 
-def look_at(
-    position: Sequence[float], yaw: float, pitch: float = 0.0
-) -> tuple[np.ndarray, np.ndarray]:
+def look_at(position: Sequence[float], yaw: float, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Camera-to-world rotation and position of an optical frame at ``position`` (metres),
     heading ``yaw`` (radians, counter-clockwise from world +x) and pitched down by ``pitch``
     radians. Returns (R (3, 3), t (3,))."""

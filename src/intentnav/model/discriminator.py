@@ -15,9 +15,7 @@ class Discriminator(nn.Module):
         super().__init__()
         self.embed = nn.Linear(2, cfg.embedding_dim)
         self.encoder = nn.LSTM(cfg.embedding_dim, cfg.d_hidden_dim, batch_first=True)
-        self.classify = nn.Sequential(
-            nn.Linear(cfg.d_hidden_dim, cfg.mlp_dim), nn.ReLU(), nn.Linear(cfg.mlp_dim, 1)
-        )
+        self.classify = nn.Sequential(nn.Linear(cfg.d_hidden_dim, cfg.mlp_dim), nn.ReLU(), nn.Linear(cfg.mlp_dim, 1))
 
     def forward(self, traj_rel: torch.Tensor) -> torch.Tensor:
         """traj_rel: (B, M + N, 2) displacements, metres per step -> (B,) logits."""

@@ -54,13 +54,9 @@ class Generator(nn.Module):
         _, (h_enc, _) = self.encoder(self.embed(past_rel))
         ctx = self.context(h_enc[0])  # (B, H - noise)
         if noise is None:
-            noise = torch.randn(
-                b, k, self.cfg.noise_dim, generator=generator, dtype=ctx.dtype, device=ctx.device
-            )
+            noise = torch.randn(b, k, self.cfg.noise_dim, generator=generator, dtype=ctx.dtype, device=ctx.device)
         h = torch.cat([ctx[:, None].expand(b, k, ctx.shape[1]), noise], dim=2).reshape(b * k, -1)
-        h, c = self.decoder(
-            self.embed(past_rel[:, -1]).repeat_interleave(k, 0), (h, torch.zeros_like(h))
-        )
+        h, c = self.decoder(self.embed(past_rel[:, -1]).repeat_interleave(k, 0), (h, torch.zeros_like(h)))
         hs = [h[:, None]]
         if self.cfg.pred_len > 1:
             hs.append(self._rollout(h, c, self.cfg.pred_len - 1))

@@ -47,9 +47,7 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        raise CheckpointError(
-            f"{path}: not a readable checkpoint ({exc.__class__.__name__})"
-        ) from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
     if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
     ckpt["config"] = GanConfig.from_dict(ckpt["config"])
@@ -117,9 +115,7 @@ class Trainer:
         # Agents grouped by window: batches take whole windows, for the joint variety loss.
         order = np.argsort(train.group, kind="stable")
         _, starts, counts = np.unique(train.group[order], return_index=True, return_counts=True)
-        self.members = [
-            torch.as_tensor(order[a : a + n]) for a, n in zip(starts, counts, strict=True)
-        ]
+        self.members = [torch.as_tensor(order[a : a + n]) for a, n in zip(starts, counts, strict=True)]
         self.perm = torch.randperm(len(self.members), generator=self.rng)
         self.cursor = 0
         self.state = TrainState()
@@ -145,9 +141,7 @@ class Trainer:
             self.cursor += 1
             agents += picked[-1].numel()
         idx = torch.cat(picked)
-        seg = torch.repeat_interleave(
-            torch.arange(len(picked)), torch.tensor([p.numel() for p in picked])
-        )
+        seg = torch.repeat_interleave(torch.arange(len(picked)), torch.tensor([p.numel() for p in picked]))
         b = idx.numel()
         past, fut = self.past_rel[idx], self.fut_rel[idx]
         if self.cfg.augment_rotation:
@@ -240,13 +234,9 @@ class Trainer:
         old = ckpt["config"].replace(steps=self.cfg.steps)
         if old != self.cfg:
             diff = [
-                f"{k}: {v} != {getattr(self.cfg, k)}"
-                for k, v in old.to_dict().items()
-                if v != getattr(self.cfg, k)
+                f"{k}: {v} != {getattr(self.cfg, k)}" for k, v in old.to_dict().items() if v != getattr(self.cfg, k)
             ]
-            raise CheckpointError(
-                f"{path}: cannot resume with a different config: {'; '.join(diff)}"
-            )
+            raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
         self.gen.load_state_dict(ckpt["generator"])
         self.disc.load_state_dict(ckpt["discriminator"])
         self.opt_g.load_state_dict(ckpt["opt_g"])

@@ -71,9 +71,7 @@ class SegNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         w = cfg.width
-        self.stem = nn.Sequential(
-            _cbr(3, 16, 3, 2), _cbr(16, 16, 3, 1, groups=16), _cbr(16, w, 1), _cbr(w, w, 3, 2)
-        )
+        self.stem = nn.Sequential(_cbr(3, 16, 3, 2), _cbr(16, 16, 3, 1, groups=16), _cbr(16, w, 1), _cbr(w, w, 3, 2))
         s8 = [_InvertedResidual(w, 2 * w, 2, cfg.expand)]
         s8 += [_InvertedResidual(2 * w, 2 * w, 1, cfg.expand) for _ in range(cfg.blocks[0] - 1)]
         s16 = [_InvertedResidual(2 * w, 3 * w, 2, cfg.expand)]
@@ -141,13 +139,9 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
         raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from None
     if labels is not None and tuple(labels) != cfg.labels:
-        raise ConfigError(
-            f"{p}: weights are for labels {cfg.labels[:4]}..., not {tuple(labels)[:4]}..."
-        )
+        raise ConfigError(f"{p}: weights are for labels {cfg.labels[:4]}..., not {tuple(labels)[:4]}...")
     model = SegNet(cfg)
-    model.load_state_dict(
-        {k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()}
-    )
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()})
     return model.eval(), blob.get("metrics", {})
 
 
@@ -167,9 +161,7 @@ class NetworkSegmenter:
         img = check_image(image)
         h, w = img.shape[:2]
         if h % 16 or w % 16:
-            raise DataError(
-                f"image is {w} x {h}; the built-in segmenter needs sides divisible by 16"
-            )
+            raise DataError(f"image is {w} x {h}; the built-in segmenter needs sides divisible by 16")
         with torch.inference_mode():
             probs = self.model(normalise(img[None])).softmax(1)[0].numpy()
         return check_probs(probs, self.labels, (h, w))

@@ -126,9 +126,7 @@ def _resize_logits(logits: np.ndarray, height: int, width: int) -> np.ndarray:
 class OracleSegmenter:
     """Ground-truth labels as one-hot probabilities."""
 
-    def __init__(
-        self, labels: tuple[str, ...] = CITYSCAPES, palette: np.ndarray | None = CITYSCAPES_PALETTE
-    ) -> None:
+    def __init__(self, labels: tuple[str, ...] = CITYSCAPES, palette: np.ndarray | None = CITYSCAPES_PALETTE) -> None:
         self.labels = tuple(labels)
         self.palette = None if palette is None else np.asarray(palette, dtype=np.uint8)
         if self.palette is not None and self.palette.shape != (len(self.labels), 3):
@@ -147,9 +145,7 @@ class OracleSegmenter:
                 raise DataError(f"label image must hold integers, got {a.dtype}")
             bad = (a >= len(self.labels)) & (a != IGNORE)
             if bad.any() or (a < 0).any():
-                raise DataError(
-                    f"label image has ids outside 0..{len(self.labels) - 1} (and 255 = ignore)"
-                )
+                raise DataError(f"label image has ids outside 0..{len(self.labels) - 1} (and 255 = ignore)")
             return a.astype(np.int64)
         if a.ndim == 3 and a.shape[2] >= 3 and self.palette is not None:
             rgb = a[..., :3].astype(np.int64)
@@ -179,18 +175,12 @@ class SegformerSegmenter:
             import torch
             from transformers import SegformerForSemanticSegmentation, SegformerImageProcessorPil
         except ImportError:
-            raise ConfigError(
-                "SegFormer needs transformers: pip install 'intentnav[segformer]'"
-            ) from None
+            raise ConfigError("SegFormer needs transformers: pip install 'intentnav[segformer]'") from None
         path = Path(path)
         if not (path / "config.json").is_file():
             raise ConfigError(f"{path}: not a SegFormer checkpoint directory (no config.json)")
         try:
-            self.model = (
-                SegformerForSemanticSegmentation.from_pretrained(path, local_files_only=True)
-                .eval()
-                .to(device)
-            )
+            self.model = SegformerForSemanticSegmentation.from_pretrained(path, local_files_only=True).eval().to(device)
         except (OSError, ValueError) as exc:
             raise ConfigError(f"{path}: cannot load SegFormer ({exc})") from None
         try:
@@ -240,9 +230,7 @@ class OnnxSegmenter:
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own classes
-            raise ConfigError(
-                f"{path}: not a loadable ONNX model ({exc.__class__.__name__})"
-            ) from None
+            raise ConfigError(f"{path}: not a loadable ONNX model ({exc.__class__.__name__})") from None
         self.input = self.session.get_inputs()[0].name
         self.outputs_probabilities = self.session.get_outputs()[0].name == "probabilities"
         self.labels = tuple(labels)
@@ -260,6 +248,4 @@ class OnnxSegmenter:
         if logits.ndim != 4 or logits.shape[0] != 1:
             raise DataError(f"ONNX model output has shape {logits.shape}, expected (1, C, h, w)")
         out = _resize_logits(logits[0], *img.shape[:2])
-        return check_probs(
-            out if self.outputs_probabilities else _softmax(out), self.labels, img.shape[:2]
-        )
+        return check_probs(out if self.outputs_probabilities else _softmax(out), self.labels, img.shape[:2])

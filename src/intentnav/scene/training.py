@@ -107,9 +107,7 @@ def iou(pred: np.ndarray, truth: np.ndarray, num_classes: int) -> tuple[np.ndarr
     return inter, area_p + area_t - inter
 
 
-def evaluate_segmenter(
-    model: SegNet, images: np.ndarray, labels: np.ndarray, batch: int = 8
-) -> dict[str, Any]:
+def evaluate_segmenter(model: SegNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, Any]:
     """Per-class IoU and mIoU over the classes present in ``labels``."""
     c = len(model.cfg.labels)
     inter, union = np.zeros(c, np.int64), np.zeros(c, np.int64)
@@ -123,9 +121,7 @@ def evaluate_segmenter(
             union += u
             ids = np.unique(labels[a : a + batch])
             present[ids[ids != IGNORE]] = True
-    per_class = {
-        model.cfg.labels[k]: float(inter[k] / union[k]) for k in range(c) if present[k] and union[k]
-    }
+    per_class = {model.cfg.labels[k]: float(inter[k] / union[k]) for k in range(c) if present[k] and union[k]}
     return {
         "miou": float(np.mean(list(per_class.values()))),
         "iou": per_class,

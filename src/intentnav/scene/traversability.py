@@ -52,9 +52,7 @@ def traversable_indices(labels: tuple[str, ...], traversable: tuple[str, ...]) -
     """Indices of the traversable class names in a segmenter's label set."""
     missing = [name for name in traversable if name not in labels]
     if missing:
-        raise ConfigError(
-            f"traversable classes {missing} are not in the segmenter's labels ({', '.join(labels)})"
-        )
+        raise ConfigError(f"traversable classes {missing} are not in the segmenter's labels ({', '.join(labels)})")
     return [labels.index(name) for name in traversable]
 
 

@@ -53,9 +53,7 @@ def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
-def carla_transform_to_ros(
-    location: tuple[float, float, float], rotation: tuple[float, float, float]
-) -> np.ndarray:
+def carla_transform_to_ros(location: tuple[float, float, float], rotation: tuple[float, float, float]) -> np.ndarray:
     """A CARLA (x, y, z) location and (roll, pitch, yaw) rotation in degrees -> 4 x 4 ROS
     pose (of the CARLA body frame, x forward, y left, z up in ROS)."""
     T = np.eye(4)
@@ -65,9 +63,7 @@ def carla_transform_to_ros(
 
 
 # Body (x forward, y left, z up) -> optical (x right, y down, z forward).
-BODY_TO_OPTICAL = np.array(
-    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0, 0, 0, 1]]
-)
+BODY_TO_OPTICAL = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0, 0, 0, 1]])
 
 
 def carla_bgra_to_rgb(raw: bytes, width: int, height: int) -> np.ndarray:
@@ -154,12 +150,7 @@ class CarlaNavigation:
                 if r.lane_type == carla.LaneType.Sidewalk:
                     side.append(r)
                     break
-        pts = np.array(
-            [
-                carla_to_ros_position(w.transform.location.x, w.transform.location.y, 0)[:2]
-                for w in side
-            ]
-        )
+        pts = np.array([carla_to_ros_position(w.transform.location.x, w.transform.location.y, 0)[:2] for w in side])
         if len(pts) < 2:
             raise ConfigError("this CARLA map has no sidewalk lanes to drive on")
         keep = np.unique(np.round(pts / (spacing / 2)), axis=0, return_index=True)[1]
@@ -168,9 +159,7 @@ class CarlaNavigation:
         edges = set()
         for i, wp in enumerate(self.waypoints):
             for nxt in wp.next(spacing):
-                q = np.array(
-                    carla_to_ros_position(nxt.transform.location.x, nxt.transform.location.y, 0)[:2]
-                )
+                q = np.array(carla_to_ros_position(nxt.transform.location.x, nxt.transform.location.y, 0)[:2])
                 j = int(np.argmin(np.linalg.norm(self.nodes - q, axis=1)))
                 if j != i and np.linalg.norm(self.nodes[j] - q) < spacing:
                     edges.add((min(i, j), max(i, j)))
@@ -203,9 +192,7 @@ def record_carla(  # pragma: no cover - needs a CARLA server
     try:
         import carla
     except ImportError:
-        raise ConfigError(
-            "carla-record needs the CARLA client: pip install 'intentnav[carla]'"
-        ) from None
+        raise ConfigError("carla-record needs the CARLA client: pip install 'intentnav[carla]'") from None
     from intentnav.sim.recorder import START_NS, BagRecorder
     from intentnav.sim.rider import Rider
 
@@ -229,9 +216,7 @@ def record_carla(  # pragma: no cover - needs a CARLA server
         ego_bp = lib.find(cfg.blueprint)
         ego_bp.set_attribute("role_name", "ego_vehicle")
         st = rider.state
-        start = carla.Transform(
-            ros_to_carla_location(carla, st.x, st.y, 0.3), carla.Rotation(yaw=-np.degrees(st.yaw))
-        )
+        start = carla.Transform(ros_to_carla_location(carla, st.x, st.y, 0.3), carla.Rotation(yaw=-np.degrees(st.yaw)))
         ego = world.spawn_actor(ego_bp, start)
         ego.set_simulate_physics(False)
         actors.append(ego)

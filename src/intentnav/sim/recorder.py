@@ -117,9 +117,7 @@ class _Messages:
 
     def _pose(self, T: np.ndarray) -> tuple[Any, Any]:
         q = matrix_to_quaternion(T[:3, :3])
-        pos = self.t["geometry_msgs/msg/Vector3"](
-            x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])
-        )
+        pos = self.t["geometry_msgs/msg/Vector3"](x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3]))
         return pos, self.t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])
 
     def odometry(self, ns: int, st: VehicleState) -> Any:
@@ -174,9 +172,7 @@ class _Messages:
             distortion_model="plumb_bob",
             binning_x=0,
             binning_y=0,
-            roi=t["sensor_msgs/msg/RegionOfInterest"](
-                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
-            ),
+            roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
             **dict(zip(keys, vals, strict=True)),
         )
 
@@ -244,9 +240,7 @@ class BagRecorder:
         else:
             alpha = np.full(rgb.shape[:2] + (1,), 255, np.uint8)
             w.write(self.rgb_t, ns, m.raw(ns, np.concatenate([rgb[..., ::-1], alpha], 2), "bgra8"))
-            w.write(
-                self.sem_t, ns, m.raw(ns, np.concatenate([colours[..., ::-1], alpha], 2), "bgra8")
-            )
+            w.write(self.sem_t, ns, m.raw(ns, np.concatenate([colours[..., ::-1], alpha], 2), "bgra8"))
             w.write(self.dep_t, ns, m.raw(ns, depth.astype(np.float32), "32FC1"))
         self.images += 1
 

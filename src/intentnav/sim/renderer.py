@@ -201,9 +201,7 @@ def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                 tz0, tz1 = (b[2] - o[2]) / dz, (b[5] - o[2]) / dz
                 ax, ay, az = np.minimum(tx0, tx1), np.minimum(ty0, ty1), np.minimum(tz0, tz1)
                 tn = np.maximum(ax, np.maximum(ay, az))
-                tf = np.minimum(
-                    np.maximum(tx0, tx1), np.minimum(np.maximum(ty0, ty1), np.maximum(tz0, tz1))
-                )
+                tf = np.minimum(np.maximum(tx0, tx1), np.minimum(np.maximum(ty0, ty1), np.maximum(tz0, tz1)))
                 win_hit = (tn <= tf) & (tn > 0.0) & (tn < tb)
                 nrm_z = np.where(dz < 0, 4, 5)
                 nrm = np.where(
@@ -223,9 +221,7 @@ def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                 nrm = np.full(tb.shape, -1)
                 ts = (-bq - np.sqrt(np.where(disc >= 0.0, disc, 0.0))) / a
                 z = o[2] + ts * dz
-                side = (
-                    (disc >= 0.0) & (a > 0.0) & (ts > 0.0) & (z >= c[3]) & (z <= c[4]) & (ts < best)
-                )
+                side = (disc >= 0.0) & (a > 0.0) & (ts > 0.0) & (z >= c[3]) & (z <= c[4]) & (ts < best)
                 best = np.where(side, ts, best)
                 nrm = np.where(side, 6, nrm)
                 for cap, zc in ((0, c[3]), (1, c[4])):
@@ -243,9 +239,7 @@ def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
 
 # Outward normals of box faces 0..5 (-x, +x, -y, +y, -z, +z); 4/5 are also the caps of
 # cylinders (top = +z: index 4 is "dz < 0", i.e. hit from above, +z face).
-_FACE_NORMALS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float
-)
+_FACE_NORMALS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
 def _hash_noise(p: np.ndarray, cell: float) -> np.ndarray:

@@ -72,9 +72,7 @@ class Rider:
         start = int(rng.integers(len(world.nodes)))
         nxt, kind = self.adj[start][int(rng.integers(len(self.adj[start])))]
         p, q = world.nodes[start], world.nodes[nxt]
-        self.state = VehicleState(
-            float(p[0]), float(p[1]), float(np.arctan2(q[1] - p[1], q[0] - p[0]))
-        )
+        self.state = VehicleState(float(p[0]), float(p[1]), float(np.arctan2(q[1] - p[1], q[0] - p[0])))
         self.prev, self.target, self.kind = start, nxt, kind
         self.cruise = self._cruise()
         self.pause = 0.0  # seconds of standing still left
@@ -161,9 +159,7 @@ class Rider:
         dv = np.clip(v_cmd - st.v, -cfg.max_decel * dt, cfg.max_accel * dt)
         v = float(np.clip(st.v + dv, 0.0, cfg.max_speed))
         w_cmd = float(np.clip(w_cmd, -cfg.max_turn_rate, cfg.max_turn_rate))
-        omega = float(
-            st.omega + np.clip(w_cmd - st.omega, -cfg.max_turn_accel * dt, cfg.max_turn_accel * dt)
-        )
+        omega = float(st.omega + np.clip(w_cmd - st.omega, -cfg.max_turn_accel * dt, cfg.max_turn_accel * dt))
         yaw = _wrap(st.yaw + omega * dt)
         nx, ny = st.x + v * np.cos(yaw) * dt, st.y + v * np.sin(yaw) * dt
         if self.world.blocked(np.array([nx, ny])):

@@ -274,9 +274,7 @@ class _Builder:
                     self.box(lx0, ly1 - t, lx1, ly1, 0, h, kind, c)
                     self.box(lx0, ly0, lx0 + t, ly1, 0, h, kind, c)
                     self.box(lx1 - t, ly0, lx1, ly1, 0, h, kind, c)
-                    self.tree(
-                        self.rng.uniform(lx0 + 2, lx1 - 2), self.rng.uniform(ly0 + 2, ly1 - 2)
-                    )
+                    self.tree(self.rng.uniform(lx0 + 2, lx1 - 2), self.rng.uniform(ly0 + 2, ly1 - 2))
                 else:
                     self.box(lx0, ly0, lx1, ly1, 0, self.rng.uniform(6, 24), "building", col)
 
@@ -338,9 +336,7 @@ class _Builder:
                         self.bench(x - 0.25, y - 0.8, x + 0.25, y + 0.8)
                 elif kind == "sign":
                     self.cyl(x, y, 0.05, 0, 2.2, "pole", (150, 150, 150))
-                    self.box(
-                        x - 0.3, y - 0.3, x + 0.3, y + 0.3, 2.2, 2.8, "traffic sign", (200, 40, 40)
-                    )
+                    self.box(x - 0.3, y - 0.3, x + 0.3, y + 0.3, 2.2, 2.8, "traffic sign", (200, 40, 40))
                 elif kind == "person":
                     self.cyl(x, y, 0.25, 0, 1.7, "person", (80, 60, 120))
                 s += rng.uniform(5, 10)

@@ -58,3 +58,110 @@ def scene_figure(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def min_k_figure(curves: dict[str, dict[str, list[float]]], path: str | Path) -> Path:
+    """The paper's Fig. 4: min_k ADE (left) and FDE (right) against k, one line per entry of
+    ``curves`` ({"name": {"k": [...], "ade": [...], "fde": [...], "ade_std": ..., ...}})."""
+    colours = {"no scene": "tab:blue", "scene": "tab:red", "oracle scene": "tab:orange"}
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    for name, c in curves.items():
+        for a, m in zip(ax, ("ade", "fde"), strict=True):
+            k = np.asarray(c["k"])
+            y = np.asarray(c[m])
+            a.plot(k, y, label=name, color=colours.get(name))
+            if f"{m}_std" in c:
+                s = np.asarray(c[f"{m}_std"])
+                a.fill_between(k, y - s, y + s, alpha=0.2, color=colours.get(name))
+    for a, m in zip(ax, ("ADE", "FDE"), strict=True):
+        a.set_xlabel("k (samples)")
+        a.set_ylabel(f"min_k {m} (m)")
+        a.grid(alpha=0.3)
+    ax[0].legend()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _draw_world(a, past, truth, accepted, rejected) -> None:  # noqa: ANN001
+    for r in rejected:
+        a.plot(r[:, 0], r[:, 1], color="tab:blue", alpha=0.25, lw=0.8)
+    for s in accepted:
+        a.plot(s[:, 0], s[:, 1], color="tab:red", alpha=0.5, lw=0.8)
+    if len(rejected):
+        m = np.mean(rejected, axis=0)
+        a.plot(m[:, 0], m[:, 1], color="tab:blue", lw=2.5)
+    m = np.mean(accepted, axis=0)
+    a.plot(m[:, 0], m[:, 1], color="tab:red", lw=2.5)
+    a.plot(past[:, 0], past[:, 1], "k.-", lw=2)
+    a.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=2)
+
+
+def _draw_image(a, background, camera, past, truth, accepted, rejected) -> None:  # noqa: ANN001
+    a.imshow(background)
+
+    def line(traj: np.ndarray, **kw) -> None:  # noqa: ANN003
+        full = np.concatenate([past[-1:], traj])
+        pix, _, vis = camera.project(full)
+        pix = np.where(vis[:, None], pix, np.nan)
+        a.plot(pix[:, 0], pix[:, 1], **kw)
+
+    for r in rejected:
+        line(r, color="tab:blue", alpha=0.35, lw=0.8)
+    for s in accepted:
+        line(s, color="tab:red", alpha=0.6, lw=0.8)
+    if len(rejected):
+        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5)
+    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5)
+    line(truth, color="lime", lw=2)
+    a.set_xlim(0, camera.width)
+    a.set_ylim(camera.height, 0)
+    a.set_axis_off()
+
+
+def examples_figure(examples: list[dict], path: str | Path) -> Path:
+    """The paper's Fig. 5, one row per example: (left) the world frame with the past
+    (black), ground truth (green), accepted (red) and rejected (blue) samples and their means
+    (bold); (middle) projected onto the segmentation; (right) onto the camera image.
+
+    Each example: past (M, 2), truth (N, 2), accepted (k, N, 2), rejected (R, N, 2), image
+    (H, W, 3), segmentation (H, W, 3) colours, camera (geometry.Camera), title.
+    """
+    fig, axes = plt.subplots(
+        len(examples), 3, figsize=(13, 3.3 * len(examples)), constrained_layout=True, squeeze=False
+    )
+    for row, ex in zip(axes, examples, strict=True):
+        args = (ex["past"], ex["truth"], ex["accepted"], ex["rejected"])
+        _draw_world(row[0], *args)
+        row[0].set_aspect("equal")
+        row[0].set_title(ex.get("title", ""), fontsize=9)
+        row[0].set_xlabel("x (m)")
+        row[0].set_ylabel("y (m)")
+        _draw_image(row[1], ex["segmentation"], ex["camera"], *args)
+        _draw_image(row[2], ex["image"], ex["camera"], *args)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def first_person_figure(
+    image: np.ndarray,
+    camera,
+    past: np.ndarray,
+    truth: np.ndarray,  # noqa: ANN001
+    accepted: np.ndarray,
+    path: str | Path,
+) -> Path:
+    """The paper's Fig. 1: the on-board view with the ground truth (green) and the k equally
+    probable intentions (red)."""
+    fig, a = plt.subplots(figsize=(6, 4.6), constrained_layout=True)
+    _draw_image(a, image, camera, past, truth, accepted, np.zeros((0,) + truth.shape))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,440 @@
+"""``intentnav reproduce``: the paper end to end, stage by stage, with a report.
+
+Stages (each cached in ``<out>/<stage>/`` with a ``stage.json`` fingerprint of its inputs and
+skipped when unchanged; ``--force`` redoes them; an interrupted run resumes at the stage it
+stopped in, GAN training from its last checkpoint):
+
+1. simulate   six bags of the wheelchair driving the embedded city
+2. dataset    split 4/1/1 by bag, 0.5 s, M = N = 8
+3. gan        the conditional GAN, one run per seed
+4. segmenter  the shipped weights (or trained with ``--train-segmenter``)
+5. segment    P(traversable) of the test images: built-in network and the oracle labels
+6. evaluate   Table 1 and the min_k curves, with and without scene information, per seed
+7. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav import __version__
+from intentnav.errors import ConfigError, IntentNavError
+
+# The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
+PAPER_TABLE = {
+    "random": {"ade": (1.8844, 1.6094), "fde": (4.0259, 3.3507)},
+    "mean": {"ade": (1.6020, 1.3617), "fde": (3.3489, 2.7988)},
+    "min_k": {"ade": (0.5406, 0.5079), "fde": (0.7416, 0.6700)},
+}
+SELECTIONS = (("random", "random"), ("mean", "mean"), ("min_k", "min_k_per_agent"))
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    out: Path = Path("runs/reproduce")
+    bags: int = 6
+    minutes: float = 10.0
+    seeds: tuple[int, ...] = (0, 1, 2)
+    gan_steps: int = 4000
+    k: int = 20
+    train_segmenter: bool = False
+    segmenter_steps: int = 4000
+    jobs: int = 2
+    examples: int = 3
+    quick: bool = False
+
+    @classmethod
+    def quick_run(cls, out: Path, **kw: Any) -> ReproduceConfig:
+        """A small version for tests and CI: short bags, few steps."""
+        return cls(out=out, minutes=0.5, gan_steps=150, segmenter_steps=60, examples=2, quick=True, **kw)
+
+
+def _fingerprint(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+@dataclass
+class Stage:
+    name: str
+    inputs: dict[str, Any]
+    estimate_s: float
+    outputs: dict[str, Any] = field(default_factory=dict)
+    wall_s: float = 0.0
+    cached: bool = False
+
+
+class Pipeline:
+    def __init__(self, cfg: ReproduceConfig, force: bool = False, log: Callable[[str], None] = print) -> None:
+        self.cfg, self.force, self.log = cfg, force, log
+        self.out = Path(cfg.out)
+        self.stages: list[Stage] = []
+        self.total = 7
+
+    # -- bookkeeping ---------------------------------------------------------------------
+    def _preflight(self) -> None:
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            probe = self.out / ".write_test"
+            probe.write_text("ok")
+            probe.unlink()
+        except OSError as exc:
+            raise ConfigError(f"{self.out}: cannot write there ({exc.strerror})") from None
+        need = 0.2e9 if self.cfg.quick else 1.5e9
+        free = shutil.disk_usage(self.out).free
+        if free < need:
+            raise ConfigError(f"{self.out}: {free / 1e9:.1f} GB free, the run needs about {need / 1e9:.1f} GB")
+
+    def _run(
+        self,
+        name: str,
+        inputs: dict[str, Any],
+        estimate_s: float,
+        fn: Callable[[Path], dict[str, Any]],
+        valid: Callable[[Path], bool] = lambda p: True,
+    ) -> Stage:
+        folder = self.out / name
+        marker = folder / "stage.json"
+        fp = _fingerprint(inputs)
+        n = len(self.stages) + 1
+        stage = Stage(name, inputs, estimate_s)
+        if not self.force and marker.exists():
+            try:
+                done = json.loads(marker.read_text())
+                if done["fingerprint"] == fp and valid(folder):
+                    stage.outputs, stage.wall_s, stage.cached = (
+                        done["outputs"],
+                        done["wall_s"],
+                        True,
+                    )
+                    self.log(f"[{n}/{self.total}] {name}: unchanged, reused ({folder})")
+                    self.stages.append(stage)
+                    return stage
+            except (OSError, ValueError, KeyError, IntentNavError):
+                pass  # a corrupt or stale marker: redo the stage
+            self.log(f"[{n}/{self.total}] {name}: inputs changed or cache invalid, redoing")
+        self.log(f"[{n}/{self.total}] {name}: running (about {_fmt_s(estimate_s)})")
+        folder.mkdir(parents=True, exist_ok=True)
+        marker.unlink(missing_ok=True)
+        t0 = time.perf_counter()
+        stage.outputs = fn(folder)
+        stage.wall_s = time.perf_counter() - t0
+        marker.write_text(
+            json.dumps(
+                {
+                    "fingerprint": fp,
+                    "inputs": inputs,
+                    "outputs": stage.outputs,
+                    "wall_s": stage.wall_s,
+                },
+                indent=2,
+                default=str,
+            )
+            + "\n"
+        )
+        self.log(f"[{n}/{self.total}] {name}: done in {_fmt_s(stage.wall_s)}")
+        self.stages.append(stage)
+        return stage
+
+    # -- stages --------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        from intentnav.data.rosbag import BagDataset, BuildConfig
+        from intentnav.model.config import GanConfig
+        from intentnav.sim.recorder import RecordConfig
+
+        cfg = self.cfg
+        self._preflight()
+        record = RecordConfig(minutes=cfg.minutes)
+        frames = cfg.bags * cfg.minutes * 60 * record.image_rate
+        sim = self._run(
+            "simulate",
+            {"bags": cfg.bags, "record": asdict(record), "seed": 0},
+            frames * 0.045 / max(1, min(cfg.jobs, cfg.bags)),
+            self._simulate(record),
+            valid=lambda p: all(
+                Path(b).exists() for b in json.loads((p / "stage.json").read_text())["outputs"]["bags"]
+            ),
+        )
+        build = BuildConfig()
+        data = self._run(
+            "dataset",
+            {"sim": _fingerprint(sim.inputs), "build": asdict(build)},
+            5 + frames * 0.004,
+            self._dataset(sim, build),
+            valid=lambda p: _cache_ok(p / "cache"),
+        )
+        ds = BagDataset(self.out / "dataset" / "cache")
+        gan_cfgs = {
+            s: GanConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, steps=cfg.gan_steps, seed=s)
+            for s in cfg.seeds
+        }
+        per_step = 0.07
+        gan = self._run(
+            "gan",
+            {
+                "data": _fingerprint(data.inputs),
+                "configs": {s: c.to_dict() for s, c in gan_cfgs.items()},
+            },
+            len(cfg.seeds) * cfg.gan_steps * per_step / max(1, min(cfg.jobs, len(cfg.seeds))),
+            self._gan(gan_cfgs),
+            valid=lambda p: all((p / f"seed{s}" / "best.pt").exists() for s in cfg.seeds),
+        )
+        seg = self._segmenter_stage(data)
+        segd = self._run(
+            "segment",
+            {"data": _fingerprint(data.inputs), "segmenter": seg.outputs["hash"]},
+            ds.num_images("test") * 0.03,
+            self._segment(ds, seg),
+            valid=lambda p: (p / "builtin" / "trav_test.npy").exists() and (p / "oracle" / "trav_test.npy").exists(),
+        )
+        ev = self._run(
+            "evaluate",
+            {"gan": _fingerprint(gan.inputs), "segment": _fingerprint(segd.inputs), "k": cfg.k},
+            len(cfg.seeds) * 20.0,
+            self._evaluate(ds, gan_cfgs),
+            valid=lambda p: (p / "results.json").exists(),
+        )
+        rep = self._run(
+            "report",
+            {"evaluate": _fingerprint(ev.inputs), "version": __version__, "examples": cfg.examples},
+            30.0,
+            self._report(ds, gan_cfgs, seg),
+        )
+        return {"report": rep.outputs["report"], "results": ev.outputs["results"]}
+
+    def _simulate(self, record: Any) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            from intentnav.sim.simulate import simulate
+
+            summary = simulate(folder / "bags", self.cfg.bags, record, seed=0, jobs=self.cfg.jobs, force=True)
+            return {"bags": summary["bags"], "images": summary["images"], "bytes": summary["bytes"]}
+
+        return fn
+
+    def _dataset(self, sim: Stage, build: Any) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            from intentnav.data.rosbag import build_dataset
+
+            meta = build_dataset([Path(b) for b in sim.outputs["bags"]], folder / "cache", build)
+            return {s: {"windows": v["windows"], "difficulty": v["difficulty"]} for s, v in meta["splits"].items()}
+
+        return fn
+
+    def _gan(self, cfgs: dict[int, Any]) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            import multiprocessing as mp
+
+            jobs = [
+                (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), c.to_dict()) for s, c in cfgs.items()
+            ]
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(max(1, min(self.cfg.jobs, len(jobs)))) as pool:
+                results = pool.map(_train_gan, jobs)
+            return {str(s): r for s, r in zip(cfgs, results, strict=True)}
+
+        return fn
+
+    def _segmenter_stage(self, data: Stage) -> Stage:
+        from intentnav.scene.weights import default_weights
+
+        if not self.cfg.train_segmenter:
+            w = default_weights()
+            return self._run(
+                "segmenter",
+                {"shipped": _file_hash(w)},
+                0.1,
+                lambda folder: {"weights": str(w), "hash": _file_hash(w), "trained": False},
+            )
+
+        def fn(folder: Path) -> dict[str, Any]:
+            from intentnav.data.rosbag import BagDataset
+            from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
+
+            ds = BagDataset(self.out / "dataset" / "cache")
+            tcfg = SegTrainConfig(steps=self.cfg.segmenter_steps)
+            best = train_segmenter(tcfg, load_split(ds, "train"), load_split(ds, "val", limit=tcfg.val_images), folder)
+            w = folder / "best.pt"
+            return {
+                "weights": str(w),
+                "hash": _file_hash(w),
+                "trained": True,
+                "val_miou": best["miou"],
+            }
+
+        return self._run(
+            "segmenter",
+            {"data": _fingerprint(data.inputs), "steps": self.cfg.segmenter_steps},
+            self.cfg.segmenter_steps * 0.25,
+            fn,
+        )
+
+    def _segment(self, ds: Any, seg: Stage) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            from intentnav.scene.network import NetworkSegmenter
+            from intentnav.scene.segment import segment_split
+            from intentnav.scene.segmenters import OracleSegmenter
+            from intentnav.scene.training import evaluate_segmenter, load_split
+
+            t0 = time.perf_counter()
+            net = NetworkSegmenter(seg.outputs["weights"])
+            segment_split(ds, "test", net, folder / "builtin")
+            t_net = time.perf_counter() - t0
+            segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True)
+            images, labels = load_split(ds, "test", limit=300)
+            metrics = evaluate_segmenter(net.model, images, labels)
+            return {
+                "builtin_s_per_image": t_net / ds.num_images("test"),
+                "test_miou": metrics["miou"],
+                "test_iou": metrics["iou"],
+            }
+
+        return fn
+
+    def _evaluate(self, ds: Any, cfgs: dict[int, Any]) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            results = evaluate_seeds(ds, self.out, cfgs, self.cfg.k)
+            from intentnav.evaluation.experiments import write_json
+
+            write_json(results, folder / "results.json")
+            return {"results": str(folder / "results.json")}
+
+        return fn
+
+    def _report(self, ds: Any, cfgs: dict[int, Any], seg: Stage) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            from intentnav.report import write_report
+
+            results = json.loads((self.out / "evaluate" / "results.json").read_text())
+            stages = [{"name": s.name, "wall_s": s.wall_s, "cached": s.cached} for s in self.stages]
+            info = {
+                "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(self.cfg).items()},
+                "stages": stages,
+                "versions": _versions(),
+                "dataset": json.loads((self.out / "dataset" / "stage.json").read_text())["outputs"],
+                "segment": json.loads((self.out / "segment" / "stage.json").read_text())["outputs"],
+                "segmenter": seg.outputs,
+            }
+            path = write_report(folder, ds, self.out, cfgs, results, info, self.cfg.examples)
+            return {"report": str(path)}
+
+        return fn
+
+
+def _cache_ok(cache: Path) -> bool:
+    from intentnav.data.rosbag import BagDataset
+
+    try:
+        ds = BagDataset(cache)
+        for split in ("train", "val", "test"):
+            ds.arrays(split)
+        return True
+    except IntentNavError:
+        return False
+
+
+def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
+    """One GAN run in its own process; resumes from last.pt when the config matches."""
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.errors import CheckpointError
+    from intentnav.model.config import GanConfig
+    from intentnav.model.training import Trainer, set_threads
+
+    set_threads(1)
+    cache, out, cfg_d = job
+    ds = BagDataset(cache)
+    cfg = GanConfig.from_dict(cfg_d)
+    trainer = Trainer(cfg, ds.load("train"), ds.load("val"), out)
+    last = Path(out) / "last.pt"
+    if last.exists():
+        try:
+            trainer.resume(last)
+        except CheckpointError:
+            trainer = Trainer(cfg, ds.load("train"), ds.load("val"), out)
+    t0 = time.process_time()
+    state = trainer.train()
+    return {
+        "best_val_ade": state.best_val_ade,
+        "cpu_s": time.process_time() - t0,
+        "steps": state.step,
+    }
+
+
+def evaluate_seeds(ds: Any, out: Path, cfgs: dict[int, Any], k: int) -> dict[str, Any]:
+    """Per seed: Table 1 and min_k curves, without scene, with the built-in segmenter and
+    with the oracle labels."""
+    from intentnav.estimator import IntentEstimator
+    from intentnav.evaluation.experiments import bag_scene_inputs, evaluate_with_scene
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.model.training import load_generator
+    from intentnav.scene.traversability import TraversabilityConfig
+
+    test = ds.load("test")
+    per_seed: dict[str, Any] = {}
+    for seed in cfgs:
+        model = load_generator(out / "gan" / f"seed{seed}" / "best.pt")
+        est = IntentEstimator(model, None, TraversabilityConfig(), FusionConfig(k=k, seed=seed))
+        entry = {}
+        for source in ("builtin", "oracle"):
+            maps, g, index = bag_scene_inputs(ds, "test", test, out / "segment" / source)
+            report, _, _ = evaluate_with_scene(est, test, maps, g, index, seed=seed)
+            entry[source] = report
+        per_seed[str(seed)] = entry
+    return {"k": k, "windows": len(test), "seeds": per_seed}
+
+
+def _versions() -> dict[str, str]:
+    import numpy
+    import torch
+
+    return {
+        "intentnav": __version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+        "machine": platform.machine(),
+    }
+
+
+def _fmt_s(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
+
+
+def summarise(results: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
+    """Mean and spread over seeds of Table 1 (per-agent protocols) for one scene source."""
+    seeds = list(results["seeds"].values())
+    table: dict[str, Any] = {}
+    for name, proto in SELECTIONS:
+        row: dict[str, Any] = {}
+        for m in ("ade", "fde"):
+            a = np.array([s[source]["no_scene"]["metrics"][proto][m] for s in seeds])
+            b = np.array([s[source]["with_scene"]["metrics"][proto][m] for s in seeds])
+            ch = 100 * (b / a - 1)
+            row[m] = {
+                "no_scene": [float(a.mean()), float(a.std())],
+                "scene": [float(b.mean()), float(b.std())],
+                "change_pct": [float(ch.mean()), float(ch.std())],
+            }
+        table[name] = row
+    acc = [s[source]["fusion"]["acceptance_rate_mean"] for s in seeds]
+    props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
+    capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
+    return {
+        "table": table,
+        "acceptance_rate": float(np.mean(acc)),
+        "proposals": float(np.mean(props)),
+        "capped_windows": float(np.mean(capped)),
+        "seeds": len(seeds),
+    }
