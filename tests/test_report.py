@@ -1,0 +1,44 @@
+import numpy as np
+
+from intentnav.report import README_END, README_START, markdown_to_html, table1_markdown, update_readme
+from intentnav.reproduce import summarise
+
+
+def _results():
+    def rep(a, b):
+        proto = {"ade": a, "fde": 2 * a}
+        scene = {"ade": b, "fde": 2 * b}
+        metrics = lambda m: {p: dict(m) for p in ("random", "mean", "min_k_per_agent", "min_k_joint_window")}  # noqa: E731
+        return {
+            "no_scene": {"metrics": metrics(proto)},
+            "with_scene": {"metrics": metrics(scene)},
+            "fusion": {"acceptance_rate_mean": 0.5, "proposals_mean": 40.0, "capped_windows": 0},
+        }
+
+    return {
+        "k": 20,
+        "seeds": {
+            "0": {"builtin": rep(1.0, 0.9), "oracle": rep(1.0, 0.8)},
+            "1": {"builtin": rep(1.2, 1.2), "oracle": rep(1.2, 1.0)},
+        },
+    }
+
+
+def test_summary_means_and_changes():
+    s = summarise(_results())
+    ade = s["table"]["random"]["ade"]
+    assert np.allclose(ade["no_scene"], [1.1, 0.1]) and np.allclose(ade["scene"], [1.05, 0.15])
+    assert np.allclose(ade["change_pct"], [-5.0, 5.0])
+    assert s["acceptance_rate"] == 0.5 and s["seeds"] == 2
+
+
+def test_table_html_and_readme_block(tmp_path):
+    md = table1_markdown(_results())  # oracle: (-20% - 16.7%) / 2
+    assert "| ADE (m) | random | 1.100 ± 0.100 | 1.050 ± 0.150 | -5.0% ± 5.0% | -18.3% | 1.884 | 1.609 | -14.6% |" in md
+    page = markdown_to_html("# T\n\n" + md + "\n\n![f](fig.png)\n")
+    assert "<h1>T</h1>" in page and page.count("<tr>") == 7 and "<img alt='f' src='fig.png'>" in page
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{README_START}\nold\n{README_END}\nrest\n")
+    update_readme(readme, _results(), "benchmarks/results/reproduce/report.md")
+    text = readme.read_text()
+    assert "old" not in text and "| FDE (m) |" in text and text.startswith("intro") and text.endswith("rest\n")
