@@ -1,0 +1,59 @@
+"""One ETH/UCY tuning run: train with config overrides, print test metrics of best and last.
+
+    python benchmarks/tune.py eth '{"steps": 4000, "g_lr": 5e-4}' [--data ../shared/data/eth_ucy]
+
+Used to choose the GanConfig defaults (see DEVELOPERS.md); prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
+from intentnav.evaluation.metrics import evaluate_samples
+from intentnav.model.config import GanConfig
+from intentnav.model.generator import sample_futures
+from intentnav.model.training import Trainer, load_generator
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("scene")
+    p.add_argument("overrides", help="JSON object of GanConfig fields")
+    p.add_argument("--data", default=str(DEFAULT_ROOT))
+    p.add_argument("--out", default="runs/tune")
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    kw = json.loads(a.overrides)
+    adapter = EthUcy(a.data, a.scene)
+    train, val, test = adapter.load("train"), adapter.load("val"), adapter.load("test")
+    cfg = GanConfig(obs_len=8, pred_len=12, **kw)
+    out = f"{a.out}/{a.scene}_{abs(hash(a.overrides)) % 10**8}"
+    t = Trainer(cfg, train, val, out)
+    w0, c0 = time.time(), time.process_time()
+    t.train()
+    res = {}
+    for which in ("best", "last"):
+        r = evaluate_samples(
+            sample_futures(load_generator(f"{out}/{which}.pt"), test.past, 20), test.future, test.group
+        )
+        res[which] = {k: (round(v["ade"], 3), round(v["fde"], 3)) for k, v in r.items()}
+    print(
+        json.dumps(
+            {
+                "scene": a.scene,
+                "overrides": kw,
+                "wall_s": time.time() - w0,
+                "cpu_s": time.process_time() - c0,
+                "test": res,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
