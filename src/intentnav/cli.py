@@ -81,9 +81,25 @@ def _threads(args: argparse.Namespace) -> None:
     set_threads(args.threads)
 
 
+def _training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Any]:
+    """A step progress bar and the ``progress(step, values)`` callback that shows the
+    latest running values (losses, validation metrics) beside it."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=initial, desc=desc, unit="step")
+    shown: dict[str, float] = {}
+
+    def progress(step: int, values: dict[str, float]) -> None:
+        shown.update(values)
+        bar.update(1)
+        if step % 20 == 0 or any(k.startswith("val_") for k in values):
+            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
+
+    return bar, progress
+
+
 # -- commands ----------------------------------------------------------------------------
 def cmd_train(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
 
     from intentnav.model.training import Trainer
 
@@ -98,15 +114,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     trainer = Trainer(cfg, train, val, out, device=args.device)
     if args.resume:
         trainer.resume(out / "last.pt")
-    bar = tqdm(total=cfg.steps, initial=trainer.state.step, desc="train", unit="step")
-    shown: dict[str, float] = {}
-
-    def progress(step: int, losses: dict[str, float]) -> None:
-        shown.update(losses)
-        bar.update(1)
-        if step % 20 == 0 or "val_ade" in losses:
-            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
-
+    bar, progress = _training_bar(cfg.steps, "train", trainer.state.step)
     try:
         state = trainer.train(progress)
     except KeyboardInterrupt:
@@ -300,15 +308,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
         val = load_split(ds, "val", limit=cfg.val_images, progress=bar.update)
-    bar = tqdm(total=cfg.steps, desc="train segmenter", unit="step")
-    shown: dict[str, float] = {}
-
-    def progress(step: int, info: dict[str, float]) -> None:
-        shown.update(info)
-        bar.update(1)
-        if step % 20 == 0 or "val_miou" in info:
-            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
-
+    bar, progress = _training_bar(cfg.steps, "train segmenter")
     best = train_segmenter(cfg, train, val, args.out, progress)
     bar.close()
     print(f"best validation mIoU {best['miou']:.3f} at step {best['step']}; weights in {args.out}")

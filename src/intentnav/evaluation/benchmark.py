@@ -181,6 +181,15 @@ def run_eth_ucy(
     return table
 
 
+def _runs_by_scene(folder: Path) -> dict[str, list[dict[str, Any]]]:
+    """The run records in ``folder``, grouped by scene in ETH/UCY order (scenes with runs)."""
+    from intentnav.data.eth_ucy import SCENES
+
+    runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    grouped = {scene: [r for r in runs if r["scene"] == scene] for scene in SCENES}
+    return {scene: rs for scene, rs in grouped.items() if rs}
+
+
 def _stats(values: list[float]) -> dict[str, float]:
     return {
         "mean": float(np.mean(values)),
@@ -196,12 +205,8 @@ def merge_eth_ucy(results: Path) -> dict[str, Any]:
     from intentnav.data.eth_ucy import SCENES
     from intentnav.evaluation.metrics import PROTOCOLS
 
-    runs = [json.loads(p.read_text()) for p in sorted((results / "eth_ucy" / "runs").glob("*.json"))]
     per_scene: dict[str, Any] = {}
-    for scene in SCENES:
-        rs = [r for r in runs if r["scene"] == scene]
-        if not rs:
-            continue
+    for scene, rs in _runs_by_scene(results / "eth_ucy" / "runs").items():
         entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
         for proto in PROTOCOLS:
             entry[proto] = {m: _stats([r["test"]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
@@ -283,16 +288,10 @@ def _markdown(table: dict[str, Any]) -> str:
 
 def merge_scene(results: Path) -> dict[str, Any]:
     """Aggregate the eth_ucy_scene run files into eth_ucy_scene.json and .md."""
-    from intentnav.data.eth_ucy import SCENES
     from intentnav.evaluation.metrics import PROTOCOLS
 
-    folder = results / "eth_ucy_scene" / "runs"
-    runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
     per_scene: dict[str, Any] = {}
-    for scene in SCENES:
-        rs = [r for r in runs if r["scene"] == scene]
-        if not rs:
-            continue
+    for scene, rs in _runs_by_scene(results / "eth_ucy_scene" / "runs").items():
         entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
         for proto in PROTOCOLS:
             entry[proto] = {
