@@ -1,0 +1,37 @@
+import json
+
+import pytest
+
+from intentnav.cli import main
+
+
+@pytest.mark.slow
+def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
+    report = out / "report" / "report.md"
+    text = report.read_text()
+    for part in ("Table 1", "Fig. 4", "Fig. 5", "Fig. 1", "Fig. 3", "acceptance rate", "paper: no scene"):
+        assert part in text
+    for fig in ("fig1_first_person.png", "fig3_scene.png", "fig4_min_k.png", "fig5_examples.png"):
+        assert (out / "report" / fig).stat().st_size > 10_000
+    assert (out / "report" / "report.html").read_text().count("<img") == 4
+    results = json.loads((out / "evaluate" / "results.json").read_text())
+    assert set(results["seeds"]) == {"0", "1", "2"}
+    capsys.readouterr()
+    # Unchanged inputs: every stage is reused.
+    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
+    assert capsys.readouterr().out.count("unchanged, reused") == 7
+    # A corrupt cache is detected and that stage (and what depends on it) is redone.
+    (out / "dataset" / "cache" / "test.npz").write_bytes(b"corrupt")
+    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
+    log = capsys.readouterr().out
+    assert "[2/7] dataset: inputs changed or cache invalid, redoing" in log
+    assert "[1/7] simulate: unchanged, reused" in log
+
+
+def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["reproduce", "--quick", "--out", str(blocker / "sub")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
