@@ -409,6 +409,21 @@ def run_inference(results: Path, data: Path, checkpoint: Path, repeats: int = 30
         lambda: waypoint_likelihood(pts, cur, camera.ground_to_pixel, trav[None], np.zeros(1000, int)),
         max(5, repeats // 30),
     )
+    # The shipped segmenter at 320 x 240 (torch and ONNX), on a rendered frame.
+    from intentnav.scene.network import NetworkSegmenter
+    from intentnav.scene.segmenters import OnnxSegmenter
+    from intentnav.scene.weights import default_onnx
+    from intentnav.sim.renderer import render
+    from intentnav.sim.world import build_world
+
+    world = build_world()
+    R, t = look_at([*world.nodes[5], 1.2], 1.9, np.radians(8))
+    frame = render(world, R, t).rgb
+    torch_seg, onnx_seg = NetworkSegmenter(), OnnxSegmenter(default_onnx())
+    n = max(10, repeats // 6)
+    out["segment_torch_median_ms_320x240"] = _median_ms(lambda: torch_seg(frame), n)
+    out["segment_onnx_median_ms_320x240"] = _median_ms(lambda: onnx_seg(frame), n)
+    out["segment_torch_onnx_max_abs_diff"] = float(np.abs(torch_seg(frame) - onnx_seg(frame)).max())
     write_json(out, results / "inference.json")
     print(json.dumps(out, indent=2))
     return out
