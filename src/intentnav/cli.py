@@ -54,7 +54,7 @@ def _adapter(args: argparse.Namespace) -> Any:
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     from intentnav.model.config import GanConfig
 
-    group = p.add_argument_group("model and training (defaults: Social-GAN's)")
+    group = p.add_argument_group("model and training (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
     for f in dataclasses.fields(GanConfig):
         if f.name in ("obs_len", "pred_len"):
             continue

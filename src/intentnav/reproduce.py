@@ -127,8 +127,11 @@ class Pipeline:
                 pass  # a corrupt or stale marker: redo the stage
             self.log(f"[{n}/{self.total}] {name}: inputs changed or cache invalid, redoing")
         self.log(f"[{n}/{self.total}] {name}: running (about {_fmt_s(estimate_s)})")
+        if self.force or marker.exists():
+            # Forced, or finished with other inputs: start clean. Without a marker the stage
+            # was interrupted, and what it left (e.g. the GAN's last.pt) lets it resume.
+            shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir(parents=True, exist_ok=True)
-        marker.unlink(missing_ok=True)
         t0 = time.perf_counter()
         stage.outputs = fn(folder)
         stage.wall_s = time.perf_counter() - t0

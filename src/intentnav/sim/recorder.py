@@ -127,12 +127,10 @@ class _Messages:
             position=t["geometry_msgs/msg/Point"](x=st.x, y=st.y, z=0.0),
             orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
         )
-        zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
         twist = t["geometry_msgs/msg/Twist"](
             linear=t["geometry_msgs/msg/Vector3"](x=st.v, y=0.0, z=0.0),
             angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=st.omega),
         )
-        del zero
         cov = np.zeros(36)
         return t["nav_msgs/msg/Odometry"](
             header=self.header(ns, top.map_frame),

@@ -121,7 +121,6 @@ def _screen_boxes(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _cast_numba(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # noqa: ANN001
-    h, w = dirs.shape[0], dirs.shape[1]
     for p in range(win.shape[0]):
         u0, u1, v0, v1 = win[p, 0], win[p, 1], win[p, 2], win[p, 3]
         for i in range(v0, v1):
@@ -180,7 +179,6 @@ def _cast_numba(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                         kind[i, j] = 3
                         prim[i, j] = p
                         normal[i, j] = hit
-    return h * w
 
 
 def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # noqa: ANN001

@@ -193,7 +193,7 @@ class _Builder:
         label: str,
         color: tuple[int, int, int],
         pattern=None,
-    ) -> None:  # noqa: ANN001 fmt: skip
+    ) -> None:
         """Paint a rectangle, or only where ``pattern(X, Y)`` is true inside it."""
         sl = self.rect(x0, y0, x1, y1)
         if pattern is None:
@@ -346,7 +346,7 @@ class _Builder:
             self.box(x - 0.2, y - 0.2, x + 0.2, y + 0.2, 3.2, 4.0, "traffic light", (30, 30, 30))
 
     def parked_cars(self) -> None:
-        cfg, p, rw = self.cfg, self.period, self.cfg.road_width
+        cfg = self.cfg
         colors = [(30, 40, 120), (150, 20, 20), (200, 200, 200), (20, 20, 20), (60, 90, 60)]
         for bx in range(cfg.blocks_x):
             for by in range(cfg.blocks_y):
@@ -366,7 +366,6 @@ class _Builder:
                             self.box(x0 - 2.1, y0 + s, x0 - 0.3, y0 + s + 4.2, 0, 1.5, "car", col)
                         else:
                             self.box(x1 + 0.3, y0 + s, x1 + 2.1, y0 + s + 4.2, 0, 1.5, "car", col)
-        del p, rw
 
     def graph(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Corner nodes at the sidewalk centre; sidewalk edges and zebra-crossing edges."""
