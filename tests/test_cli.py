@@ -81,90 +81,19 @@ def test_module_entry_point():
 
 def test_simulate_build_train_on_bags(tmp_path, capsys):
     bags = tmp_path / "bags"
-    assert (
-        main(
-            [
-                "simulate",
-                "--bags",
-                "3",
-                "--minutes",
-                "0.3",
-                "--out",
-                str(bags),
-                "--jobs",
-                "1",
-                "--width",
-                "64",
-                "--height",
-                "48",
-            ]
-        )
-        == 0
-    )
-    assert sorted(p.name for p in bags.iterdir()) == [
-        "drive_00.bag",
-        "drive_01.bag",
-        "drive_02.bag",
-    ]
+    sim = ["simulate", "--bags", "3", "--minutes", "0.3", "--jobs", "1", "--width", "64", "--height", "48", "--out"]
+    assert main([*sim, str(bags)]) == 0
+    assert sorted(p.name for p in bags.iterdir()) == [f"drive_0{i}.bag" for i in range(3)]
     cache = tmp_path / "cache"
     assert main(["dataset", "build", str(bags), "--split", "1", "1", "1", "--out", str(cache)]) == 0
     out = capsys.readouterr().out
     assert "test: 21 windows from 1 bags" in out and "constant velocity" in out
+    data = ["--dataset", "bags", "--data", str(cache)]
     run = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                "--dataset",
-                "bags",
-                "--data",
-                str(cache),
-                "--out",
-                str(run),
-                "--steps",
-                "2",
-                "--val-every",
-                "1",
-                "--batch-size",
-                "8",
-                "--k",
-                "3",
-            ]
-        )
-        == 0
-    )
-    assert (
-        main(
-            [
-                "evaluate",
-                "--dataset",
-                "bags",
-                "--data",
-                str(cache),
-                "--checkpoint",
-                str(run / "best.pt"),
-                "--k",
-                "3",
-            ]
-        )
-        == 0
-    )
+    small = ["--steps", "2", "--val-every", "1", "--batch-size", "8", "--k", "3"]
+    assert main(["train", *data, "--out", str(run), *small]) == 0
+    assert main(["evaluate", *data, "--checkpoint", str(run / "best.pt"), "--k", "3"]) == 0
     assert "8 -> 8 steps of 0.5 s" in capsys.readouterr().out
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
-    assert (
-        main(
-            [
-                "train",
-                "--dataset",
-                "bags",
-                "--data",
-                str(cache),
-                "--out",
-                str(tmp_path / "r2"),
-                "--pred-len",
-                "12",
-            ]
-        )
-        == 2
-    )
+    assert main(["train", *data, "--out", str(tmp_path / "r2"), "--pred-len", "12"]) == 2
     assert "the cache has pred_len = 8" in capsys.readouterr().err
