@@ -10,6 +10,7 @@ in which ``camera`` is posed; one step is the generator's training period.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,7 +146,7 @@ class IntentEstimator:
         past: (B, M, 2) metres; maps: (T, H, W) traversability; ground_to_pixel: (B, 3, 3) or
         (3, 3); map_index: (B,) which map each window uses (default: window b uses map b).
         """
-        cfg = self.fusion if seed is None else FusionConfig(**{**self.fusion.__dict__, "seed": seed})
+        cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         g = np.asarray(ground_to_pixel, dtype=np.float64)
         g = np.broadcast_to(g, (past.shape[0], 3, 3)) if g.ndim == 2 else g

@@ -78,6 +78,14 @@ class BagContents:
     skipped: dict[str, int]
 
 
+def nearest(sorted_times: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Index of the nearest entry of ``sorted_times`` (ascending, non-empty) for each query
+    time; ties go to the earlier entry."""
+    j = np.clip(np.searchsorted(sorted_times, query), 0, len(sorted_times) - 1)
+    prev = np.maximum(j - 1, 0)
+    return np.where(np.abs(sorted_times[prev] - query) <= np.abs(sorted_times[j] - query), prev, j)
+
+
 def _stamp(msg: Any) -> float:
     s = msg.header.stamp
     return s.sec + s.nanosec * 1e-9
@@ -177,12 +185,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     lab_bytes = lab_fmt = None
     if labels:
         lt = np.array([it[0] for it in labels])
-        j = np.clip(np.searchsorted(lt, image_t), 0, len(lt) - 1)
-        j = np.where(
-            np.abs(lt[np.maximum(j - 1, 0)] - image_t) < np.abs(lt[j] - image_t),
-            np.maximum(j - 1, 0),
-            j,
-        )
+        j = nearest(lt, image_t)
         lab_bytes = [labels[i][1] for i in j]
         lab_fmt = [labels[i][2] for i in j]
     K = np.asarray(getattr(info, "K", getattr(info, "k", None)), dtype=np.float64).reshape(3, 3)
@@ -224,8 +227,7 @@ def _camera_poses(path: Path, tfs: list[tuple], topics: Topics, times: np.ndarra
     vt = np.array([t for t, _ in veh])
     order = np.argsort(vt, kind="stable")
     vt = vt[order]
-    j = np.clip(np.searchsorted(vt, times), 0, len(vt) - 1)
-    j = np.where(np.abs(vt[np.maximum(j - 1, 0)] - times) < np.abs(vt[j] - times), np.maximum(j - 1, 0), j)
+    j = nearest(vt, times)
     T_vc = _transform(cam[-1])
     poses = np.stack([_transform(veh[order[i]][1]) @ T_vc for i in j])
     return poses[:, :3, :3], poses[:, :3, 3]
@@ -243,9 +245,7 @@ def bag_windows(bag: BagContents, cfg: BuildConfig) -> tuple[dict[str, np.ndarra
     past = np.concatenate(past_l)
     fut = np.concatenate(fut_l)
     now = np.concatenate(time_l)
-    j = np.clip(np.searchsorted(bag.image_t, now), 0, len(bag.image_t) - 1)
-    prev = np.maximum(j - 1, 0)
-    j = np.where(np.abs(bag.image_t[prev] - now) < np.abs(bag.image_t[j] - now), prev, j)
+    j = nearest(bag.image_t, now)
     ok = np.abs(bag.image_t[j] - now) <= cfg.tolerance
     counts = {"windows": int(ok.sum()), "no_image": int((~ok).sum()), "pieces": len(pieces)}
     return {"past": past[ok], "future": fut[ok], "time": now[ok], "image": j[ok]}, counts
