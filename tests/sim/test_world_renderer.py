@@ -83,3 +83,25 @@ def test_rider_never_enters_solid_cells_and_is_multimodal(world):
     assert not world.blocked(xy).any()
     assert np.linalg.norm(np.diff(xy, axis=0), axis=1).sum() > 100  # it does drive
     assert np.ptp(np.unwrap(yaw)) > np.pi  # and turns
+
+
+def _look_at_box(world, label: str, distance: float, pitch: float):
+    """A camera ``distance`` metres in front of the -x face of the first box with ``label``."""
+    i = int(np.flatnonzero(world.box_label == ID[label])[0])
+    x0, y0, _, _, y1, _ = world.boxes[i]
+    return look_at([x0 - distance, (y0 + y1) / 2, 1.2], 0.0, pitch)
+
+
+def test_surfaces_carry_the_details_a_segmenter_needs(world):
+    """Traffic lights show a lit red or green lamp; building faces have dark windows."""
+    cam = CameraConfig(width=160, height=120)
+    f = render(world, *_look_at_box(world, "traffic light", 2.0, -0.6), cam)
+    light = f.rgb[f.label == ID["traffic light"]].astype(int)
+    assert len(light) > 20
+    red = (light[:, 0] > 200) & (light[:, 1] < 120)
+    green = (light[:, 1] > 200) & (light[:, 0] < 120)
+    assert (red | green).sum() > 2 and not (red.any() and green.any())  # one lamp lit
+    f = render(world, *_look_at_box(world, "building", 6.0, -0.3), cam)
+    grey = f.rgb[f.label == ID["building"]].mean(axis=1)
+    dark = (grey < 0.65 * np.median(grey)).mean()
+    assert 0.05 < dark < 0.6  # windows

@@ -249,6 +249,52 @@ def _hash_noise(p: np.ndarray, cell: float) -> np.ndarray:
     return (h & 1023) / 1023.0 - 0.5
 
 
+_LAMP_COLOURS = np.array([[255.0, 60.0, 40.0], [60.0, 240.0, 110.0]])  # red, green
+
+
+def _along(p: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Horizontal coordinate along a vertical box face (y on +-x faces, x on +-y faces)."""
+    return np.where(normal < 2, p[..., 1], p[..., 0])
+
+
+def _pattern(
+    world: World, p: np.ndarray, label: np.ndarray, box: np.ndarray, prim: np.ndarray, normal: np.ndarray
+) -> np.ndarray:
+    """(H, W) brightness factors of the surface details a real street shows and a segmenter
+    uses: windows on buildings, masonry courses on walls, slats with dark gaps on fences."""
+    f = np.ones(label.shape)
+    vertical = box & (normal >= 0) & (normal < 4)
+    a, z = _along(p, normal), p[..., 2]
+    win = vertical & (label == ID["building"]) & (z > 1.0)
+    win &= (np.mod(z, 3.0) > 1.0) & (np.mod(z, 3.0) < 2.4) & (np.mod(a, 2.5) < 1.3)
+    f[win] = 0.45
+    course = np.floor(z / 0.3)
+    mortar = (np.mod(z, 0.3) < 0.035) | (np.mod(a + 0.3 * np.mod(course, 2.0), 0.6) < 0.035)
+    f[vertical & (label == ID["wall"]) & mortar] = 1.35
+    f[vertical & (label == ID["fence"]) & (np.mod(a, 0.15) < 0.06)] = 0.3
+    return f
+
+
+def _lamps(
+    world: World, p: np.ndarray, label: np.ndarray, box: np.ndarray, prim: np.ndarray, normal: np.ndarray
+) -> np.ndarray:
+    """(H, W) int: 0, or 1 + the lit lamp's colour index on the side faces of traffic lights
+    (three lamps stacked in the housing; one lit, red or green by the light's index)."""
+    out = np.zeros(label.shape, dtype=np.int64)
+    m = box & (label == ID["traffic light"]) & (normal >= 0) & (normal < 4)
+    if not m.any():
+        return out
+    bx = world.boxes[prim[m]]
+    pm, nm = p[m], normal[m]
+    frac = (pm[:, 2] - bx[:, 2]) / (bx[:, 5] - bx[:, 2])
+    centre = np.where(nm < 2, (bx[:, 1] + bx[:, 4]) / 2, (bx[:, 0] + bx[:, 3]) / 2)
+    red = prim[m] % 2 == 0
+    lit_frac = np.where(red, 5 / 6, 1 / 6)
+    on = (np.abs(frac - lit_frac) < 0.12) & (np.abs(_along(pm, nm) - centre) < 0.12)
+    out[m] = np.where(on, np.where(red, 1, 2), 0)
+    return out
+
+
 def render(
     world: World,
     R: np.ndarray,
@@ -319,7 +365,9 @@ def _shade(
     n[side] = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
     light = 0.55 + 0.45 * np.clip(n @ SUN, 0.0, 1.0)
     texture = 1.0 + 0.18 * _hash_noise(p, 0.25) + 0.08 * _hash_noise(p, 1.0)
-    col = base * (light * texture)[..., None]
+    col = base * (light * texture * _pattern(world, p, label, b, prim, normal))[..., None]
+    lamp = _lamps(world, p, label, b, prim, normal)
+    col[lamp > 0] = _LAMP_COLOURS[lamp[lamp > 0] - 1]
     # Distance haze towards the horizon colour; sky gradient by elevation.
     dist = np.where(hit, t_best, 0.0) * np.linalg.norm(dirs, axis=-1)
     haze = (dist / (dist + 140.0))[..., None]
