@@ -72,13 +72,14 @@ def test_depth_and_labels_agree_with_geometry(world):
 
 
 def test_rider_never_enters_solid_cells_and_is_multimodal(world):
-    rider = Rider(world, RiderConfig(), np.random.default_rng(0))
+    cfg = RiderConfig()
+    rider = Rider(world, cfg, np.random.default_rng(0))
     xy, yaw = [], []
     for _ in range(6000):  # 5 minutes
         s = rider.step()
         xy.append((s.x, s.y))
         yaw.append(s.yaw)
-        assert 0 <= s.v <= 1.5 + 1e-9 and abs(s.omega) <= 1.0 + 1e-9
+        assert 0 <= s.v <= cfg.max_speed + 1e-9 and abs(s.omega) <= cfg.max_turn_rate + 1e-9
     xy = np.asarray(xy)
     assert not world.blocked(xy).any()
     assert np.linalg.norm(np.diff(xy, axis=0), axis=1).sum() > 100  # it does drive
