@@ -94,6 +94,17 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     assert main(["train", *data, "--out", str(run), *small]) == 0
     assert main(["evaluate", *data, "--checkpoint", str(run / "best.pt"), "--k", "3"]) == 0
     assert "8 -> 8 steps of 0.5 s" in capsys.readouterr().out
+    seg = tmp_path / "seg"
+    assert main(["segmenter", "train", "--data", str(cache), "--out", str(seg), "--steps", "2", "--every", "1"]) == 0
+    assert (seg / "best.pt").is_file() and (seg / "best.onnx").is_file()
+    report = tmp_path / "seg.json"
+    assert (
+        main(["segmenter", "evaluate", "--data", str(cache), "--weights", str(seg / "best.pt"), "--json", str(report)])
+        == 0
+    )
+    result = json.loads(report.read_text())
+    assert 0 <= result["miou"] <= 1 and result["split"] == "test"
+    assert result["training"]["step"] == 2 and result["training"]["train_config"]["steps"] == 2
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
     assert main(["train", *data, "--out", str(tmp_path / "r2"), "--pred-len", "12"]) == 2
     assert "the cache has pred_len = 8" in capsys.readouterr().err

@@ -296,14 +296,8 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
-    cfg = SegTrainConfig(
-        steps=args.steps,
-        batch=args.batch,
-        lr=args.lr,
-        every=args.every,
-        seed=args.seed,
-        val_every=args.val_every,
-    )
+    fields = ("steps", "batch", "lr", "every", "seed", "val_every", "balance")
+    cfg = SegTrainConfig(**{f: getattr(args, f) for f in fields if getattr(args, f) is not None})
     n_train = len(range(0, ds.num_images("train"), cfg.every))
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
@@ -325,9 +319,11 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
-    model, _ = load_weights(str(args.weights)) if args.weights else load_weights(str(_default_weights()))
+    weights = args.weights or _default_weights()
+    model, training = load_weights(str(weights))
     images, labels = load_split(ds, args.split, limit=args.limit)
     result = evaluate_segmenter(model, images, labels)
+    result.update(split=args.split, data=str(args.data), weights=Path(weights).name, training=training)
     for name, v in result["iou"].items():
         print(f"{name:<14}{v:.3f}")
     print(f"{'mIoU':<14}{result['miou']:.3f}  ({result['images']} images of {args.split})")
@@ -557,12 +553,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = ssub.add_parser("train", help="train it on a dataset cache's labelled images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--out", type=Path, default=Path("runs/segmenter"))
-    p.add_argument("--steps", type=int, default=4000)
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--every", type=int, default=1, help="use every n-th training image")
-    p.add_argument("--val-every", type=int, default=500)
-    p.add_argument("--seed", type=int, default=0)
+    # defaults: intentnav.scene.training.SegTrainConfig (not imported here: it pulls in torch)
+    p.add_argument("--steps", type=int, help="optimiser steps")
+    p.add_argument("--batch", type=int, help="crops per step")
+    p.add_argument("--lr", type=float, help="peak learning rate (one-cycle schedule)")
+    p.add_argument("--every", type=int, help="use every n-th training image (default all)")
+    p.add_argument("--val-every", type=int, help="validate and checkpoint every n steps")
+    p.add_argument("--balance", type=float, help="class-weight exponent, 0 = plain cross-entropy")
+    p.add_argument("--seed", type=int, help="random seed")
     common(p)
     p.set_defaults(func=cmd_segmenter_train)
     p = ssub.add_parser("evaluate", help="per-class IoU and mIoU on a split")

@@ -48,7 +48,7 @@ class ReproduceConfig:
     gan_steps: int = 4000
     k: int = 20
     train_segmenter: bool = False
-    segmenter_steps: int = 4000
+    segmenter_steps: int = 5000
     jobs: int = 2
     examples: int = 3
     quick: bool = False
@@ -264,11 +264,17 @@ class Pipeline:
 
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.data.rosbag import BagDataset
+            from intentnav.model.training import set_threads
             from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
             ds = BagDataset(self.out / "dataset" / "cache")
             tcfg = SegTrainConfig(steps=self.cfg.segmenter_steps)
-            best = train_segmenter(tcfg, load_split(ds, "train"), load_split(ds, "val", limit=tcfg.val_images), folder)
+            train = load_split(ds, "train", tcfg.every)
+            set_threads(self.cfg.jobs)  # as the shipped weights were trained: one process, jobs threads
+            try:
+                best = train_segmenter(tcfg, train, load_split(ds, "val", limit=tcfg.val_images), folder)
+            finally:
+                set_threads(1)
             w = folder / "best.pt"
             return {
                 "weights": str(w),

@@ -12,7 +12,7 @@ from intentnav.scene.network import (
     save_weights,
 )
 from intentnav.scene.segmenters import OnnxSegmenter
-from intentnav.scene.training import SegTrainConfig, augment, iou, train_segmenter
+from intentnav.scene.training import SegTrainConfig, augment, class_weights, iou, train_segmenter
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +57,9 @@ def test_bad_images_and_weights(weights, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"junk" * 100)
     with pytest.raises(ConfigError, match="corrupt"):
         load_weights(str(tmp_path / "junk.pt"))
+    torch.save({"format": "intentnav-segnet-1", "config": {}, "state": {}}, tmp_path / "old.pt")
+    with pytest.raises(ConfigError, match="format 'intentnav-segnet-1'.*retrain"):
+        load_weights(str(tmp_path / "old.pt"))
     other = SegNet(SegNetConfig(labels=("a", "b")))
     save_weights(other, str(tmp_path / "ab.pt"))
     with pytest.raises(ConfigError, match="weights are for labels"):
@@ -68,6 +71,35 @@ def test_iou_by_hand():
     truth = np.array([[0, 1, 1, 255]])
     inter, union = iou(pred, truth, 3)
     assert inter.tolist() == [1, 1, 0] and union.tolist() == [2, 2, 0]
+
+
+def test_class_weights_favour_rare_classes():
+    labels = np.zeros((1, 10, 100), np.uint8)  # class 0: 900 px, class 1: 99 px, class 2: 1 px
+    labels[0, 9, :99] = 1
+    labels[0, 9, 99] = 2
+    w = class_weights(labels, 4, 0.5)
+    np.testing.assert_allclose(w[:3], [np.sqrt(99 / 900), 1.0, np.sqrt(99)], rtol=1e-6)
+    assert w[3] == 1.0  # absent
+    assert torch.equal(class_weights(labels, 4, 0.0), torch.ones(4))
+    labels[0, 0, :50] = 255  # ignored pixels do not count
+    assert class_weights(labels, 4, 0.5)[0] > w[0]
+
+
+def test_fused_batchnorm_and_probabilities_match_the_training_graph(weights):
+    from intentnav.scene.network import fuse_batchnorm, normalise
+
+    model, _ = load_weights(str(weights))
+    for m in model.modules():  # non-trivial statistics, so that folding them matters
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+    x = normalise(_image()[None])
+    with torch.inference_mode():
+        a = model.probabilities(x)
+        b = fuse_batchnorm(model).probabilities(x)
+        ref = torch.nn.functional.interpolate(model(x).softmax(1), size=(48, 64), mode="bilinear")
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+    assert (a - b).abs().max() < 1e-5 and (a - ref).abs().max() < 1e-5
 
 
 def test_augment_keeps_range_and_is_seeded():

@@ -7,28 +7,40 @@ import warnings
 from pathlib import Path
 
 import torch
+from torch.nn import functional as F
 
-from intentnav.scene.network import load_weights
+from intentnav.scene.network import SegNet, fuse_batchnorm, load_weights
 
 
-class _WithSoftmax(torch.nn.Module):
-    def __init__(self, net: torch.nn.Module) -> None:
+class _Probabilities(torch.nn.Module):
+    def __init__(self, net: SegNet) -> None:
         super().__init__()
         self.net = net
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x).softmax(1)
+        return self.net.probabilities(x)
+
+
+class _Logits(torch.nn.Module):
+    """Logits at the input resolution, for runtimes that apply their own softmax."""
+
+    def __init__(self, net: SegNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(self.net(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
 
 
 def export_onnx(
     weights: str | Path, out: str | Path, height: int = 240, width: int = 320, softmax: bool = True
 ) -> Path:
-    """Write ``out`` (opset 17, dynamic height and width); returns its path. With
-    ``softmax`` the graph ends in probabilities (output "probabilities"), which saves the
-    runtime a NumPy softmax; otherwise in logits."""
-    model, _ = load_weights(str(weights))
-    if softmax:
-        model = _WithSoftmax(model).eval()
+    """Write ``out`` (opset 17, dynamic height and width, BatchNorm folded); returns its path.
+    With ``softmax`` the graph ends in probabilities at the input resolution (output
+    "probabilities", exactly ``SegNet.probabilities``); otherwise in logits."""
+    net, _ = load_weights(str(weights))
+    net = fuse_batchnorm(net)
+    model = (_Probabilities(net) if softmax else _Logits(net)).eval()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")

@@ -1,10 +1,18 @@
 """The built-in segmentation network: a small encoder-decoder in plain torch.
 
-Input (B, 3, H, W) float32 RGB normalised with ImageNet's mean and std; output (B, C, H, W)
-logits at the input resolution (the decoder works at 1/4 and is upsampled bilinearly).
-Encoder: a stride-4 stem, then inverted-residual (MobileNetV2-style) stages at 1/8 and 1/16
-with a pooled context branch; decoder: the 1/16 and 1/8 features upsampled and fused with the
-1/4 features, a 3x3 refinement and a 1x1 classifier. About 0.5 M parameters.
+Input (B, 3, H, W) float32 RGB normalised with ImageNet's mean and std. ``SegNet.forward``
+gives logits at 1/2 resolution (training upsamples them to the labels); ``probabilities``
+gives P(class | pixel) (B, C, H, W) at the input resolution: the softmax is taken at 1/2 and
+the probabilities are upsampled bilinearly, which keeps them normalised and costs a quarter
+of a full-resolution softmax (the most expensive single operation of the network otherwise).
+
+Encoder: a stride-2 stem (kept as a skip: thin poles and lamps are a few pixels wide), a
+stride-4 stage, then inverted-residual (MobileNetV2-style) stages at 1/8 and 1/16 (dilated
+every other block) with a pooled context branch. Decoder: the 1/16 and 1/8 features fused
+with the 1/4 features, refined, upsampled to 1/2 and fused with the stem, refined again and
+classified. About 0.85 M parameters at the default width.
+
+For inference, ``fuse_batchnorm`` folds every BatchNorm into its convolution.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ from torch.nn import functional as F
 from intentnav.errors import ConfigError, DataError
 from intentnav.scene.segmenters import CITYSCAPES, check_image, check_probs
 
+FORMAT = "intentnav-segnet-2"
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 
@@ -26,8 +35,8 @@ STD = (0.229, 0.224, 0.225)
 @dataclass(frozen=True)
 class SegNetConfig:
     labels: tuple[str, ...] = CITYSCAPES
-    width: int = 32  # channels at 1/4; 1/8 and 1/16 use 2x and 3x
-    blocks: tuple[int, int] = (2, 3)  # inverted residual blocks at 1/8 and 1/16
+    width: int = 48  # channels at 1/4 and 1/2; 1/8 and 1/16 use 2x and 3x
+    blocks: tuple[int, int] = (3, 4)  # inverted residual blocks at 1/8 and 1/16
     expand: int = 4
 
     def to_dict(self) -> dict:
@@ -41,21 +50,21 @@ class SegNetConfig:
         return cls(**d)
 
 
-def _cbr(cin: int, cout: int, k: int = 3, s: int = 1, groups: int = 1) -> nn.Sequential:
+def _cbr(cin: int, cout: int, k: int = 3, s: int = 1, groups: int = 1, dilation: int = 1) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv2d(cin, cout, k, s, k // 2, groups=groups, bias=False),
+        nn.Conv2d(cin, cout, k, s, dilation * (k // 2), dilation=dilation, groups=groups, bias=False),
         nn.BatchNorm2d(cout),
         nn.ReLU(inplace=True),
     )
 
 
 class _InvertedResidual(nn.Module):
-    def __init__(self, cin: int, cout: int, stride: int, expand: int) -> None:
+    def __init__(self, cin: int, cout: int, stride: int, expand: int, dilation: int = 1) -> None:
         super().__init__()
         mid = cin * expand
         self.body = nn.Sequential(
             _cbr(cin, mid, 1),
-            _cbr(mid, mid, 3, stride, groups=mid),
+            _cbr(mid, mid, 3, stride, groups=mid, dilation=dilation),
             nn.Conv2d(mid, cout, 1, bias=False),
             nn.BatchNorm2d(cout),
         )
@@ -70,30 +79,56 @@ class SegNet(nn.Module):
     def __init__(self, cfg: SegNetConfig = SegNetConfig()) -> None:
         super().__init__()
         self.cfg = cfg
-        w = cfg.width
-        self.stem = nn.Sequential(_cbr(3, 16, 3, 2), _cbr(16, 16, 3, 1, groups=16), _cbr(16, w, 1), _cbr(w, w, 3, 2))
-        s8 = [_InvertedResidual(w, 2 * w, 2, cfg.expand)]
-        s8 += [_InvertedResidual(2 * w, 2 * w, 1, cfg.expand) for _ in range(cfg.blocks[0] - 1)]
-        s16 = [_InvertedResidual(2 * w, 3 * w, 2, cfg.expand)]
-        s16 += [_InvertedResidual(3 * w, 3 * w, 1, cfg.expand) for _ in range(cfg.blocks[1] - 1)]
+        w, e = cfg.width, cfg.expand
+        self.stem2 = nn.Sequential(_cbr(3, 16, 3, 2), _cbr(16, 16, 3, 1, groups=16), _cbr(16, 16, 1))
+        self.stem4 = _cbr(16, w, 3, 2)
+        s8 = [_InvertedResidual(w, 2 * w, 2, e)]
+        s8 += [_InvertedResidual(2 * w, 2 * w, 1, e) for _ in range(cfg.blocks[0] - 1)]
+        s16 = [_InvertedResidual(2 * w, 3 * w, 2, e)]
+        s16 += [_InvertedResidual(3 * w, 3 * w, 1, e, dilation=1 + i % 2) for i in range(cfg.blocks[1] - 1)]
         self.s8, self.s16 = nn.Sequential(*s8), nn.Sequential(*s16)
         self.context = _cbr(3 * w, 3 * w, 1)
         self.fuse16 = _cbr(3 * w, w, 1)
         self.fuse8 = _cbr(2 * w, w, 1)
-        self.refine = nn.Sequential(_cbr(w, w, 3, groups=w), _cbr(w, w, 1))
+        self.refine4 = nn.Sequential(_cbr(w, w, 3, groups=w), _cbr(w, w, 1))
+        self.skip2 = _cbr(16, w, 1)
+        self.refine2 = nn.Sequential(_cbr(w, w, 3, groups=w), _cbr(w, w, 1))
         self.classify = nn.Conv2d(w, len(cfg.labels), 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h, w = x.shape[-2:]
-        f4 = self.stem(x)
+        """(B, 3, H, W) -> logits (B, C, H/2, W/2)."""
+        f2 = self.stem2(x)
+        f4 = self.stem4(f2)
         f8 = self.s8(f4)
         f16 = self.s16(f8)
         f16 = f16 + self.context(F.adaptive_avg_pool2d(f16, 1))
         size = f4.shape[-2:]
         y = f4 + F.interpolate(self.fuse16(f16), size=size, mode="bilinear", align_corners=False)
         y = y + F.interpolate(self.fuse8(f8), size=size, mode="bilinear", align_corners=False)
-        logits = self.classify(self.refine(y))
-        return F.interpolate(logits, size=(h, w), mode="bilinear", align_corners=False)
+        y = self.refine4(y)
+        y = self.skip2(f2) + F.interpolate(y, size=f2.shape[-2:], mode="bilinear", align_corners=False)
+        return self.classify(self.refine2(y))
+
+    def probabilities(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> P(class | pixel) (B, C, H, W)."""
+        logits = self(x)
+        # written out rather than .softmax(1): ONNX Runtime's Softmax over NCHW channels is 3x slower
+        e = (logits - logits.amax(1, keepdim=True)).exp()
+        return F.interpolate(e / e.sum(1, keepdim=True), size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def fuse_batchnorm(model: nn.Module) -> nn.Module:
+    """Fold each eval-mode BatchNorm into the convolution before it (in place; inference only)."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    model.eval()
+    for child in model.modules():
+        if isinstance(child, nn.Sequential):
+            for i in range(len(child) - 1):
+                if isinstance(child[i], nn.Conv2d) and isinstance(child[i + 1], nn.BatchNorm2d):
+                    child[i] = fuse_conv_bn_eval(child[i], child[i + 1])
+                    child[i + 1] = nn.Identity()
+    return model
 
 
 def normalise(images: np.ndarray) -> torch.Tensor:
@@ -112,7 +147,7 @@ def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
 
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     blob = {
-        "format": "intentnav-segnet-1",
+        "format": FORMAT,
         "config": model.cfg.to_dict(),
         "state": state,
         "metrics": metrics or {},
@@ -133,15 +168,22 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
         raise ConfigError(f"{p}: missing or empty segmenter weights")
     try:
         blob = torch.load(p, map_location="cpu", weights_only=True)
-        if blob.get("format") != "intentnav-segnet-1":
-            raise ValueError("not an intentnav segnet file")
-        cfg = SegNetConfig.from_dict(blob["config"])
+        fmt = blob.get("format")
+        cfg = SegNetConfig.from_dict(blob["config"]) if fmt == FORMAT else None
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
         raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from None
+    if cfg is None:
+        raise ConfigError(
+            f"{p}: segmenter weights of format {fmt!r}; this intentnav reads {FORMAT!r} "
+            "(retrain with `intentnav segmenter train`)"
+        )
     if labels is not None and tuple(labels) != cfg.labels:
         raise ConfigError(f"{p}: weights are for labels {cfg.labels[:4]}..., not {tuple(labels)[:4]}...")
     model = SegNet(cfg)
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()})
+    try:
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()})
+    except (RuntimeError, KeyError, AttributeError) as exc:
+        raise ConfigError(f"{p}: weights do not fit their own config ({exc.__class__.__name__})") from None
     return model.eval(), blob.get("metrics", {})
 
 
@@ -152,7 +194,8 @@ class NetworkSegmenter:
         from intentnav.scene.weights import default_weights
 
         self.path = str(path or default_weights())
-        self.model, self.metrics = load_weights(self.path)
+        model, self.metrics = load_weights(self.path)
+        self.model = fuse_batchnorm(model)
         self.labels = self.model.cfg.labels
         if threads is not None:
             torch.set_num_threads(threads)
@@ -163,5 +206,5 @@ class NetworkSegmenter:
         if h % 16 or w % 16:
             raise DataError(f"image is {w} x {h}; the built-in segmenter needs sides divisible by 16")
         with torch.inference_mode():
-            probs = self.model(normalise(img[None])).softmax(1)[0].numpy()
+            probs = self.model.probabilities(normalise(img[None]))[0].numpy()
         return check_probs(probs, self.labels, (h, w))

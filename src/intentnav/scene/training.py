@@ -3,7 +3,9 @@
 Augmentation imitates what a real camera adds and the renderer lacks, so the network does not
 learn the renderer's exact colours: per-image gamma, contrast, brightness and colour gains,
 Gaussian blur, sensor noise, and horizontal flips (a mirrored street keeps its classes).
-Training uses random crops at full resolution, so small classes such as poles keep their size.
+Training uses random crops at full resolution, so small classes such as poles keep their size,
+and a class-balanced cross-entropy: class c weighs (median frequency / frequency of c) ** 0.5
+(clipped to [0.2, 10]), so that a traffic light's few pixels count.
 """
 
 from __future__ import annotations
@@ -26,15 +28,16 @@ from intentnav.scene.segmenters import IGNORE, OracleSegmenter
 
 @dataclass(frozen=True)
 class SegTrainConfig:
-    steps: int = 4000
+    steps: int = 5000
     batch: int = 8
     crop: tuple[int, int] = (128, 160)  # height, width
     lr: float = 3e-3
     weight_decay: float = 1e-4
-    every: int = 1  # use every n-th image of the training split
+    every: int = 2  # use every n-th image of the training split (2 Hz frames are near-duplicates)
     val_every: int = 500
     val_images: int = 200
     seed: int = 0
+    balance: float = 0.5  # exponent of the class weights (0 = plain cross-entropy)
     net: SegNetConfig = SegNetConfig()
 
 
@@ -107,6 +110,17 @@ def iou(pred: np.ndarray, truth: np.ndarray, num_classes: int) -> tuple[np.ndarr
     return inter, area_p + area_t - inter
 
 
+def class_weights(labels: np.ndarray, num_classes: int, power: float) -> torch.Tensor:
+    """(C,) cross-entropy weights (median freq / freq) ** power, clipped to [0.2, 10]; classes
+    absent from ``labels`` get 1."""
+    counts = np.bincount(labels[labels != IGNORE].ravel(), minlength=num_classes)[:num_classes].astype(float)
+    present = counts > 0
+    w = np.ones(num_classes)
+    if present.any():
+        w[present] = np.clip((np.median(counts[present]) / counts[present]) ** power, 0.2, 10.0)
+    return torch.as_tensor(w, dtype=torch.float32)
+
+
 def evaluate_segmenter(model: SegNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, Any]:
     """Per-class IoU and mIoU over the classes present in ``labels``."""
     c = len(model.cfg.labels)
@@ -115,7 +129,7 @@ def evaluate_segmenter(model: SegNet, images: np.ndarray, labels: np.ndarray, ba
     model.eval()
     with torch.inference_mode():
         for a in range(0, len(images), batch):
-            pred = model(normalise(images[a : a + batch])).argmax(1).numpy()
+            pred = model.probabilities(normalise(images[a : a + batch])).argmax(1).numpy()
             i, u = iou(pred, labels[a : a + batch], c)
             inter += i
             union += u
@@ -145,9 +159,10 @@ def train_segmenter(
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.steps, pct_start=0.1)
     images, labels = train
     n, h, w = labels.shape
-    ch, cw = cfg.crop
+    ch, cw = min(cfg.crop[0], h), min(cfg.crop[1], w)
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    weight = class_weights(labels, len(cfg.net.labels), cfg.balance)
     vsel = np.linspace(0, len(val[0]) - 1, min(cfg.val_images, len(val[0]))).astype(int)
     best: dict[str, Any] = {"miou": -math.inf}
     w0 = time.perf_counter()
@@ -161,8 +176,8 @@ def train_segmenter(
         x = augment(img, gen)
         if torch.rand(1, generator=gen).item() < 0.5:
             x, lab = x.flip(-1), lab.flip(-1)
-        logits = model((x - mean) / std)
-        loss = F.cross_entropy(logits, lab, ignore_index=IGNORE)
+        logits = F.interpolate(model((x - mean) / std), size=(ch, cw), mode="bilinear", align_corners=False)
+        loss = F.cross_entropy(logits, lab, weight=weight, ignore_index=IGNORE)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
