@@ -18,7 +18,7 @@ class _Probabilities(torch.nn.Module):
         self.net = net
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net.probabilities(x)
+        return self.net.half_probabilities(x)
 
 
 class _Logits(torch.nn.Module):
@@ -36,8 +36,10 @@ def export_onnx(
     weights: str | Path, out: str | Path, height: int = 240, width: int = 320, softmax: bool = True
 ) -> Path:
     """Write ``out`` (opset 17, dynamic height and width, BatchNorm folded); returns its path.
-    With ``softmax`` the graph ends in probabilities at the input resolution (output
-    "probabilities", exactly ``SegNet.probabilities``); otherwise in logits."""
+    With ``softmax`` the graph ends in probabilities at half the input resolution (output
+    "probabilities"; the ONNX backend upsamples them bilinearly, as ``SegNet.probabilities``
+    does, which is faster outside ONNX Runtime's Resize); otherwise in logits at the input
+    resolution."""
     net, _ = load_weights(str(weights))
     net = fuse_batchnorm(net)
     model = (_Probabilities(net) if softmax else _Logits(net)).eval()

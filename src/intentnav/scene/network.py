@@ -109,12 +109,22 @@ class SegNet(nn.Module):
         y = self.skip2(f2) + F.interpolate(y, size=f2.shape[-2:], mode="bilinear", align_corners=False)
         return self.classify(self.refine2(y))
 
-    def probabilities(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> P(class | pixel) (B, C, H, W)."""
+    def half_probabilities(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> P(class | pixel) (B, C, H/2, W/2), the network's own resolution."""
         logits = self(x)
         # written out rather than .softmax(1): ONNX Runtime's Softmax over NCHW channels is 3x slower
         e = (logits - logits.amax(1, keepdim=True)).exp()
-        return F.interpolate(e / e.sum(1, keepdim=True), size=x.shape[-2:], mode="bilinear", align_corners=False)
+        return e / e.sum(1, keepdim=True)
+
+    def probabilities(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> P(class | pixel) (B, C, H, W)."""
+        return upsample(self.half_probabilities(x), x.shape[-2:])
+
+
+def upsample(probs: torch.Tensor, size: tuple[int, int] | torch.Size) -> torch.Tensor:
+    """Bilinear (align_corners=False) resize of (B, C, h, w) probabilities; convex weights keep
+    them normalised."""
+    return F.interpolate(probs, size=tuple(size), mode="bilinear", align_corners=False)
 
 
 def fuse_batchnorm(model: nn.Module) -> nn.Module:

@@ -203,7 +203,8 @@ class SegformerSegmenter:
 
 class OnnxSegmenter:
     """An ONNX segmentation model: input (1, 3, h, w) float32, output (1, C, h', w') logits,
-    or probabilities when the output is named ``probabilities`` (as intentnav exports).
+    or probabilities when the output is named ``probabilities`` (as intentnav exports, at half
+    resolution); either is resized bilinearly to the image.
 
     Input normalisation: ``(rgb / 255 - mean) / std``; ``size`` (h, w) resizes the input first
     (None = feed the image size).
@@ -227,6 +228,7 @@ class OnnxSegmenter:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         opts.inter_op_num_threads = 1
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own classes
