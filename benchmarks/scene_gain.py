@@ -39,6 +39,7 @@ def main() -> None:
     p.add_argument("world", nargs="?", default="{}", help="JSON object of WorldConfig fields")
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--seed", type=int, default=0, help="GAN seed")
     a = p.parse_args()
     torch.set_num_threads(1)
     out = Path(a.out)
@@ -49,16 +50,21 @@ def main() -> None:
     if not (out / "cache" / "meta.json").exists():
         build_dataset([Path(b) for b in sim["bags"]], out / "cache", BuildConfig())
     ds = BagDataset(out / "cache")
-    if not (out / "gan" / "best.pt").exists():
-        Trainer(replace(GanConfig(), steps=a.steps), ds.load("train"), ds.load("val"), out / "gan").train()
+    gan = out / f"gan_seed{a.seed}"
+    if not (gan / "best.pt").exists():
+        cfg = replace(GanConfig(), steps=a.steps, seed=a.seed)
+        Trainer(cfg, ds.load("train"), ds.load("val"), gan).train()
     if not (out / "oracle" / "trav_test.npy").exists():
         segment_split(ds, "test", OracleSegmenter(), out / "oracle", oracle=True)
     test = ds.load("test")
-    est = IntentEstimator(load_generator(out / "gan" / "best.pt"), None, TraversabilityConfig(), FusionConfig(k=20))
+    est = IntentEstimator(
+        load_generator(gan / "best.pt"), None, TraversabilityConfig(), FusionConfig(k=20, seed=a.seed)
+    )
     maps, g, index = bag_scene_inputs(ds, "test", test, out / "oracle")
-    report, _, fused = evaluate_with_scene(est, test, maps, g, index)
+    report, _, _ = evaluate_with_scene(est, test, maps, g, index, seed=a.seed)
     summary = {
         "rider": a.rider,
+        "seed": a.seed,
         "world": a.world,
         "no_scene": {k: v for k, v in report["no_scene"]["metrics"].items()},
         "change_pct": report["change_pct"],
@@ -66,7 +72,7 @@ def main() -> None:
         "wall_s": time.time() - w0,
     }
     print(json.dumps(summary))
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / f"summary_seed{a.seed}.json").write_text(json.dumps(summary, indent=1))
 
 
 if __name__ == "__main__":
