@@ -296,7 +296,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
-    fields = ("steps", "batch", "lr", "every", "seed", "val_every", "balance")
+    fields = ("steps", "batch", "lr", "every", "seed", "val_every", "balance", "traversable_weight")
     cfg = SegTrainConfig(**{f: getattr(args, f) for f in fields if getattr(args, f) is not None})
     n_train = len(range(0, ds.num_images("train"), cfg.every))
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
@@ -560,6 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, help="use every n-th training image (default all)")
     p.add_argument("--val-every", type=int, help="validate and checkpoint every n steps")
     p.add_argument("--balance", type=float, help="class-weight exponent, 0 = plain cross-entropy")
+    p.add_argument("--traversable-weight", type=float, help="weight of the P(road) + P(sidewalk) loss term")
     p.add_argument("--seed", type=int, help="random seed")
     common(p)
     p.set_defaults(func=cmd_segmenter_train)

@@ -48,7 +48,7 @@ class ReproduceConfig:
     gan_steps: int = 4000
     k: int = 20
     train_segmenter: bool = False
-    segmenter_steps: int = 5000
+    segmenter_steps: int = 4500
     jobs: int = 2
     examples: int = 3
     quick: bool = False

@@ -117,7 +117,7 @@ def test_training_learns_a_two_class_scene(tmp_path):
     imgs[:, :, 32:] += 150
     labels = np.zeros((16, 48, 64), np.uint8)
     labels[:, :, 32:] = 2
-    cfg = SegTrainConfig(steps=60, batch=4, crop=(48, 64), val_every=60, val_images=4)
+    cfg = SegTrainConfig(steps=60, batch=4, crop=(48, 64), val_every=60, val_images=4, traversable_weight=0.5)
     best = train_segmenter(cfg, (imgs, labels), (imgs[:4], labels[:4]), tmp_path)
     assert best["miou"] > 0.9 and (tmp_path / "best.pt").exists()
 
@@ -165,3 +165,18 @@ def test_segment_split_is_resumable(tmp_path, monkeypatch):
     assert len(calls) == ds.num_images("test") - 16  # the two saved chunks are not redone
     trav = np.load(path)
     assert trav.shape == (36, 48, 64) and trav.dtype == np.uint8 and trav.max() == 255
+
+
+def test_traversable_loss_is_the_binary_cross_entropy_of_the_class_sum():
+    from intentnav.scene.training import traversable_loss
+
+    torch.manual_seed(0)
+    logits = torch.randn(2, 4, 3, 5)
+    labels = torch.randint(0, 4, (2, 3, 5))
+    labels[0, 0, 0] = 255
+    trav = torch.tensor([True, True, False, False])
+    p = logits.softmax(1)[:, :2].sum(1)
+    target = (labels < 2).float()
+    valid = labels != 255
+    ref = torch.nn.functional.binary_cross_entropy(p[valid], target[valid])
+    assert torch.allclose(traversable_loss(logits, labels, trav), ref, atol=1e-6)

@@ -28,7 +28,7 @@ from intentnav.scene.segmenters import IGNORE, OracleSegmenter
 
 @dataclass(frozen=True)
 class SegTrainConfig:
-    steps: int = 5000
+    steps: int = 4500
     batch: int = 8
     crop: tuple[int, int] = (128, 160)  # height, width
     lr: float = 3e-3
@@ -38,6 +38,9 @@ class SegTrainConfig:
     val_images: int = 200
     seed: int = 0
     balance: float = 0.5  # exponent of the class weights (0 = plain cross-entropy)
+    # weight of a binary cross-entropy on P(road) + P(sidewalk), the quantity the fusion reads
+    traversable_weight: float = 0.5
+    traversable: tuple[str, ...] = ("road", "sidewalk")
     net: SegNetConfig = SegNetConfig()
 
 
@@ -121,6 +124,19 @@ def class_weights(labels: np.ndarray, num_classes: int, power: float) -> torch.T
     return torch.as_tensor(w, dtype=torch.float32)
 
 
+def traversable_loss(logits: torch.Tensor, labels: torch.Tensor, traversable: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of P(traversable) = sum of the traversable classes' softmax, from
+    logits (B, C, H, W) against labels (B, H, W) (IGNORE pixels excluded); ``traversable`` (C,)
+    bool."""
+    logp = logits.log_softmax(1)
+    log_t = torch.logsumexp(logp[:, traversable], dim=1)
+    log_n = torch.logsumexp(logp[:, ~traversable], dim=1)
+    valid = labels != IGNORE
+    target = traversable[labels.clamp_max(len(traversable) - 1)]
+    nll = -torch.where(target, log_t, log_n)
+    return nll[valid].mean() if valid.any() else logits.sum() * 0.0
+
+
 def evaluate_segmenter(model: SegNet, images: np.ndarray, labels: np.ndarray, batch: int = 8) -> dict[str, Any]:
     """Per-class IoU and mIoU over the classes present in ``labels``."""
     c = len(model.cfg.labels)
@@ -163,6 +179,8 @@ def train_segmenter(
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
     weight = class_weights(labels, len(cfg.net.labels), cfg.balance)
+    trav = torch.zeros(len(cfg.net.labels), dtype=torch.bool)
+    trav[[cfg.net.labels.index(c) for c in cfg.traversable if c in cfg.net.labels]] = True
     vsel = np.linspace(0, len(val[0]) - 1, min(cfg.val_images, len(val[0]))).astype(int)
     best: dict[str, Any] = {"miou": -math.inf}
     w0 = time.perf_counter()
@@ -178,6 +196,8 @@ def train_segmenter(
             x, lab = x.flip(-1), lab.flip(-1)
         logits = F.interpolate(model((x - mean) / std), size=(ch, cw), mode="bilinear", align_corners=False)
         loss = F.cross_entropy(logits, lab, weight=weight, ignore_index=IGNORE)
+        if cfg.traversable_weight > 0:
+            loss = loss + cfg.traversable_weight * traversable_loss(logits, lab, trav)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

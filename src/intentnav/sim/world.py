@@ -46,7 +46,7 @@ class WorldConfig:
 
     blocks_x: int = 4
     blocks_y: int = 4
-    block_size: float = 44.0
+    block_size: float = 72.0  # city blocks of 70-100 m; at 44 m every 4th test window turned a corner
     road_width: float = 8.0
     sidewalk_width: float = 4.0
     park_fraction: float = 0.25
