@@ -241,7 +241,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             suite=args.suite.replace("-", "_"),
         )
     elif args.suite == "simulation":
-        benchmark.run_simulation(args.results, args.runs, jobs=args.jobs, force=args.force)
+        benchmark.run_simulation(args.results, args.runs, jobs=args.jobs)
     else:
         benchmark.run_inference(args.results, args.data, args.checkpoint)
     return 0

@@ -435,17 +435,17 @@ def run_simulation(
     bags: int = 6,
     minutes: float = 10.0,
     jobs: int = 2,
-    force: bool = False,
 ) -> dict[str, Any]:
     """Simulate and record the paper's dataset shape, build the dataset, and report the wall
-    times, the disk use, the split counts and how multi-modal the windows are."""
+    times, the disk use, the split counts and how multi-modal the windows are. Always records
+    anew: old bags may come from other simulator defaults, and the recording is what is timed."""
     from intentnav.data.rosbag import build_dataset
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.simulate import simulate
 
     bag_dir = runs / "simulation" / "bags"
     cfg = RecordConfig(minutes=minutes)
-    sim = simulate(bag_dir, bags, cfg, seed=0, jobs=jobs, force=force)
+    sim = simulate(bag_dir, bags, cfg, seed=0, jobs=jobs, force=True)
     w0 = time.perf_counter()
     meta = build_dataset([Path(p) for p in sim["bags"]], runs / "simulation" / "cache")
     build_s = time.perf_counter() - w0
@@ -454,7 +454,6 @@ def run_simulation(
         "minutes_per_bag": minutes,
         "jobs": jobs,
         "simulate_wall_s": sim["wall_s"],
-        "simulate_was_cached": sim["wall_s"] < 1.0,
         "images": sim["images"],
         "disk_mb": sim["bytes"] / 1e6,
         "dataset_build_wall_s": build_s,
