@@ -46,7 +46,7 @@ class WorldConfig:
 
     blocks_x: int = 4
     blocks_y: int = 4
-    block_size: float = 72.0  # city blocks of 70-100 m; at 44 m every 4th test window turned a corner
+    block_size: float = 72.0  # city blocks are 70-100 m; why not 44 m: DEVELOPERS.md
     road_width: float = 8.0
     sidewalk_width: float = 4.0
     park_fraction: float = 0.25
