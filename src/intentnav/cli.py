@@ -557,7 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="optimiser steps")
     p.add_argument("--batch", type=int, help="crops per step")
     p.add_argument("--lr", type=float, help="peak learning rate (one-cycle schedule)")
-    p.add_argument("--every", type=int, help="use every n-th training image (default all)")
+    p.add_argument("--every", type=int, help="use every n-th training image")
     p.add_argument("--val-every", type=int, help="validate and checkpoint every n steps")
     p.add_argument("--balance", type=float, help="class-weight exponent, 0 = plain cross-entropy")
     p.add_argument("--traversable-weight", type=float, help="weight of the P(road) + P(sidewalk) loss term")

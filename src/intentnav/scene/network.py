@@ -117,14 +117,8 @@ class SegNet(nn.Module):
         return e / e.sum(1, keepdim=True)
 
     def probabilities(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> P(class | pixel) (B, C, H, W)."""
-        return upsample(self.half_probabilities(x), x.shape[-2:])
-
-
-def upsample(probs: torch.Tensor, size: tuple[int, int] | torch.Size) -> torch.Tensor:
-    """Bilinear (align_corners=False) resize of (B, C, h, w) probabilities; convex weights keep
-    them normalised."""
-    return F.interpolate(probs, size=tuple(size), mode="bilinear", align_corners=False)
+        """(B, 3, H, W) -> P(class | pixel) (B, C, H, W); bilinear weights are convex, so they stay normalised."""
+        return F.interpolate(self.half_probabilities(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
 
 
 def fuse_batchnorm(model: nn.Module) -> nn.Module:
@@ -143,10 +137,12 @@ def fuse_batchnorm(model: nn.Module) -> nn.Module:
 
 def normalise(images: np.ndarray) -> torch.Tensor:
     """(B, H, W, 3) uint8 RGB -> (B, 3, H, W) float32 network input."""
-    x = torch.as_tensor(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
-    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(STD).view(1, 3, 1, 1)
-    return (x - mean) / std
+    return standardise(torch.as_tensor(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0)
+
+
+def standardise(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) RGB in [0, 1] -> network input (ImageNet mean and std)."""
+    return (x - torch.tensor(MEAN).view(1, 3, 1, 1)) / torch.tensor(STD).view(1, 3, 1, 1)
 
 
 def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:

@@ -22,7 +22,7 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.rosbag import BagDataset
-from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights
+from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights, standardise
 from intentnav.scene.segmenters import IGNORE, OracleSegmenter
 
 
@@ -176,8 +176,6 @@ def train_segmenter(
     images, labels = train
     n, h, w = labels.shape
     ch, cw = min(cfg.crop[0], h), min(cfg.crop[1], w)
-    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
-    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
     weight = class_weights(labels, len(cfg.net.labels), cfg.balance)
     trav = torch.zeros(len(cfg.net.labels), dtype=torch.bool)
     trav[[cfg.net.labels.index(c) for c in cfg.traversable if c in cfg.net.labels]] = True
@@ -194,7 +192,7 @@ def train_segmenter(
         x = augment(img, gen)
         if torch.rand(1, generator=gen).item() < 0.5:
             x, lab = x.flip(-1), lab.flip(-1)
-        logits = F.interpolate(model((x - mean) / std), size=(ch, cw), mode="bilinear", align_corners=False)
+        logits = F.interpolate(model(standardise(x)), size=(ch, cw), mode="bilinear", align_corners=False)
         loss = F.cross_entropy(logits, lab, weight=weight, ignore_index=IGNORE)
         if cfg.traversable_weight > 0:
             loss = loss + cfg.traversable_weight * traversable_loss(logits, lab, trav)

@@ -257,9 +257,7 @@ def _along(p: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.where(normal < 2, p[..., 1], p[..., 0])
 
 
-def _pattern(
-    world: World, p: np.ndarray, label: np.ndarray, box: np.ndarray, prim: np.ndarray, normal: np.ndarray
-) -> np.ndarray:
+def _pattern(p: np.ndarray, label: np.ndarray, box: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """(H, W) brightness factors of the surface details a real street shows and a segmenter
     uses: windows on buildings, masonry courses on walls, slats with dark gaps on fences."""
     f = np.ones(label.shape)
@@ -365,7 +363,7 @@ def _shade(
     n[side] = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
     light = 0.55 + 0.45 * np.clip(n @ SUN, 0.0, 1.0)
     texture = 1.0 + 0.18 * _hash_noise(p, 0.25) + 0.08 * _hash_noise(p, 1.0)
-    col = base * (light * texture * _pattern(world, p, label, b, prim, normal))[..., None]
+    col = base * (light * texture * _pattern(p, label, b, normal))[..., None]
     lamp = _lamps(world, p, label, b, prim, normal)
     col[lamp > 0] = _LAMP_COLOURS[lamp[lamp > 0] - 1]
     # Distance haze towards the horizon colour; sky gradient by elevation.

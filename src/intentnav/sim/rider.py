@@ -28,7 +28,7 @@ class RiderConfig:
     dt: float = 0.05  # control and odometry period (20 Hz)
     # A power chair or mobility scooter (6-10 km/h) at the paper's scale: its scene-free random
     # ADE / FDE of 1.88 / 4.03 m over 4 s imply 1.5-2 m/s; at 0.7-1.4 m/s the sidewalk hardly
-    # constrained the GAN's spread (DEVELOPERS.md, "simulator defaults").
+    # constrained the GAN's spread (DEVELOPERS.md, "Why the simulator's rider is as fast as it is").
     max_speed: float = 2.5
     cruise: tuple[float, float] = (1.2, 2.2)  # cruise speed range, drawn per edge
     max_accel: float = 0.6
