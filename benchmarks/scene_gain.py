@@ -18,14 +18,11 @@ from pathlib import Path
 import torch
 
 from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset
-from intentnav.estimator import IntentEstimator
-from intentnav.evaluation.experiments import bag_scene_inputs, evaluate_with_scene
-from intentnav.fusion.rejection import FusionConfig
+from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
 from intentnav.model.config import GanConfig
-from intentnav.model.training import Trainer, load_generator
+from intentnav.model.training import load_generator, train_run
 from intentnav.scene.segment import segment_split
 from intentnav.scene.segmenters import OracleSegmenter
-from intentnav.scene.traversability import TraversabilityConfig
 from intentnav.sim.recorder import RecordConfig
 from intentnav.sim.rider import RiderConfig
 from intentnav.sim.simulate import simulate
@@ -53,15 +50,13 @@ def main() -> None:
     gan = out / f"gan_seed{a.seed}"
     if not (gan / "best.pt").exists():
         cfg = replace(GanConfig(), steps=a.steps, seed=a.seed)
-        Trainer(cfg, ds.load("train"), ds.load("val"), gan).train()
+        train_run(cfg, ds.load("train"), ds.load("val"), gan, mode="overwrite")
     if not (out / "oracle" / "trav_test.npy").exists():
         segment_split(ds, "test", OracleSegmenter(), out / "oracle", oracle=True)
     test = ds.load("test")
-    est = IntentEstimator(
-        load_generator(gan / "best.pt"), None, TraversabilityConfig(), FusionConfig(k=20, seed=a.seed)
-    )
-    maps, g, index = bag_scene_inputs(ds, "test", test, out / "oracle")
-    report, _, _ = evaluate_with_scene(est, test, maps, g, index, seed=a.seed)
+    scene = ds.scene_inputs("test", test, out / "oracle")
+    est = scene_estimator(load_generator(gan / "best.pt"), scene, k=20, seed=a.seed)
+    report, _, _ = evaluate_with_scene(est, test, scene, seed=a.seed)
     summary = {
         "rider": a.rider,
         "seed": a.seed,

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import torch
 
 from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
-from intentnav.evaluation.metrics import evaluate_samples
+from intentnav.metrics import evaluate_samples
 from intentnav.model.config import GanConfig
 from intentnav.model.generator import sample_futures
-from intentnav.model.training import Trainer, load_generator
+from intentnav.model.training import load_generator, train_run
 
 
 def main() -> None:
@@ -33,9 +32,7 @@ def main() -> None:
     train, val, test = adapter.load("train"), adapter.load("val"), adapter.load("test")
     cfg = GanConfig(obs_len=8, pred_len=12, **kw)
     out = f"{a.out}/{a.scene}_{abs(hash(a.overrides)) % 10**8}"
-    t = Trainer(cfg, train, val, out)
-    w0, c0 = time.time(), time.process_time()
-    t.train()
+    run = train_run(cfg, train, val, out, mode="overwrite")
     res = {}
     for which in ("best", "last"):
         r = evaluate_samples(
@@ -47,8 +44,8 @@ def main() -> None:
             {
                 "scene": a.scene,
                 "overrides": kw,
-                "wall_s": time.time() - w0,
-                "cpu_s": time.process_time() - c0,
+                "wall_s": run.wall_s,
+                "cpu_s": run.cpu_s,
                 "test": res,
             }
         )

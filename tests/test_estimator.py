@@ -6,9 +6,10 @@ from intentnav.errors import DataError
 from intentnav.estimator import IntentEstimator
 from intentnav.fusion.rejection import FusionConfig
 from intentnav.geometry.camera import Camera, look_at
+from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.model.config import GanConfig
 from intentnav.model.generator import Generator
-from intentnav.scene.segmenters import CITYSCAPES_PALETTE, OracleSegmenter
+from intentnav.scene.segmenters import OracleSegmenter
 from intentnav.scene.traversability import TraversabilityConfig
 
 

@@ -1,7 +1,6 @@
 import numpy as np
 
-from intentnav.report import README_END, README_START, markdown_to_html, table1_markdown, update_readme
-from intentnav.reproduce import summarise
+from intentnav.report import README_END, README_START, markdown_to_html, summarise, table1_markdown, update_readme
 
 
 def _results():

@@ -1,87 +1,124 @@
-"""Command-line interface: ``intentnav <command>`` or ``python -m intentnav <command>``."""
+"""Command-line interface: ``intentnav <command>`` or ``python -m intentnav <command>``.
+
+Parsing and dispatch only: every command reads its options and calls the library. Options of
+a frozen config dataclass are generated from its fields (type, choices from ``Literal``,
+one-line help from the field's comment), so a new field is a new flag with nothing to add here.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
+import inspect
+import io
 import sys
+import tokenize
+import types
+import typing
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from intentnav.errors import IntentNavError
 
-from intentnav.errors import ConfigError, IntentNavError
-
-
-# -- shared options ----------------------------------------------------------------------
-def _add_data_options(p: argparse.ArgumentParser) -> None:
-    from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
-
-    p.add_argument(
-        "--dataset",
-        choices=["eth_ucy", "bags"],
-        default="eth_ucy",
-        help="eth_ucy: Social-GAN files; bags: a `dataset build` cache",
-    )
-    p.add_argument(
-        "--data",
-        type=Path,
-        default=None,
-        help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache folder",
-    )
-    p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
-    p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
-    p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
+if TYPE_CHECKING:
+    from intentnav.data.windows import TrajectoryAdapter, WindowSet
+    from intentnav.model.generator import Generator
 
 
-def _adapter(args: argparse.Namespace) -> Any:
-    from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
-    from intentnav.data.rosbag import BagDataset
-
-    if args.dataset == "bags":
-        if args.data is None:
-            raise ConfigError("--dataset bags needs --data <cache folder>")
-        ds = BagDataset(args.data)
-        for name in ("obs_len", "pred_len"):
-            want = getattr(args, name)
-            if want is not None and want != getattr(ds, name):
-                raise ConfigError(f"the cache has {name} = {getattr(ds, name)}; rebuild it for {want}")
-        return ds
-    args.data = args.data or DEFAULT_ROOT
-    return EthUcy(args.data, args.scene, args.obs_len or 8, args.pred_len or 12)
-
-
-def _add_config_options(p: argparse.ArgumentParser) -> None:
-    from intentnav.model.config import GanConfig
-
-    group = p.add_argument_group("model and training (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
-    for f in dataclasses.fields(GanConfig):
-        if f.name in ("obs_len", "pred_len"):
+# -- options from dataclass fields -------------------------------------------------------
+@functools.cache
+def field_comments(cls: type) -> dict[str, str]:
+    """Each field's comment in the class source: the one after it on its line, else the
+    comment lines right above it."""
+    source = inspect.getsource(cls)
+    comments: dict[int, str] = {}
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string.lstrip("#").strip()
+    lines = source.splitlines()
+    out: dict[str, str] = {}
+    for no, line in enumerate(lines, start=1):
+        name = line.strip().split(":", 1)[0]
+        if not line.startswith("    ") or line.startswith("     ") or not name.isidentifier() or ":" not in line:
             continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(f.default, bool):
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None)
+        if no in comments and not line.strip().startswith("#"):
+            out[name] = comments[no]
+            continue
+        above, j = [], no - 1
+        while j in comments and lines[j - 1].strip().startswith("#"):
+            above.insert(0, comments[j])
+            j -= 1
+        if above:
+            out[name] = " ".join(above)
+    return out
+
+
+def _flag(name: str, rename: Callable[[str], str] | None) -> str:
+    return "--" + (rename(name) if rename else name).replace("_", "-")
+
+
+def add_fields(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    cls: type,
+    skip: tuple[str, ...] = (),
+    rename: Callable[[str], str] | None = None,
+    defaults: dict[str, Any] | None = None,
+) -> None:
+    """One option per field of the dataclass ``cls`` (nested dataclasses and ``skip`` left
+    out). Options default to None, meaning the config's own default (shown in the help);
+    ``defaults`` overrides what the help shows for a command with other defaults."""
+    hints = typing.get_type_hints(cls)
+    helps = field_comments(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in skip or dataclasses.is_dataclass(hints[f.name]):
+            continue
+        tp = hints[f.name]
+        args = typing.get_args(tp)
+        if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+            tp = next(a for a in args if a is not type(None))
+            args = typing.get_args(tp)
+        default = (defaults or {}).get(f.name, f.default)
+        text = f"{helps.get(f.name, f.name.replace('_', ' '))} (default {default})"
+        kw: dict[str, Any] = {"default": None, "help": text, "dest": f.name}
+        origin = typing.get_origin(tp)
+        if tp is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif origin is typing.Literal:
+            kw.update(choices=list(args), type=type(args[0]))
+        elif origin is tuple:
+            kw.update(type=args[0], nargs="+" if args[-1] is Ellipsis else len(args))
         else:
-            group.add_argument(flag, type=type(f.default), default=None, help=f"default {f.default}")
+            kw["type"] = tp
+        parser.add_argument(_flag(f.name, rename), **kw)
 
 
-def _config(args: argparse.Namespace, adapter: Any) -> Any:
-    from intentnav.model.config import GanConfig
-
-    over = {
-        f.name: getattr(args, f.name) for f in dataclasses.fields(GanConfig) if getattr(args, f.name, None) is not None
+def config_from(args: argparse.Namespace, cls: type, **fixed: Any) -> Any:
+    """``cls`` built from the options that were given (the rest keep their defaults)."""
+    given = {
+        f.name: getattr(args, f.name)
+        for f in dataclasses.fields(cls)
+        if f.name not in fixed and getattr(args, f.name, None) is not None
     }
-    over.update(obs_len=adapter.obs_len, pred_len=adapter.pred_len)
-    return GanConfig(**over)
+    given = {k: tuple(v) if isinstance(v, list) else v for k, v in given.items()}
+    return cls(**given, **fixed)
 
 
+# -- shared pieces -----------------------------------------------------------------------
 def _threads(args: argparse.Namespace) -> None:
-    from intentnav.model.training import set_threads
+    import torch
 
-    set_threads(args.threads)
+    torch.set_num_threads(args.threads)
 
 
-def _training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Any]:
+def _adapter(args: argparse.Namespace, obs_len: int | None = None, pred_len: int | None = None) -> TrajectoryAdapter:
+    from intentnav.data.factory import make_adapter
+
+    return make_adapter(args.dataset, args.data, args.scene, obs_len or args.obs_len, pred_len or args.pred_len)
+
+
+def _training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Callable[[int, dict[str, float]], None]]:
     """A step progress bar and the ``progress(step, values)`` callback that shows the
     latest running values (losses, validation metrics) beside it."""
     from tqdm import tqdm
@@ -98,170 +135,145 @@ def _training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Any]:
     return bar, progress
 
 
-# -- commands ----------------------------------------------------------------------------
-def cmd_train(args: argparse.Namespace) -> int:
+def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = None) -> int:
+    from intentnav.model.config import GanConfig
+    from intentnav.model.training import train_run
 
-    from intentnav.model.training import Trainer
-
-    _threads(args)
     adapter = _adapter(args)
-    cfg = _config(args, adapter)
-    out = Path(args.out)
-    if (out / "last.pt").exists() and not args.resume:
-        raise ConfigError(f"{out}/last.pt exists: pass --resume to continue it, or a new --out")
+    cfg = config_from(args, GanConfig, obs_len=adapter.obs_len, pred_len=adapter.pred_len)
+    if steps is not None and args.steps is None:
+        cfg = cfg.replace(steps=steps)
     train, val = adapter.load("train"), adapter.load("val")
     print(f"{adapter.name}: {len(train)} train windows, {len(val)} validation windows")
-    trainer = Trainer(cfg, train, val, out, device=args.device)
-    if args.resume:
-        trainer.resume(out / "last.pt")
-    bar, progress = _training_bar(cfg.steps, "train", trainer.state.step)
+    bars: list[Any] = []
+
+    def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
+        bar, callback = _training_bar(cfg.steps, "train", first_step)
+        bars.append(bar)
+        return callback
+
     try:
-        state = trainer.train(progress)
+        run = train_run(cfg, train, val, out, mode, progress, args.device)
     except KeyboardInterrupt:
-        bar.close()
-        print(
-            f"interrupted at step {trainer.state.step}; state saved to {out}/last.pt, continue with --resume",
-            file=sys.stderr,
-        )
+        print(f"interrupted; state saved to {out}/last.pt, continue with --resume", file=sys.stderr)
         return 130
-    bar.close()
-    print(f"best validation min_{cfg.k} ADE {state.best_val_ade:.3f} m; checkpoints in {out}")
+    finally:
+        for bar in bars:
+            bar.close()
+    print(f"best validation min_{cfg.k} ADE {run.state.best_val_ade:.3f} m; checkpoints in {out}")
     return 0
 
 
-def _model_and_windows(args: argparse.Namespace) -> tuple[Any, Any]:
+def _model_and_windows(args: argparse.Namespace, checkpoint: Path, split: str) -> tuple[WindowSet, Generator]:
     """The checkpoint's generator and the split's windows, with matching lengths."""
+    from intentnav.errors import ConfigError
     from intentnav.model.training import load_generator
 
-    model = load_generator(args.checkpoint)
-    if args.dataset == "eth_ucy":  # ETH/UCY windows are cut to the model's lengths
-        args.obs_len, args.pred_len = model.cfg.obs_len, model.cfg.pred_len
-    windows = _adapter(args).load(args.split)
+    model = load_generator(checkpoint)
+    adapter = _adapter(args, model.cfg.obs_len, model.cfg.pred_len)
+    windows = adapter.load(split)
     if (windows.obs_len, windows.pred_len) != (model.cfg.obs_len, model.cfg.pred_len):
         raise ConfigError(
-            f"{args.checkpoint} predicts {model.cfg.obs_len} -> {model.cfg.pred_len} steps but "
+            f"{checkpoint} predicts {model.cfg.obs_len} -> {model.cfg.pred_len} steps but "
             f"{windows.name} has {windows.obs_len} -> {windows.pred_len}"
         )
     return windows, model
 
 
-def _scene_estimator(args: argparse.Namespace, model: Any, windows: Any) -> tuple[Any, Any, Any, Any]:
-    """The estimator and the maps, homographies and map indices of the windows' scenes.
-
-    ETH/UCY: the scene's walkable mask as an oracle segmentation and its homography as the
-    camera. Bags: the traversability stored by `intentnav segment` and each window's camera.
-    """
-    from intentnav.data.eth_ucy import load_scene_map
-    from intentnav.estimator import IntentEstimator
-    from intentnav.evaluation.experiments import bag_scene_inputs
-    from intentnav.fusion.rejection import FusionConfig
-    from intentnav.scene.traversability import TraversabilityConfig
-
-    fusion = FusionConfig(k=args.k, max_proposals=args.max_proposals, seed=args.seed)
-    if args.dataset == "eth_ucy":
-        mask, camera = load_scene_map(args.data, args.scene)
-        trav = TraversabilityConfig(("walkable",), foot_radius=args.foot_radius, blind_zone=False)
-        maps, g, index = mask[None], camera.ground_to_pixel, np.zeros(len(windows), int)
-    else:
-        trav = TraversabilityConfig(foot_radius=args.foot_radius)
-        seg_dir = args.segmentation or args.data / "segment_builtin"
-        maps, g, index = bag_scene_inputs(_adapter(args), args.split, windows, seg_dir)
-    return IntentEstimator(model, None, trav, fusion), maps, g, index
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
+def _evaluate(args: argparse.Namespace, checkpoint: Path, split: str, k: int, seed: int, json_out: Path | None) -> int:
     from intentnav.evaluation.experiments import (
         evaluate_generator,
         evaluate_with_scene,
         format_scene_table,
         format_table,
-        write_json,
+        scene_estimator,
     )
+    from intentnav.io import write_json
 
-    _threads(args)
-    windows, model = _model_and_windows(args)
+    windows, model = _model_and_windows(args, checkpoint, split)
     if args.with_scene:
-        est, maps, g, index = _scene_estimator(args, model, windows)
-        result, _, _ = evaluate_with_scene(est, windows, maps, g, index, args.seed)
+        scene = _adapter(args, model.cfg.obs_len, model.cfg.pred_len).scene_inputs(split, windows, args.segmentation)
+        est = scene_estimator(model, scene, k, seed, args.foot_radius, args.max_proposals)
+        result, _, _ = evaluate_with_scene(est, windows, scene, seed)
         print(format_scene_table(result, f"{windows.name}, without and with scene information"))
     else:
-        result, _ = evaluate_generator(model, windows, args.k, args.seed)
-        print(format_table(result, f"{windows.name}, no scene information, k = {args.k}"))
-    result.update(checkpoint=str(args.checkpoint), split=windows.name, seed=args.seed)
-    if args.json:
-        write_json(result, args.json)
-        print(f"wrote {args.json}")
+        result, _ = evaluate_generator(model, windows, k, seed)
+        print(format_table(result, f"{windows.name}, no scene information, k = {k}"))
+    result.update(checkpoint=str(checkpoint), split=windows.name, seed=seed)
+    if json_out:
+        write_json(result, json_out)
+        print(f"wrote {json_out}")
     return 0
 
 
+# -- commands ----------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    _threads(args)
+    return _train(args, args.out, "resume" if args.resume else "new")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    _threads(args)
+    return _evaluate(args, args.checkpoint, args.split, args.k, args.seed, args.json)
+
+
 def cmd_predict(args: argparse.Namespace) -> int:
-    from intentnav.evaluation.experiments import export_predictions
+    from intentnav.evaluation.experiments import export_predictions, fuse, scene_estimator
     from intentnav.model.generator import sample_futures
 
     _threads(args)
-    windows, model = _model_and_windows(args)
+    windows, model = _model_and_windows(args, args.checkpoint, args.split)
     samples = sample_futures(model, windows.past, args.k, seed=args.seed)
     fused = None
     if args.with_scene:
-        est, maps, g, index = _scene_estimator(args, model, windows)
-        fused = est.estimate_batch(windows.past, maps, g, index, args.seed)
+        scene = _adapter(args, model.cfg.obs_len, model.cfg.pred_len).scene_inputs(
+            args.split, windows, args.segmentation
+        )
+        est = scene_estimator(model, scene, args.k, args.seed, args.foot_radius, args.max_proposals)
+        fused = fuse(est, windows, scene, args.seed)
     export_predictions(args.out, windows, samples, fused)
     print(f"wrote {args.out}: {len(windows)} windows x {args.k} samples")
     return 0
 
 
+QUICKSTART_STEPS = 1500
+
+
 def cmd_quickstart(args: argparse.Namespace) -> int:
     """Train briefly on one ETH/UCY scene and print its evaluation table."""
-    args.resume = False
-    out = Path(args.out)
-    for name in ("last.pt", "best.pt"):
-        (out / name).unlink(missing_ok=True)
-    rc = cmd_train(args)
+    _threads(args)
+    rc = _train(args, args.out, "overwrite", steps=QUICKSTART_STEPS)
     if rc:
         return rc
-    args.checkpoint, args.split, args.json = out / "best.pt", "test", out / "evaluation.json"
-    args.k, args.seed = args.k or 20, 0
-    return cmd_evaluate(args)
+    return _evaluate(args, args.out / "best.pt", "test", 20, 0, args.out / "evaluation.json")
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.evaluation import benchmark
+    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, inference, simulation
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
-        benchmark.run_eth_ucy(
-            data=args.data,
-            scenes=args.scenes,
-            seeds=args.seeds,
-            steps=args.steps,
-            results=args.results,
-            runs=args.runs,
-            jobs=args.jobs,
-            force=args.force,
-            suite=args.suite.replace("-", "_"),
-        )
+        suite = eth_ucy if args.suite == "eth-ucy" else eth_ucy_scene
+        suite.run(args.data, args.scenes, args.seeds, args.steps, args.results, args.runs, args.jobs, args.force)
     elif args.suite == "simulation":
-        benchmark.run_simulation(args.results, args.runs, jobs=args.jobs)
+        simulation.run(args.results, args.runs, jobs=args.jobs)
     else:
-        benchmark.run_inference(args.results, args.data, args.checkpoint)
+        inference.run(args.results, args.data, args.checkpoint)
     return 0
 
 
-def cmd_simulate(args: argparse.Namespace) -> int:
+def _record_config(args: argparse.Namespace, **fixed: Any) -> Any:
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.renderer import CameraConfig
+
+    return config_from(args, RecordConfig, camera=config_from(args, CameraConfig), **fixed)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
     from intentnav.sim.simulate import simulate
     from intentnav.sim.world import WorldConfig
 
-    cfg = RecordConfig(
-        minutes=args.minutes,
-        image_rate=args.image_rate,
-        compressed=not args.raw,
-        rgb_format=args.rgb_format,
-        storage=args.storage,
-        world=WorldConfig(seed=args.seed),
-        camera=CameraConfig(width=args.width, height=args.height, hfov_deg=args.fov),
-    )
+    cfg = _record_config(args, world=WorldConfig(seed=args.seed))
     summary = simulate(args.out, args.bags, cfg, seed=args.seed, jobs=args.jobs, force=args.force)
     print(
         f"{len(summary['bags'])} bags in {args.out}: {summary['minutes']:.1f} min, "
@@ -273,16 +285,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_carla_record(args: argparse.Namespace) -> int:
     from intentnav.sim.carla_recorder import CarlaConfig, record_carla
-    from intentnav.sim.recorder import RecordConfig
-    from intentnav.sim.renderer import CameraConfig
 
-    record = RecordConfig(
-        minutes=args.minutes,
-        image_rate=args.image_rate,
-        camera=CameraConfig(width=args.width, height=args.height, hfov_deg=args.fov),
-    )
-    cfg = CarlaConfig(host=args.host, port=args.port, town=args.town, blueprint=args.blueprint)
-    summary = record_carla(args.out, record, args.seed, cfg)
+    summary = record_carla(args.out, _record_config(args), args.seed, config_from(args, CarlaConfig))
     print(f"wrote {summary['bag']}: {summary['images']} images, {summary['seconds']:.0f} s")
     return 0
 
@@ -296,8 +300,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
-    fields = ("steps", "batch", "lr", "every", "seed", "val_every", "balance", "traversable_weight")
-    cfg = SegTrainConfig(**{f: getattr(args, f) for f in fields if getattr(args, f) is not None})
+    cfg = config_from(args, SegTrainConfig)
     n_train = len(range(0, ds.num_images("train"), cfg.every))
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
@@ -313,13 +316,14 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
 
 def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
     from intentnav.data.rosbag import BagDataset
-    from intentnav.evaluation.experiments import write_json
+    from intentnav.io import write_json
     from intentnav.scene.network import load_weights
     from intentnav.scene.training import evaluate_segmenter, load_split
+    from intentnav.scene.weights import default_weights
 
     _threads(args)
     ds = BagDataset(args.data)
-    weights = args.weights or _default_weights()
+    weights = args.weights or default_weights()
     model, training = load_weights(str(weights))
     images, labels = load_split(ds, args.split, limit=args.limit)
     result = evaluate_segmenter(model, images, labels)
@@ -332,12 +336,6 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _default_weights() -> Path:
-    from intentnav.scene.weights import default_weights
-
-    return default_weights()
-
-
 def cmd_segment(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -346,41 +344,26 @@ def cmd_segment(args: argparse.Namespace) -> int:
 
     _threads(args)
     ds = BagDataset(args.data)
+    out = args.out or args.data / f"segment_{args.backend}"
     seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
+    oracle = args.backend == "oracle"
     with tqdm(total=ds.num_images(args.split), desc=f"segment {args.split}", unit="img") as bar:
-        path = segment_split(
-            ds,
-            args.split,
-            seg,
-            args.out,
-            tuple(args.traversable),
-            oracle=args.backend == "oracle",
-            progress=bar.update,
-        )
+        path = segment_split(ds, args.split, seg, out, tuple(args.traversable), oracle=oracle, progress=bar.update)
     print(f"wrote {path}")
     if args.figure is not None:
         from intentnav.scene.traversability import traversability_map, traversable_indices
         from intentnav.viz.figures import scene_figure
 
         i = args.figure
-        img = ds.label(args.split, i) if args.backend == "oracle" else ds.image(args.split, i)
-        probs = seg(img)
+        probs = seg(ds.label(args.split, i) if oracle else ds.image(args.split, i))
         trav = traversability_map(probs, traversable_indices(tuple(seg.labels), tuple(args.traversable)))
-        fig = scene_figure(
-            ds.image(args.split, i),
-            probs,
-            tuple(seg.labels),
-            trav,
-            args.out / f"fig3_{args.split}_{i}.png",
-        )
+        fig = scene_figure(ds.image(args.split, i), probs, tuple(seg.labels), trav, out / f"fig3_{args.split}_{i}.png")
         print(f"wrote {fig}")
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    import shutil
-
-    from intentnav.report import update_readme
+    from intentnav.report import publish
     from intentnav.reproduce import Pipeline, ReproduceConfig
 
     _threads(args)
@@ -393,39 +376,23 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     report = Path(out["report"])
     print(f"report: {report} (and {report.with_suffix('.html')})")
     if args.publish is not None:
-        dest = args.publish
-        if dest.exists():
-            shutil.rmtree(dest)
-        shutil.copytree(report.parent, dest, ignore=shutil.ignore_patterns("stage.json"))
-        shutil.copy(out["results"], dest / "results.json")
-        import json
-
-        update_readme(Path("README.md"), json.loads(Path(out["results"]).read_text()), f"{dest}/report.md")
-        print(f"published to {dest}; README.md results updated")
+        publish(report.parent, Path(out["results"]), args.publish)
+        print(f"published to {args.publish}; README.md results updated")
     return 0
 
 
-def _topic_dest(field: str) -> str:
+def _topic_flag(field: str) -> str:
     return field if field.endswith("_frame") else f"topic_{field}"
 
 
 def cmd_dataset_build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from intentnav.data.rosbag import BuildConfig, build_dataset
+    from intentnav.data.rosbag import BuildConfig, build_dataset, find_bags
     from intentnav.data.rosmsgs import Topics
 
-    bags: list[Path] = []
-    for p in args.bags:
-        if p.is_dir():
-            found = sorted(q for q in p.iterdir() if q.suffix == ".bag" or (q / "metadata.yaml").exists())
-            if not found:
-                raise ConfigError(f"{p}: no .bag files or ROS 2 bag folders inside")
-            bags += found
-        else:
-            bags.append(p)
-    topics = Topics(**{f.name: getattr(args, _topic_dest(f.name)) or f.default for f in dataclasses.fields(Topics)})
-    cfg = BuildConfig(args.obs_len, args.pred_len, args.dt, args.tolerance, tuple(args.split), topics)
+    bags = find_bags(args.bags)
+    cfg = config_from(args, BuildConfig, topics=config_from(args, Topics))
     with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
         meta = build_dataset(bags, args.out, cfg, progress=bar.update)
     for split, info in meta["splits"].items():
@@ -443,9 +410,45 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
 
 
 # -- parser ------------------------------------------------------------------------------
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+
+
+def _data_options(p: argparse.ArgumentParser) -> None:
+    from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
+    from intentnav.data.factory import DATASETS
+
+    p.add_argument("--dataset", choices=DATASETS, default="eth_ucy", help="eth_ucy: Social-GAN files; bags: a cache")
+    p.add_argument("--data", type=Path, default=None, help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache")
+    p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
+    p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
+    p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
+
+
+def _gan_options(p: argparse.ArgumentParser, steps: int | None = None) -> None:
+    from intentnav.model.config import GanConfig
+
+    group = p.add_argument_group("model and training (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
+    add_fields(group, GanConfig, skip=("obs_len", "pred_len"), defaults={"steps": steps} if steps else None)
+    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+
+
+def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+    from intentnav.sim.recorder import RecordConfig
+    from intentnav.sim.renderer import CameraConfig
+
+    add_fields(p.add_argument_group("recording"), RecordConfig, skip=skip)
+    add_fields(p.add_argument_group("camera"), CameraConfig)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from intentnav import __version__
+    from intentnav.benchmarks import SUITES
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
+    from intentnav.data.rosbag import BuildConfig
+    from intentnav.data.rosmsgs import Topics
+    from intentnav.scene.training import SegTrainConfig
+    from intentnav.sim.carla_recorder import CarlaConfig
 
     parser = argparse.ArgumentParser(
         prog="intentnav", description="Multi-modal, scene-compliant user intention estimation."
@@ -453,14 +456,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"intentnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-        p.add_argument("--device", default="cpu", help="torch device (default cpu)")
-
     p = sub.add_parser("train", help="train the conditional GAN")
-    _add_data_options(p)
-    _add_config_options(p)
-    common(p)
+    _data_options(p)
+    _gan_options(p)
+    _common(p)
     p.add_argument("--out", type=Path, required=True, help="run folder for checkpoints")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.set_defaults(func=cmd_train)
@@ -470,71 +469,48 @@ def build_parser() -> argparse.ArgumentParser:
         ("predict", cmd_predict, "export past, truth and samples to .npz"),
     ):
         p = sub.add_parser(name, help=text)
-        _add_data_options(p)
-        common(p)
-        p.add_argument("--checkpoint", type=Path, required=True)
-        p.add_argument("--split", choices=["train", "val", "test"], default="test")
-        p.add_argument("--k", type=int, default=20, help="samples per window")
-        p.add_argument("--seed", type=int, default=0, help="sampling seed")
-        p.add_argument(
-            "--with-scene",
-            action="store_true",
-            help="also fuse scene information (ETH/UCY: the walkable mask)",
-        )
-        p.add_argument(
-            "--foot-radius",
-            type=float,
-            default=0.5,
-            help="metres around the current position counted traversable",
-        )
-        p.add_argument("--max-proposals", type=int, default=2000, help="cap per window")
+        _data_options(p)
+        _common(p)
+        p.add_argument("--checkpoint", type=Path, required=True, help="a best.pt or last.pt of `intentnav train`")
+        p.add_argument("--split", choices=["train", "val", "test"], default="test", help="windows to use")
+        p.add_argument("--k", type=int, default=20, help="samples per window (default 20)")
+        p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+        p.add_argument("--with-scene", action="store_true", help="also fuse scene information (ETH/UCY: walkable mask)")
+        p.add_argument("--foot-radius", type=float, default=0.5, help="metres around the vehicle counted traversable")
+        p.add_argument("--max-proposals", type=int, default=2000, help="proposal cap per window (default 2000)")
         p.add_argument(
             "--segmentation",
             type=Path,
             default=None,
-            help="bags: folder of `intentnav segment` (default <data>/segment_builtin)",
+            help="bags: folder of `intentnav segment` (<data>/segment_builtin)",
         )
         if name == "evaluate":
             p.add_argument("--json", type=Path, default=None, help="also write the result here")
         else:
             p.add_argument("--out", type=Path, required=True, help=".npz file to write")
-        p.set_defaults(func=func)
+        p.set_defaults(func=func, with_scene=False)
 
-    p = sub.add_parser("quickstart", help="train briefly on one ETH/UCY scene and evaluate")
-    _add_data_options(p)
-    _add_config_options(p)
-    common(p)
-    p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
-    p.set_defaults(func=cmd_quickstart, steps_default=1500)
+    p = sub.add_parser("quickstart", help=f"train {QUICKSTART_STEPS} steps on one ETH/UCY scene, then evaluate")
+    _data_options(p)
+    _gan_options(p, steps=QUICKSTART_STEPS)
+    _common(p)
+    p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="run folder (replaced)")
+    p.set_defaults(func=cmd_quickstart, with_scene=False)
 
     p = sub.add_parser("simulate", help="drive the embedded city and record ROS bags")
-    p.add_argument("--bags", type=int, default=6)
-    p.add_argument("--minutes", type=float, default=10.0, help="per bag")
-    p.add_argument("--out", type=Path, default=Path("data/bags"))
+    p.add_argument("--bags", type=int, default=6, help="drives to record (default 6)")
+    p.add_argument("--out", type=Path, default=Path("data/bags"), help="folder for the bags")
     p.add_argument("--seed", type=int, default=0, help="world seed; bag i's rider uses seed*100+i")
-    p.add_argument("--jobs", type=int, default=None, help="processes (default: cores, max bags)")
-    p.add_argument("--image-rate", type=float, default=2.0, help="Hz")
-    p.add_argument("--raw", action="store_true", help="raw sensor_msgs/Image, as the bridge")
-    p.add_argument("--rgb-format", choices=["jpeg", "png"], default="jpeg")
-    p.add_argument("--storage", choices=["ros1", "mcap"], default="ros1")
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--height", type=int, default=240)
-    p.add_argument("--fov", type=float, default=90.0, help="horizontal, degrees")
+    p.add_argument("--jobs", type=int, default=None, help="processes (default: cores, at most one per bag)")
     p.add_argument("--force", action="store_true", help="re-record bags that exist")
+    _record_options(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("carla-record", help="record the same bags from a running CARLA server")
     p.add_argument("--out", type=Path, required=True, help=".bag file to write")
-    p.add_argument("--host", default="localhost")
-    p.add_argument("--port", type=int, default=2000)
-    p.add_argument("--town", default=None, help="map to load (default: the current one)")
-    p.add_argument("--blueprint", default="vehicle.micro.microlino")
-    p.add_argument("--minutes", type=float, default=10.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--image-rate", type=float, default=2.0)
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--height", type=int, default=240)
-    p.add_argument("--fov", type=float, default=90.0)
+    p.add_argument("--seed", type=int, default=0, help="rider seed")
+    add_fields(p.add_argument_group("CARLA"), CarlaConfig)
+    _record_options(p, skip=("compressed", "rgb_format", "storage"))
     p.set_defaults(func=cmd_carla_record)
 
     p = sub.add_parser("reproduce", help="the paper end to end: simulate, train, fuse, evaluate, report")
@@ -542,73 +518,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short bags and few steps (tests, CI)")
     p.add_argument("--force", action="store_true", help="redo every stage")
     p.add_argument("--train-segmenter", action="store_true", help="train the segmenter instead of the shipped one")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="GAN seeds (default 0 1 2)")
     p.add_argument("--jobs", type=int, default=2, help="processes for simulation and GAN training")
     p.add_argument("--publish", type=Path, default=None, help="copy the report here and update README.md")
-    common(p)
+    _common(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("segmenter", help="the built-in segmentation network")
     ssub = p.add_subparsers(dest="segmenter_command", required=True)
     p = ssub.add_parser("train", help="train it on a dataset cache's labelled images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
-    p.add_argument("--out", type=Path, default=Path("runs/segmenter"))
-    # defaults: intentnav.scene.training.SegTrainConfig (not imported here: it pulls in torch)
-    p.add_argument("--steps", type=int, help="optimiser steps")
-    p.add_argument("--batch", type=int, help="crops per step")
-    p.add_argument("--lr", type=float, help="peak learning rate (one-cycle schedule)")
-    p.add_argument("--every", type=int, help="use every n-th training image")
-    p.add_argument("--val-every", type=int, help="validate and checkpoint every n steps")
-    p.add_argument("--balance", type=float, help="class-weight exponent, 0 = plain cross-entropy")
-    p.add_argument("--traversable-weight", type=float, help="weight of the P(road) + P(sidewalk) loss term")
-    p.add_argument("--seed", type=int, help="random seed")
-    common(p)
+    p.add_argument("--out", type=Path, default=Path("runs/segmenter"), help="folder for the weights")
+    add_fields(p.add_argument_group("training"), SegTrainConfig)
+    _common(p)
     p.set_defaults(func=cmd_segmenter_train)
     p = ssub.add_parser("evaluate", help="per-class IoU and mIoU on a split")
-    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--weights", type=Path, default=None, help="default: the shipped weights")
-    p.add_argument("--split", choices=["train", "val", "test"], default="test")
+    p.add_argument("--split", choices=["train", "val", "test"], default="test", help="images to use")
     p.add_argument("--limit", type=int, default=None, help="at most this many images")
-    p.add_argument("--json", type=Path, default=None)
-    common(p)
+    p.add_argument("--json", type=Path, default=None, help="also write the result here")
+    _common(p)
     p.set_defaults(func=cmd_segmenter_evaluate)
 
     p = sub.add_parser("segment", help="store P(traversable) of a cache split's images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
-    p.add_argument("--split", choices=["train", "val", "test"], default="test")
-    p.add_argument("--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin")
+    p.add_argument("--split", choices=["train", "val", "test"], default="test", help="images to segment")
+    p.add_argument("--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin", help="segmenter")
     p.add_argument("--weights", type=Path, default=None, help="weights / model / checkpoint folder")
-    p.add_argument("--traversable", nargs="+", default=["road", "sidewalk"])
+    p.add_argument("--traversable", nargs="+", default=["road", "sidewalk"], help="traversable classes")
     p.add_argument("--out", type=Path, default=None, help="default: <data>/segment_<backend>")
     p.add_argument("--figure", type=int, default=None, help="also draw Fig. 3 for this image")
-    common(p)
+    _common(p)
     p.set_defaults(func=cmd_segment)
 
     p = sub.add_parser("dataset", help="datasets from ROS bags")
     dsub = p.add_subparsers(dest="dataset_command", required=True)
     p = dsub.add_parser("build", help="bags -> windows cache (split by bag)")
-    p.add_argument("bags", nargs="+", type=Path, help="bag files or folders, in split order")
-    p.add_argument("--out", type=Path, default=Path("data/cache"))
-    p.add_argument("--split", nargs=3, type=int, default=[4, 1, 1], metavar=("TRAIN", "VAL", "TEST"))
-    p.add_argument("--dt", type=float, default=0.5, help="seconds per step")
-    p.add_argument("--obs-len", type=int, default=8)
-    p.add_argument("--pred-len", type=int, default=8)
-    p.add_argument("--tolerance", type=float, default=0.15, help="image-to-window seconds")
-    from intentnav.data.rosmsgs import Topics
-
-    for f in dataclasses.fields(Topics):
-        flag = "--" + _topic_dest(f.name).replace("_", "-")
-        p.add_argument(flag, default=None, help=f"default {f.default}")
+    p.add_argument(
+        "bags", nargs="+", type=Path, help="bags (files or ROS 2 folders) or folders of bags, in split order"
+    )
+    p.add_argument("--out", type=Path, default=Path("data/cache"), help="cache folder to write")
+    add_fields(p, BuildConfig)
+    add_fields(p.add_argument_group("topics and frames"), Topics, rename=_topic_flag)
     p.set_defaults(func=cmd_dataset_build)
 
     p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
-    p.add_argument("suite", choices=["eth-ucy", "eth-ucy-scene", "inference", "simulation"])
-    p.add_argument("--data", type=Path, default=DEFAULT_ROOT)
-    p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES))
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("suite", choices=SUITES)
+    p.add_argument("--data", type=Path, default=DEFAULT_ROOT, help="ETH/UCY root")
+    p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES), help="ETH/UCY scenes")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds")
     p.add_argument("--steps", type=int, default=None, help="training steps per run")
-    p.add_argument("--results", type=Path, default=Path("benchmarks/results"))
-    p.add_argument("--runs", type=Path, default=Path("runs/benchmark"))
+    p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables are written")
+    p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument(
@@ -617,18 +579,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=Path("runs/benchmark/zara1_s0/best.pt"),
         help="inference: the generator timed inside estimate",
     )
-    common(p)
+    _common(p)
     p.set_defaults(func=cmd_benchmark)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "steps_default", None) and args.steps is None:
-        args.steps = args.steps_default
-    if getattr(args, "func", None) is cmd_segment and args.out is None:
-        args.out = args.data / f"segment_{args.backend}"
+    args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except IntentNavError as exc:

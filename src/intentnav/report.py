@@ -3,16 +3,54 @@
 from __future__ import annotations
 
 import html
+import json
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from intentnav.reproduce import PAPER_TABLE, SELECTIONS, summarise
+from intentnav.errors import ConfigError
+from intentnav.io import write_text
 
+# The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
+PAPER_TABLE = {
+    "random": {"ade": (1.8844, 1.6094), "fde": (4.0259, 3.3507)},
+    "mean": {"ade": (1.6020, 1.3617), "fde": (3.3489, 2.7988)},
+    "min_k": {"ade": (0.5406, 0.5079), "fde": (0.7416, 0.6700)},
+}
+SELECTIONS = (("random", "random"), ("mean", "mean"), ("min_k", "min_k_per_agent"))
 README_START = "<!-- reproduce-results:start -->"
 README_END = "<!-- reproduce-results:end -->"
+
+
+def summarise(results: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
+    """Mean and spread over seeds of Table 1 (per-agent protocols) for one scene source."""
+    seeds = list(results["seeds"].values())
+    table: dict[str, Any] = {}
+    for name, proto in SELECTIONS:
+        row: dict[str, Any] = {}
+        for m in ("ade", "fde"):
+            a = np.array([s[source]["no_scene"]["metrics"][proto][m] for s in seeds])
+            b = np.array([s[source]["with_scene"]["metrics"][proto][m] for s in seeds])
+            ch = 100 * (b / a - 1)
+            row[m] = {
+                "no_scene": [float(a.mean()), float(a.std())],
+                "scene": [float(b.mean()), float(b.std())],
+                "change_pct": [float(ch.mean()), float(ch.std())],
+            }
+        table[name] = row
+    acc = [s[source]["fusion"]["acceptance_rate_mean"] for s in seeds]
+    props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
+    capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
+    return {
+        "table": table,
+        "acceptance_rate": float(np.mean(acc)),
+        "proposals": float(np.mean(props)),
+        "capped_windows": float(np.mean(capped)),
+        "seeds": len(seeds),
+    }
 
 
 def _pm(v: list[float], pct: bool = False) -> str:
@@ -61,24 +99,15 @@ def _mean_curves(results: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
 def _pick_examples(ds: Any, out: Path, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
-    from intentnav.estimator import IntentEstimator
-    from intentnav.evaluation.experiments import bag_scene_inputs
-    from intentnav.fusion.rejection import FusionConfig
-    from intentnav.geometry.camera import Camera
+    from intentnav.evaluation.experiments import fuse, scene_estimator
+    from intentnav.labels import CITYSCAPES_PALETTE
     from intentnav.model.training import load_generator
     from intentnav.scene.network import NetworkSegmenter
-    from intentnav.scene.segmenters import CITYSCAPES_PALETTE
-    from intentnav.scene.traversability import TraversabilityConfig
 
     test = ds.load("test")
-    maps, g, index = bag_scene_inputs(ds, "test", test, out / "segment" / "builtin")
-    est = IntentEstimator(
-        load_generator(out / "gan" / f"seed{seed}" / "best.pt"),
-        None,
-        TraversabilityConfig(),
-        FusionConfig(k=k, seed=seed),
-    )
-    res = est.estimate_batch(test.past, maps, g, index, seed=seed, keep_rejected=True)
+    scene = ds.scene_inputs("test", test, out / "segment" / "builtin")
+    est = scene_estimator(load_generator(out / "gan" / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
+    res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
     plain = est.propose(test.past, k, seed)
     gain = np.linalg.norm(plain.mean(1) - test.future, axis=-1).mean(-1) - np.linalg.norm(
@@ -94,12 +123,10 @@ def _pick_examples(ds: Any, out: Path, seed: int, k: int, n: int) -> list[dict[s
         if len(chosen) == n:
             break
     seg = NetworkSegmenter(est_weights(out))
-    w, h = ds.image_size("test")
     examples = []
     for i in chosen:
-        e = test.extras
-        cam = Camera.from_matrices(e["K"][i], e["cam_R"][i], e["cam_t"][i], w, h)
-        image = ds.image("test", int(e["image"][i]))
+        cam = ds.camera("test", test, i)
+        image = ds.image("test", int(test.extras["image"][i]))
         examples.append(
             {
                 "past": test.past[i],
@@ -116,8 +143,6 @@ def _pick_examples(ds: Any, out: Path, seed: int, k: int, n: int) -> list[dict[s
 
 
 def est_weights(out: Path) -> str:
-    import json
-
     return json.loads((out / "segmenter" / "stage.json").read_text())["outputs"]["weights"]
 
 
@@ -243,8 +268,8 @@ def write_report(
         "",
     ]
     md = "\n".join(lines)
-    (folder / "report.md").write_text(md)
-    (folder / "report.html").write_text(markdown_to_html(md))
+    write_text(md, folder / "report.md")
+    write_text(markdown_to_html(md), folder / "report.html")
     return folder / "report.md"
 
 
@@ -299,4 +324,16 @@ def update_readme(readme: Path, results: dict[str, Any], report_link: str) -> No
         )
     else:
         text += "\n" + block + "\n"
-    readme.write_text(text)
+    write_text(text, readme)
+
+
+def publish(report: Path, results: Path, dest: Path, readme: Path = Path("README.md")) -> None:
+    """Copy a reproduce report folder and its results.json to ``dest`` (replacing an earlier
+    copy) and regenerate the README's results block from them."""
+    if dest.exists():
+        if not (dest / "report.md").is_file():
+            raise ConfigError(f"{dest}: exists and is not a published report; choose another --publish folder")
+        shutil.rmtree(dest)
+    shutil.copytree(report, dest, ignore=shutil.ignore_patterns("stage.json"))
+    shutil.copy(results, dest / "results.json")
+    update_readme(readme, json.loads(Path(results).read_text()), f"{dest}/report.md")

@@ -25,18 +25,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from intentnav import __version__
 from intentnav.errors import ConfigError, IntentNavError
-
-# The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
-PAPER_TABLE = {
-    "random": {"ade": (1.8844, 1.6094), "fde": (4.0259, 3.3507)},
-    "mean": {"ade": (1.6020, 1.3617), "fde": (3.3489, 2.7988)},
-    "min_k": {"ade": (0.5406, 0.5079), "fde": (0.7416, 0.6700)},
-}
-SELECTIONS = (("random", "random"), ("mean", "mean"), ("min_k", "min_k_per_agent"))
+from intentnav.io import write_json
 
 
 @dataclass(frozen=True)
@@ -135,19 +126,7 @@ class Pipeline:
         t0 = time.perf_counter()
         stage.outputs = fn(folder)
         stage.wall_s = time.perf_counter() - t0
-        marker.write_text(
-            json.dumps(
-                {
-                    "fingerprint": fp,
-                    "inputs": inputs,
-                    "outputs": stage.outputs,
-                    "wall_s": stage.wall_s,
-                },
-                indent=2,
-                default=str,
-            )
-            + "\n"
-        )
+        write_json({"fingerprint": fp, "inputs": inputs, "outputs": stage.outputs, "wall_s": stage.wall_s}, marker)
         self.log(f"[{n}/{self.total}] {name}: done in {_fmt_s(stage.wall_s)}")
         self.stages.append(stage)
         return stage
@@ -263,18 +242,19 @@ class Pipeline:
             )
 
         def fn(folder: Path) -> dict[str, Any]:
+            import torch
+
             from intentnav.data.rosbag import BagDataset
-            from intentnav.model.training import set_threads
             from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
             ds = BagDataset(self.out / "dataset" / "cache")
             tcfg = SegTrainConfig(steps=self.cfg.segmenter_steps)
             train = load_split(ds, "train", tcfg.every)
-            set_threads(self.cfg.jobs)  # as the shipped weights were trained: one process, jobs threads
+            torch.set_num_threads(self.cfg.jobs)  # as the shipped weights were trained: one process, jobs threads
             try:
                 best = train_segmenter(tcfg, train, load_split(ds, "val", limit=tcfg.val_images), folder)
             finally:
-                set_threads(1)
+                torch.set_num_threads(1)
             w = folder / "best.pt"
             return {
                 "weights": str(w),
@@ -315,8 +295,6 @@ class Pipeline:
     def _evaluate(self, ds: Any, cfgs: dict[int, Any]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             results = evaluate_seeds(ds, self.out, cfgs, self.cfg.k)
-            from intentnav.evaluation.experiments import write_json
-
             write_json(results, folder / "results.json")
             return {"results": str(folder / "results.json")}
 
@@ -356,49 +334,34 @@ def _cache_ok(cache: Path) -> bool:
 
 def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     """One GAN run in its own process; resumes from last.pt when the config matches."""
-    from intentnav.data.rosbag import BagDataset
-    from intentnav.errors import CheckpointError
-    from intentnav.model.config import GanConfig
-    from intentnav.model.training import Trainer, set_threads
+    import torch
 
-    set_threads(1)
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.model.config import GanConfig
+    from intentnav.model.training import train_run
+
+    torch.set_num_threads(1)
     cache, out, cfg_d = job
     ds = BagDataset(cache)
-    cfg = GanConfig.from_dict(cfg_d)
-    trainer = Trainer(cfg, ds.load("train"), ds.load("val"), out)
-    last = Path(out) / "last.pt"
-    if last.exists():
-        try:
-            trainer.resume(last)
-        except CheckpointError:
-            trainer = Trainer(cfg, ds.load("train"), ds.load("val"), out)
-    t0 = time.process_time()
-    state = trainer.train()
-    return {
-        "best_val_ade": state.best_val_ade,
-        "cpu_s": time.process_time() - t0,
-        "steps": state.step,
-    }
+    run = train_run(GanConfig.from_dict(cfg_d), ds.load("train"), ds.load("val"), out, mode="auto")
+    return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
 def evaluate_seeds(ds: Any, out: Path, cfgs: dict[int, Any], k: int) -> dict[str, Any]:
     """Per seed: Table 1 and min_k curves, without scene, with the built-in segmenter and
     with the oracle labels."""
-    from intentnav.estimator import IntentEstimator
-    from intentnav.evaluation.experiments import bag_scene_inputs, evaluate_with_scene
-    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
     from intentnav.model.training import load_generator
-    from intentnav.scene.traversability import TraversabilityConfig
 
     test = ds.load("test")
+    scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
     per_seed: dict[str, Any] = {}
     for seed in cfgs:
         model = load_generator(out / "gan" / f"seed{seed}" / "best.pt")
-        est = IntentEstimator(model, None, TraversabilityConfig(), FusionConfig(k=k, seed=seed))
         entry = {}
-        for source in ("builtin", "oracle"):
-            maps, g, index = bag_scene_inputs(ds, "test", test, out / "segment" / source)
-            report, _, _ = evaluate_with_scene(est, test, maps, g, index, seed=seed)
+        for source, scene in scenes.items():
+            est = scene_estimator(model, scene, k=k, seed=seed)
+            report, _, _ = evaluate_with_scene(est, test, scene, seed=seed)
             entry[source] = report
         per_seed[str(seed)] = entry
     return {"k": k, "windows": len(test), "seeds": per_seed}
@@ -420,30 +383,3 @@ def _versions() -> dict[str, str]:
 def _fmt_s(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
 
-
-def summarise(results: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
-    """Mean and spread over seeds of Table 1 (per-agent protocols) for one scene source."""
-    seeds = list(results["seeds"].values())
-    table: dict[str, Any] = {}
-    for name, proto in SELECTIONS:
-        row: dict[str, Any] = {}
-        for m in ("ade", "fde"):
-            a = np.array([s[source]["no_scene"]["metrics"][proto][m] for s in seeds])
-            b = np.array([s[source]["with_scene"]["metrics"][proto][m] for s in seeds])
-            ch = 100 * (b / a - 1)
-            row[m] = {
-                "no_scene": [float(a.mean()), float(a.std())],
-                "scene": [float(b.mean()), float(b.std())],
-                "change_pct": [float(ch.mean()), float(ch.std())],
-            }
-        table[name] = row
-    acc = [s[source]["fusion"]["acceptance_rate_mean"] for s in seeds]
-    props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
-    capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
-    return {
-        "table": table,
-        "acceptance_rate": float(np.mean(acc)),
-        "proposals": float(np.mean(props)),
-        "capped_windows": float(np.mean(capped)),
-        "seeds": len(seeds),
-    }

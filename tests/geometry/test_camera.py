@@ -104,11 +104,3 @@ def test_project_ground_broadcasts_per_window_homographies():
         np.testing.assert_array_equal(np.nan_to_num(pix[i]), np.nan_to_num(p))
         np.testing.assert_array_equal(vis[i], v)
 
-
-def test_ground_homographies_match_cameras():
-    from intentnav.geometry.camera import ground_homographies
-
-    rng = np.random.default_rng(5)
-    cams = [_random_camera(rng) for _ in range(4)]
-    g = ground_homographies(np.stack([c.K for c in cams]), np.stack([c.R for c in cams]), np.stack([c.t for c in cams]))
-    np.testing.assert_allclose(g, np.stack([c.ground_to_pixel for c in cams]), rtol=1e-12)

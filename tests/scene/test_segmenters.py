@@ -5,9 +5,8 @@ import pytest
 import torch
 
 from intentnav.errors import ConfigError, DataError
+from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE
 from intentnav.scene.segmenters import (
-    CITYSCAPES,
-    CITYSCAPES_PALETTE,
     OnnxSegmenter,
     OracleSegmenter,
     SegformerSegmenter,

@@ -3,7 +3,7 @@ import pytest
 
 from intentnav.errors import ConfigError
 from intentnav.geometry.camera import Camera, look_at
-from intentnav.scene.segmenters import CITYSCAPES
+from intentnav.labels import CITYSCAPES
 from intentnav.scene.traversability import (
     TraversabilityConfig,
     trajectory_likelihood,

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from intentnav.scene.segmenters import CITYSCAPES_PALETTE
+from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.carla_recorder import (
     BODY_TO_OPTICAL,
     carla_bgra_to_rgb,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intentnav.data.windows import SPLITS, WindowSet, require_nonempty
+from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError
 from intentnav.geometry.camera import Camera
 
@@ -159,6 +159,25 @@ class EthUcy:
                 self.dt,
                 f"{self.name}/{split}",
             )
+        )
+
+
+    def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
+        """The held-out scene's walkable mask as an oracle segmentation and its homography as
+        every window's camera (only the test split lies in that scene)."""
+        if split != "test":
+            raise DataError(f"{self.name}: scene maps exist only for the test split (the held-out scene), not {split}")
+        if segmentation is not None:
+            raise DataError(f"{self.name}: the scene's walkable mask is its segmentation; --segmentation is for bags")
+        mask, camera = load_scene_map(self.root, self.scene)
+        n = len(windows)
+        return SceneInputs(
+            maps=mask[None],
+            ground_to_pixel=np.broadcast_to(camera.ground_to_pixel, (n, 3, 3)),
+            map_index=np.zeros(n, dtype=np.int64),
+            width=camera.width,
+            height=camera.height,
+            blind_zone=False,
         )
 
 

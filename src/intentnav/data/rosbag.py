@@ -35,21 +35,22 @@ from typing import Any
 import numpy as np
 
 from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
+from intentnav.data.statistics import difficulty
 from intentnav.data.tracks import Track, resample, sliding_windows
-from intentnav.data.windows import SPLITS, WindowSet, require_nonempty
+from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError
-from intentnav.evaluation.baselines import difficulty
+from intentnav.geometry.camera import Camera
 
 CACHE_VERSION = 1
 
 
 @dataclass(frozen=True)
 class BuildConfig:
-    obs_len: int = 8
-    pred_len: int = 8
-    dt: float = 0.5
-    tolerance: float = 0.15  # seconds between a window's current time and its image
-    split: tuple[int, int, int] = (4, 1, 1)  # bags for train, val, test
+    obs_len: int = 8  # observed steps per window
+    pred_len: int = 8  # predicted steps per window
+    dt: float = 0.5  # seconds per step
+    tolerance: float = 0.15  # most seconds between a window's current time and its image
+    split: tuple[int, int, int] = (4, 1, 1)  # bags for train, val, test, in the order given
     topics: Topics = field(default_factory=Topics)
 
 
@@ -76,6 +77,28 @@ class BagContents:
     cam_R: np.ndarray
     cam_t: np.ndarray
     skipped: dict[str, int]
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS 1 bag file, or a ROS 2 bag folder (it holds ``metadata.yaml``)."""
+    return (path.is_file() and path.suffix == ".bag") or (path / "metadata.yaml").is_file()
+
+
+def find_bags(paths: list[Path]) -> list[Path]:
+    """The bags named by ``paths``, in order: a bag (file or ROS 2 folder) is itself; any
+    other folder contributes the bags directly inside it, sorted by name."""
+    bags: list[Path] = []
+    for p in map(Path, paths):
+        if is_bag(p) or p.is_file():
+            bags.append(p)
+        elif p.is_dir():
+            found = sorted(q for q in p.iterdir() if is_bag(q))
+            if not found:
+                raise DataError(f"{p}: no .bag files or ROS 2 bag folders inside")
+            bags += found
+        else:
+            raise DataError(f"{p}: no such bag or folder")
+    return bags
 
 
 def nearest(sorted_times: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -366,6 +389,33 @@ class BagDataset:
         return require_nonempty(
             WindowSet(a["past"], a["future"], np.arange(w), self.dt, f"{self.name}/{split}", extras)
         )
+
+    def default_segmentation(self) -> Path:
+        """Where `intentnav segment` writes the built-in segmenter's maps by default."""
+        return self.cache / "segment_builtin"
+
+    def camera(self, split: str, windows: WindowSet, i: int) -> Camera:
+        """Window ``i``'s camera, from the intrinsics and optical-frame pose it carries."""
+        e = windows.extras
+        w, h = self.image_size(split)
+        return Camera.from_matrices(e["K"][i], e["cam_R"][i], e["cam_t"][i], w, h)
+
+    def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
+        """The traversability maps that `intentnav segment` stored for ``split`` (in
+        ``segmentation``, default ``default_segmentation()``) and each window's camera."""
+        folder = Path(segmentation) if segmentation is not None else self.default_segmentation()
+        path = folder / f"trav_{split}.npy"
+        if not path.is_file():
+            raise DataError(
+                f"{path}: missing; run `intentnav segment --data {self.cache} --split {split}`, "
+                "or pass --segmentation <the folder it wrote>"
+            )
+        maps = np.load(path)
+        w, h = self.image_size(split)
+        if maps.shape != (self.num_images(split), h, w):
+            raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
+        g = np.stack([self.camera(split, windows, i).ground_to_pixel for i in range(len(windows))])
+        return SceneInputs(maps, g, windows.extras["image"].astype(np.int64), w, h, blind_zone=True)
 
     def image_size(self, split: str) -> tuple[int, int]:
         a = self.arrays(split)

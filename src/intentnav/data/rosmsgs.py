@@ -35,15 +35,15 @@ TF_MSG = "geometry_msgs/TransformStamped[] transforms"
 class Topics:
     """Topic names of a recording (defaults: CARLA's ROS bridge, ego vehicle ``ego_vehicle``)."""
 
-    odometry: str = "/carla/ego_vehicle/odometry"
-    rgb: str = "/carla/ego_vehicle/rgb_front/image"
-    camera_info: str = "/carla/ego_vehicle/rgb_front/camera_info"
-    semantic: str = "/carla/ego_vehicle/semantic_segmentation_front/image"
-    depth: str = "/carla/ego_vehicle/depth_front/image"
-    tf: str = "/tf"
-    map_frame: str = "map"
-    vehicle_frame: str = "ego_vehicle"
-    camera_frame: str = "ego_vehicle/rgb_front"
+    odometry: str = "/carla/ego_vehicle/odometry"  # nav_msgs/Odometry of the vehicle in the map
+    rgb: str = "/carla/ego_vehicle/rgb_front/image"  # RGB image (raw, or with /compressed)
+    camera_info: str = "/carla/ego_vehicle/rgb_front/camera_info"  # CameraInfo of the RGB camera
+    semantic: str = "/carla/ego_vehicle/semantic_segmentation_front/image"  # optional Cityscapes colours
+    depth: str = "/carla/ego_vehicle/depth_front/image"  # depth image (written by the simulator)
+    tf: str = "/tf"  # transforms map -> vehicle -> camera
+    map_frame: str = "map"  # the world frame of positions and poses
+    vehicle_frame: str = "ego_vehicle"  # the vehicle's frame
+    camera_frame: str = "ego_vehicle/rgb_front"  # the camera's optical frame (z forward, x right, y down)
 
 
 def typestore(ros2: bool = False):  # noqa: ANN201 - rosbags' Typestore

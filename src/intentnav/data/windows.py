@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from intentnav.errors import DataError
+from intentnav.geometry.camera import Camera
 
 SPLITS = ("train", "val", "test")
 
@@ -76,8 +78,47 @@ class WindowSet:
         )
 
 
+@dataclass(frozen=True)
+class SceneInputs:
+    """What scene fusion reads for a set of windows: traversability maps and cameras.
+
+    maps: (T, H, W) P(traversable), float32 in [0, 1] or uint8 meaning P x 255.
+    ground_to_pixel: (W, 3, 3) float64 ground homographies, world ground (x, y, 1) -> pixels
+        (see ``intentnav.geometry.camera``), one per window.
+    map_index: (W,) int64, which map each window's image is.
+    width, height: the maps' (and cameras') size in pixels.
+    blind_zone: whether the ground between the vehicle and the first visible image row counts
+        as the robot's foot (an on-board camera: yes; an overhead view such as ETH/UCY's: no).
+    """
+
+    maps: np.ndarray
+    ground_to_pixel: np.ndarray
+    map_index: np.ndarray
+    width: int
+    height: int
+    blind_zone: bool
+
+    def __post_init__(self) -> None:
+        w = self.map_index.shape[0]
+        if self.maps.ndim != 3 or self.maps.shape[1:] != (self.height, self.width):
+            raise DataError(f"scene maps must be (T, {self.height}, {self.width}), got {self.maps.shape}")
+        if self.ground_to_pixel.shape != (w, 3, 3):
+            raise DataError(f"ground homographies must be ({w}, 3, 3), got {self.ground_to_pixel.shape}")
+        if w and not 0 <= int(self.map_index.min()) <= int(self.map_index.max()) < len(self.maps):
+            raise DataError(f"map indices outside the {len(self.maps)} maps")
+
+    def camera(self, i: int) -> Camera:
+        """Window ``i``'s camera."""
+        return Camera(self.ground_to_pixel[i], self.width, self.height)
+
+    def map(self, i: int) -> np.ndarray:
+        """Window ``i``'s traversability map (H, W)."""
+        return self.maps[self.map_index[i]]
+
+
 class TrajectoryAdapter(Protocol):
-    """A data source that yields train/val/test windows (ETH/UCY files, ROS bags, ...)."""
+    """A data source that yields train/val/test windows (ETH/UCY files, ROS bags, ...) and
+    what scene fusion needs for them. ``intentnav.data.factory.make_adapter`` builds one."""
 
     name: str
     dt: float
@@ -86,6 +127,11 @@ class TrajectoryAdapter(Protocol):
 
     def load(self, split: str) -> WindowSet:
         """The windows of one split (``"train"``, ``"val"`` or ``"test"``)."""
+        ...
+
+    def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
+        """Traversability maps and cameras of ``windows`` (loaded from ``split``);
+        ``segmentation``: where a source keeps computed maps (bags: `intentnav segment`)."""
         ...
 
 

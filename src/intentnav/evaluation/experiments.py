@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from intentnav.data.rosbag import BagDataset
-from intentnav.data.windows import WindowSet
-from intentnav.errors import DataError
+from intentnav.data.windows import SceneInputs, WindowSet
 from intentnav.estimator import IntentEstimator
-from intentnav.evaluation.metrics import PROTOCOLS, evaluate_samples, min_k_curve
-from intentnav.fusion.rejection import FusionResult
-from intentnav.geometry.camera import ground_homographies
+from intentnav.fusion.rejection import FusionConfig, FusionResult
+from intentnav.io import atomic_path
+from intentnav.metrics import PROTOCOLS, evaluate_samples, min_k_curve
 from intentnav.model.generator import Generator, sample_futures
+from intentnav.scene.traversability import TraversabilityConfig
 
 PREDICTION_KEYS = {
     "past": "(W, M, 2) float64, metres, world frame: observed positions, past[:, -1] = now",
@@ -71,15 +68,6 @@ def format_table(result: dict[str, Any], title: str = "") -> str:
     return "\n".join(lines)
 
 
-def write_json(obj: Any, path: str | Path) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def export_predictions(
     path: str | Path, windows: WindowSet, samples: np.ndarray, fused: FusionResult | None = None
 ) -> None:
@@ -93,38 +81,50 @@ def export_predictions(
             "proposals": fused.proposals,
             "acceptance_rate": fused.acceptance_rate,
         }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
-    np.savez_compressed(
-        tmp,
-        past=windows.past,
-        future=windows.future,
-        samples=samples,
-        group=windows.group,
-        dt=np.float64(windows.dt),
-        **extra,
+    with atomic_path(path) as tmp:
+        np.savez_compressed(
+            tmp,
+            past=windows.past,
+            future=windows.future,
+            samples=samples,
+            group=windows.group,
+            dt=np.float64(windows.dt),
+            **extra,
+        )
+
+
+def scene_estimator(
+    generator: Generator,
+    scene: SceneInputs,
+    k: int = 20,
+    seed: int = 0,
+    foot_radius: float = 0.5,
+    max_proposals: int = 2000,
+) -> IntentEstimator:
+    """The estimator that fuses ``generator`` with a source's precomputed scene inputs
+    (no segmenter: the maps are given); ``foot_radius`` in metres."""
+    return IntentEstimator(
+        generator,
+        None,
+        TraversabilityConfig(foot_radius=foot_radius, blind_zone=scene.blind_zone),
+        FusionConfig(k=k, max_proposals=max_proposals, seed=seed),
     )
-    os.replace(tmp, path)
 
 
 def evaluate_with_scene(
     estimator: IntentEstimator,
     windows: WindowSet,
-    maps: np.ndarray,
-    ground_to_pixel: np.ndarray,
-    map_index: np.ndarray | None = None,
+    scene: SceneInputs,
     seed: int = 0,
 ) -> tuple[dict[str, Any], np.ndarray, FusionResult]:
     """The paper's Table 1: the same generator without scene information, P(X~ | X), and
     with it, P(X~ | X, I) by rejection sampling; k = the estimator's ``fusion.k``.
 
-    maps, ground_to_pixel, map_index: as IntentEstimator.estimate_batch.
     Returns the report, the scene-free samples and the fusion result.
     """
     k = estimator.fusion.k
     plain = estimator.propose(windows.past, k, seed)
-    fused = estimator.estimate_batch(windows.past, maps, ground_to_pixel, map_index, seed=seed)
+    fused = fuse(estimator, windows, scene, seed)
     without, with_scene = evaluate(plain, windows), evaluate(fused.samples, windows)
     change = {
         proto: {
@@ -171,17 +171,11 @@ def format_scene_table(report: dict[str, Any], title: str = "") -> str:
     return "\n".join(lines)
 
 
-def bag_scene_inputs(
-    ds: BagDataset, split: str, windows: WindowSet, segmentation: str | Path
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Traversability maps (I, H, W) uint8 of a split (from ``intentnav segment``), and per
-    window its ground homography (W, 3, 3) and map index (W,)."""
-    path = Path(segmentation) / f"trav_{split}.npy"
-    if not path.is_file():
-        raise DataError(f"{path}: missing; run `intentnav segment --data {ds.cache} --split {split}`")
-    maps = np.load(path)
-    w, h = ds.image_size(split)
-    if maps.shape != (ds.num_images(split), h, w):
-        raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
-    e = windows.extras
-    return maps, ground_homographies(e["K"], e["cam_R"], e["cam_t"]), e["image"]
+
+def fuse(
+    estimator: IntentEstimator, windows: WindowSet, scene: SceneInputs, seed: int = 0, keep_rejected: bool = False
+) -> FusionResult:
+    """Rejection sampling for every window of ``windows`` with its scene inputs."""
+    return estimator.estimate_batch(
+        windows.past, scene.maps, scene.ground_to_pixel, scene.map_index, seed=seed, keep_rejected=keep_rejected
+    )

@@ -76,8 +76,11 @@ class Camera:
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise DataError("camera: R is not a rotation (orthonormal, det +1)")
         K = K / K[2, 2]
-        world_to_cam = np.column_stack([R.T[:, 0], R.T[:, 1], -R.T @ t])
-        return cls(K @ world_to_cam, int(width), int(height), K, R, t)
+        # G = K R^T [e1, e2, -t], written as a stack of one so that every camera built from
+        # matrices gets bit-identical homographies, however many are built together.
+        Rt = R.T[None]
+        G = K[None] @ np.concatenate([Rt[:, :, :2], -(Rt @ t[None, :, None])], axis=2)
+        return cls(G[0], int(width), int(height), K, R, t)
 
     @classmethod
     def from_camera_info(cls, info: Mapping[str, Any] | Any, camera_in_world: np.ndarray) -> Camera:
@@ -184,15 +187,3 @@ def look_at(position: Sequence[float], yaw: float, pitch: float = 0.0) -> tuple[
     down = np.cross(forward, right)
     return np.column_stack([right, down, forward]), np.asarray(position, dtype=np.float64)
 
-
-def ground_homographies(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Vectorised ground homographies G = K R^T [e1, e2, -t] of B cameras.
-
-    K: (B, 3, 3) intrinsics; R: (B, 3, 3) camera-to-world rotations; t: (B, 3) positions,
-    metres. Returns (B, 3, 3), as ``Camera.from_matrices(...).ground_to_pixel``.
-    """
-    Rt = np.swapaxes(np.asarray(R, dtype=np.float64), 1, 2)
-    t = np.asarray(t, dtype=np.float64)
-    M = np.concatenate([Rt[:, :, :2], -(Rt @ t[:, :, None])], axis=2)
-    K = np.asarray(K, dtype=np.float64)
-    return (K / K[:, 2:3, 2:3]) @ M

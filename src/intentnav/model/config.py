@@ -19,28 +19,28 @@ class GanConfig:
     Lengths are in steps, learning rates per Adam step, ``clip`` is a gradient-norm bound.
     """
 
-    obs_len: int = 8
-    pred_len: int = 8
-    embedding_dim: int = 16
-    hidden_dim: int = 32
-    mlp_dim: int = 64
-    noise_dim: int = 8
-    d_hidden_dim: int = 48
-    k: int = 20  # samples per window in the variety loss
+    obs_len: int = 8  # observed steps M
+    pred_len: int = 8  # predicted steps N
+    embedding_dim: int = 16  # size of the displacement embedding
+    hidden_dim: int = 32  # LSTM hidden size of the encoder and decoder
+    mlp_dim: int = 64  # hidden size of the MLP between encoder and decoder
+    noise_dim: int = 8  # dimensions of the noise vector z
+    d_hidden_dim: int = 48  # LSTM hidden size of the discriminator
+    k: int = 20  # samples per window in the variety loss and the validation min_k
     batch_size: int = 128  # agents per step (whole windows are added until it is reached)
-    g_lr: float = 5e-4
-    d_lr: float = 1e-3
-    d_steps: int = 2
-    g_steps: int = 1
-    clip: float = 1.5
-    l2_weight: float = 1.0
-    adv_weight: float = 1.0
+    g_lr: float = 5e-4  # generator Adam learning rate
+    d_lr: float = 1e-3  # discriminator Adam learning rate
+    d_steps: int = 2  # discriminator updates per step
+    g_steps: int = 1  # generator updates per step
+    clip: float = 1.5  # bound on the generator's gradient norm
+    l2_weight: float = 1.0  # weight of the variety (best-of-k L2) loss
+    adv_weight: float = 1.0  # weight of the adversarial loss
     augment_rotation: bool = True  # random rotation of each training window about its origin
     augment_scale: float = 0.7  # each training window scaled by exp(U(-a, a)): speed variety
-    steps: int = 4000
-    val_every: int = 500
+    steps: int = 4000  # training steps
+    val_every: int = 500  # validate and checkpoint every n steps
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
-    seed: int = 0
+    seed: int = 0  # seed of the initialisation, batches, augmentation and noise
 
     def __post_init__(self) -> None:
         positive = [

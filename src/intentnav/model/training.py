@@ -8,9 +8,7 @@ resumed run reproduces the uninterrupted one bit for bit on the same machine.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,20 +21,13 @@ from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError, DataError
-from intentnav.evaluation.metrics import joint_min, sample_errors
+from intentnav.io import atomic_path, write_json
+from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
 from intentnav.model.generator import Generator, past_displacements, sample_futures
 
 CHECKPOINT_VERSION = 1
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """torch.save to a temporary file beside ``path``, then rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[str, Any]:
@@ -225,7 +216,8 @@ class Trainer:
 
     def save(self, name: str) -> Path:
         path = self.out_dir / name
-        atomic_save(self._checkpoint(), path)
+        with atomic_path(path) as tmp:
+            torch.save(self._checkpoint(), tmp)
         return path
 
     def resume(self, path: str | Path) -> None:
@@ -254,7 +246,7 @@ class Trainer:
         """
         cfg = self.cfg
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        (self.out_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+        write_json(cfg.to_dict(), self.out_dir / "config.json")
         losses: dict[str, float] = {}
         try:
             while self.state.step < cfg.steps:
@@ -279,13 +271,58 @@ class Trainer:
         return self.state
 
 
-def set_threads(n: int = 1) -> None:
-    """Limit torch to ``n`` threads (two threads ran 10x slower under load on a 2-core box)."""
-    torch.set_num_threads(n)
+
+@dataclass
+class RunResult:
+    """What one training run did: its final state, the checkpoint folder, and the wall and
+    CPU seconds this process spent training (resumed runs: this part only)."""
+
+    state: TrainState
+    out: Path
+    wall_s: float
+    cpu_s: float
+
+    @property
+    def best_step(self) -> int:
+        return int(min(self.state.history, key=lambda h: h["val_ade"])["step"]) if self.state.history else 0
 
 
-def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
-    """Run ``fn``; return its result, wall seconds and CPU seconds of this process."""
-    w, c = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - w, time.process_time() - c
+def train_run(
+    cfg: GanConfig,
+    train: WindowSet,
+    val: WindowSet,
+    out: str | Path,
+    mode: str = "new",
+    progress: Callable[[int], Callable[[int, dict[str, float]], None]] | None = None,
+    device: str = "cpu",
+) -> RunResult:
+    """Train one GAN into ``out`` (config.json, best.pt, last.pt).
+
+    mode: ``new`` refuses a folder that holds a last.pt; ``resume`` continues it (the config
+    must match in every field but ``steps``); ``auto`` resumes when it can and starts afresh
+    otherwise; ``overwrite`` starts afresh, replacing earlier checkpoints.
+    ``progress(first_step)``, called once before training (the step it resumes at), returns
+    the per-step callback of ``Trainer.train``. KeyboardInterrupt propagates after last.pt is
+    saved.
+    """
+    out = Path(out)
+    last = out / "last.pt"
+    if mode not in ("new", "resume", "auto", "overwrite"):
+        raise ValueError(f"unknown mode {mode!r}")
+    if mode == "new" and last.exists():
+        raise CheckpointError(f"{last} exists: pass --resume to continue it, or a new --out")
+    if mode == "overwrite":
+        for name in ("last.pt", "best.pt"):
+            (out / name).unlink(missing_ok=True)
+    trainer = Trainer(cfg, train, val, out, device=device)
+    if mode == "resume" or (mode == "auto" and last.exists()):
+        try:
+            trainer.resume(last)
+        except CheckpointError:
+            if mode == "resume":
+                raise
+            trainer = Trainer(cfg, train, val, out, device=device)
+    step_callback = progress(trainer.state.step) if progress is not None else None
+    w0, c0 = time.perf_counter(), time.process_time()
+    state = trainer.train(step_callback)
+    return RunResult(state, out, time.perf_counter() - w0, time.process_time() - c0)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
 import torch
 from torch.nn import functional as F
 
+from intentnav.io import atomic_path
 from intentnav.scene.network import SegNet, fuse_batchnorm, load_weights
 
 
@@ -44,10 +44,8 @@ def export_onnx(
     net = fuse_batchnorm(net)
     model = (_Probabilities(net) if softmax else _Logits(net)).eval()
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     name = "probabilities" if softmax else "logits"
-    with warnings.catch_warnings():
+    with atomic_path(out) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(
             model,
@@ -59,5 +57,4 @@ def export_onnx(
             output_names=[name],
             dynamic_axes={"image": {2: "height", 3: "width"}, name: {2: "height", 3: "width"}},
         )
-    os.replace(tmp, out)
     return out

@@ -25,7 +25,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from intentnav.errors import ConfigError, DataError
-from intentnav.scene.segmenters import CITYSCAPES, check_image, check_probs
+from intentnav.io import atomic_path
+from intentnav.labels import CITYSCAPES
+from intentnav.scene.segmenters import check_image, check_probs
 
 FORMAT = "intentnav-segnet-2"
 MEAN = (0.485, 0.456, 0.406)
@@ -148,9 +150,6 @@ def standardise(x: torch.Tensor) -> torch.Tensor:
 def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
     """A torch file holding the config, float16 weights and training metrics (``weights_only``
     loadable)."""
-    import os
-    from pathlib import Path
-
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     blob = {
         "format": FORMAT,
@@ -158,11 +157,8 @@ def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
         "state": state,
         "metrics": metrics or {},
     }
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    torch.save(blob, tmp)
-    os.replace(tmp, p)
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
 
 
 def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegNet, dict]:

@@ -9,7 +9,6 @@ where it stopped; the final file is written under a temporary name and renamed.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.data.rosbag import BagDataset
+from intentnav.io import atomic_path, write_json
 from intentnav.scene.segmenters import Segmenter, check_probs
 from intentnav.scene.traversability import traversability_map, traversable_indices
 
@@ -83,13 +83,11 @@ def segment_split(
             block[k] = np.round(traversability_map(probs, idx) * 255).astype(np.uint8)
             if progress is not None:
                 progress(1)
-        tmp = path.with_name(path.name + ".tmp.npy")
-        np.save(tmp, block)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            np.save(tmp, block)
     full = np.concatenate([np.load(p) for p in chunks]) if chunks else np.zeros((0, h, w), np.uint8)
-    tmp = out / f".trav_{split}.tmp.npy"
-    np.save(tmp, full)
-    os.replace(tmp, final)
+    with atomic_path(final) as tmp:
+        np.save(tmp, full)
     for p in chunks:
         p.unlink()
     meta_path = out / "segment.json"
@@ -99,5 +97,5 @@ def segment_split(
         "traversable": list(traversable),
         "images": n,
     }
-    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+    write_json(meta, meta_path)
     return final

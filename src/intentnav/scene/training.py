@@ -22,25 +22,26 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.rosbag import BagDataset
+from intentnav.labels import IGNORE
 from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights, standardise
-from intentnav.scene.segmenters import IGNORE, OracleSegmenter
+from intentnav.scene.segmenters import OracleSegmenter
 
 
 @dataclass(frozen=True)
 class SegTrainConfig:
-    steps: int = 4500
-    batch: int = 8
-    crop: tuple[int, int] = (128, 160)  # height, width
-    lr: float = 3e-3
-    weight_decay: float = 1e-4
+    steps: int = 4500  # optimiser steps
+    batch: int = 8  # crops per step
+    crop: tuple[int, int] = (128, 160)  # crop height and width, pixels
+    lr: float = 3e-3  # peak learning rate (one-cycle schedule)
+    weight_decay: float = 1e-4  # AdamW weight decay
     every: int = 2  # use every n-th image of the training split (2 Hz frames are near-duplicates)
-    val_every: int = 500
-    val_images: int = 200
-    seed: int = 0
+    val_every: int = 500  # validate and checkpoint every n steps
+    val_images: int = 200  # validation images (evenly spaced over the split)
+    seed: int = 0  # seed of the initialisation, crops and augmentation
     balance: float = 0.5  # exponent of the class weights (0 = plain cross-entropy)
     # weight of a binary cross-entropy on P(road) + P(sidewalk), the quantity the fusion reads
     traversable_weight: float = 0.5
-    traversable: tuple[str, ...] = ("road", "sidewalk")
+    traversable: tuple[str, ...] = ("road", "sidewalk")  # classes of that loss term
     net: SegNetConfig = SegNetConfig()
 
 

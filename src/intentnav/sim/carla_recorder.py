@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.errors import ConfigError
-from intentnav.scene.segmenters import CITYSCAPES_PALETTE
+from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.recorder import RecordConfig
 
 
@@ -117,12 +117,12 @@ def carla_semantic_to_colours(raw: bytes, width: int, height: int) -> np.ndarray
 
 @dataclass(frozen=True)
 class CarlaConfig:
-    host: str = "localhost"
-    port: int = 2000
-    town: str | None = None  # None: the server's current map
+    host: str = "localhost"  # CARLA server host
+    port: int = 2000  # CARLA server port
+    town: str | None = None  # map to load (default: the server's current one)
     blueprint: str = "vehicle.micro.microlino"  # a small vehicle standing in for the chair
     spacing: float = 4.0  # metres between sidewalk graph nodes
-    timeout: float = 20.0
+    timeout: float = 20.0  # seconds to wait for the server
 
 
 def ros_to_carla_location(carla: Any, x: float, y: float, z: float) -> Any:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from intentnav.data.rosmsgs import (
 )
 from intentnav.errors import ConfigError
 from intentnav.geometry.camera import look_at
-from intentnav.scene.segmenters import CITYSCAPES_PALETTE
+from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.renderer import CameraConfig, render
 from intentnav.sim.rider import Rider, RiderConfig, VehicleState
 from intentnav.sim.world import World, WorldConfig, build_world
@@ -35,11 +35,11 @@ PALETTE = np.vstack([CITYSCAPES_PALETTE, np.zeros((256 - len(CITYSCAPES_PALETTE)
 
 @dataclass(frozen=True)
 class RecordConfig:
-    minutes: float = 10.0
-    image_rate: float = 2.0  # Hz
-    compressed: bool = True  # sensor_msgs/CompressedImage (image_transport) vs raw Image
-    rgb_format: str = "jpeg"  # jpeg or png (compressed only)
-    storage: str = "ros1"  # ros1 (.bag) or mcap (ROS 2 bag folder)
+    minutes: float = 10.0  # length of each drive
+    image_rate: float = 2.0  # camera frames per second (must divide the 20 Hz control rate)
+    compressed: bool = True  # sensor_msgs/CompressedImage (image_transport), else raw Image as the bridge
+    rgb_format: Literal["jpeg", "png"] = "jpeg"  # RGB encoding of compressed images
+    storage: Literal["ros1", "mcap"] = "ros1"  # ros1 (.bag file) or mcap (ROS 2 bag folder)
     world: WorldConfig = field(default_factory=WorldConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     rider: RiderConfig = field(default_factory=RiderConfig)

@@ -35,12 +35,12 @@ class CameraConfig:
     """The on-board camera: image size, horizontal field of view (degrees), mounting height
     (metres), downward pitch (degrees) and how far ahead of the vehicle's origin it sits."""
 
-    width: int = 320
-    height: int = 240
-    hfov_deg: float = 90.0
-    mount_height: float = 1.2
-    pitch_deg: float = 8.0
-    forward_offset: float = 0.3
+    width: int = 320  # image width, pixels
+    height: int = 240  # image height, pixels
+    hfov_deg: float = 90.0  # horizontal field of view, degrees
+    mount_height: float = 1.2  # camera height above the ground, metres
+    pitch_deg: float = 8.0  # downward pitch, degrees
+    forward_offset: float = 0.3  # camera ahead of the vehicle's origin, metres
 
     @property
     def K(self) -> np.ndarray:

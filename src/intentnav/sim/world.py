@@ -8,7 +8,7 @@ and parked cars along the curbs; sidewalks carry poles, traffic signs and lights
 benches and a few standing pedestrians, all in the furniture strip next to the curb so that
 the sidewalk's centre line stays free.
 
-Every surface carries a Cityscapes train id (intentnav.scene.segmenters.CITYSCAPES).
+Every surface carries a Cityscapes train id (intentnav.labels.CITYSCAPES).
 Benches and other street furniture that Cityscapes has no class for are labelled **fence**
 (11 = ignore would make the ground-truth and the trained segmenter disagree about whether a
 bench blocks the way; a low barrier is what a bench is to a wheelchair). Lane markings and
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from intentnav.scene.segmenters import CITYSCAPES
+from intentnav.labels import CITYSCAPES
 
 ID = {name: i for i, name in enumerate(CITYSCAPES)}
 SOLID = (

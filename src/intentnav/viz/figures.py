@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from intentnav.scene.segmenters import CITYSCAPES, CITYSCAPES_PALETTE  # noqa: E402
+from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE  # noqa: E402
 
 
 def _palette(labels: tuple[str, ...]) -> np.ndarray:

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from intentnav.evaluation.metrics import evaluate_samples, joint_min, min_k_curve, sample_errors
+from intentnav.metrics import evaluate_samples, joint_min, min_k_curve, sample_errors
 
 
 def _case():

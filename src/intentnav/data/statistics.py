@@ -1,11 +1,11 @@
-"""Reference predictors and dataset statistics that say how hard a dataset is."""
+"""Dataset statistics that say how hard a split is, with the constant-velocity reference."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from intentnav.data.windows import WindowSet
-from intentnav.evaluation.metrics import sample_errors
+from intentnav.metrics import sample_errors
 
 
 def constant_velocity(past: np.ndarray, pred_len: int) -> np.ndarray:

@@ -1,0 +1,100 @@
+"""What every benchmark suite shares: pieces run in their own processes, per-piece result
+files merged into one table, Markdown + JSON output, statistics and timing."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.io import write_json, write_text
+
+Job = dict[str, Any]
+
+
+def one_thread() -> None:
+    """One torch thread per process (two ran 10x slower under load on the 2-core machines)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def piece_path(results: Path, suite: str, name: str) -> Path:
+    """The result file of one piece of a suite: ``<results>/<suite>/runs/<name>.json``."""
+    return Path(results) / suite / "runs" / f"{name}.json"
+
+
+def run_pieces(
+    worker: Callable[[Job], dict[str, Any]],
+    jobs: list[Job],
+    processes: int,
+    desc: str,
+    label: Callable[[dict[str, Any]], str],
+) -> list[dict[str, Any]]:
+    """Run ``worker`` on every job, each in a fresh process (so its peak memory is its own),
+    ``processes`` at a time; returns the records in completion order."""
+    from tqdm import tqdm
+
+    if not jobs:
+        return []
+    done = []
+    ctx = mp.get_context("spawn")
+    with (
+        ctx.Pool(max(1, processes), maxtasksperchild=1) as pool,
+        tqdm(total=len(jobs), desc=desc, unit="run") as bar,
+    ):
+        for rec in pool.imap_unordered(worker, jobs):
+            bar.write(f"{label(rec)} done")
+            bar.update(1)
+            done.append(rec)
+    return done
+
+
+def load_pieces(folder: Path) -> list[dict[str, Any]]:
+    """Every piece record in ``folder``, in file-name order."""
+    return [json.loads(p.read_text()) for p in sorted(Path(folder).glob("*.json"))]
+
+
+def by_scene(records: list[dict[str, Any]], scenes: tuple[str, ...]) -> dict[str, list[dict[str, Any]]]:
+    """Records grouped by their ``scene`` in the order of ``scenes`` (scenes with records)."""
+    grouped = {scene: [r for r in records if r["scene"] == scene] for scene in scenes}
+    return {scene: rs for scene, rs in grouped.items() if rs}
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    return {
+        "mean": float(np.mean(values)),
+        "std": float(np.std(values)),
+        "min": float(np.min(values)),
+        "max": float(np.max(values)),
+        "n": len(values),
+    }
+
+
+def fmt(stat: dict[str, float]) -> str:
+    """``mean ± std`` over several values, the value alone for one."""
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}" if stat["n"] > 1 else f"{stat['mean']:.3f}"
+
+
+def write_table(results: Path, name: str, table: dict[str, Any], markdown: str | None = None) -> None:
+    """``<results>/<name>.json`` and, given, ``<results>/<name>.md``."""
+    write_json(table, Path(results) / f"{name}.json")
+    if markdown is not None:
+        write_text(markdown, Path(results) / f"{name}.md")
+
+
+def median_ms(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall milliseconds of ``fn()`` over ``repeats`` calls, after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
