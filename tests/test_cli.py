@@ -108,3 +108,48 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
     assert main(["train", *data, "--out", str(tmp_path / "r2"), "--pred-len", "12"]) == 2
     assert "the cache has pred_len = 8" in capsys.readouterr().err
+
+
+def test_config_flags_are_generated_with_help():
+    """Every field of the configs the CLI exposes is a flag whose help is the field's comment."""
+    import dataclasses
+    import typing
+
+    from intentnav.cli import build_parser, field_comments
+    from intentnav.data.rosbag import BuildConfig
+    from intentnav.model.config import GanConfig
+    from intentnav.scene.training import SegTrainConfig
+    from intentnav.sim.recorder import RecordConfig
+    from intentnav.sim.renderer import CameraConfig
+
+    for cls in (GanConfig, SegTrainConfig, RecordConfig, CameraConfig, BuildConfig):
+        comments, hints = field_comments(cls), typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if not dataclasses.is_dataclass(hints[f.name]):  # nested configs are not flags
+                assert comments.get(f.name), f"{cls.__name__}.{f.name} has no comment"
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices
+    simulate = sub["simulate"].format_help()
+    assert "--hfov-deg" in simulate and "horizontal field of view" in simulate
+    assert "{jpeg,png}" in simulate and "--no-compressed" in simulate
+    train = sub["train"].format_help()
+    assert "generator Adam learning rate (default 0.0005)" in " ".join(train.split())
+    seg = next(a for a in sub["segmenter"]._actions if a.dest == "segmenter_command").choices["train"]
+    assert "--traversable-weight" in seg.format_help() and "--crop" in seg.format_help()
+
+
+def test_quickstart_trains_and_evaluates(tmp_path, eth_ucy_root, capsys):
+    out = tmp_path / "qs"
+    small = ["--steps", "2", "--val-every", "1", "--batch-size", "32", "--k", "3", "--val-windows", "50"]
+    assert main(["quickstart", "--data", str(eth_ucy_root), "--scene", "eth", "--out", str(out), *small]) == 0
+    result = json.loads((out / "evaluation.json").read_text())
+    assert result["windows"] == 181 and result["k"] == 20
+    assert main(["quickstart", "--data", str(eth_ucy_root), "--scene", "eth", "--out", str(out), *small]) == 0
+
+
+def test_dataset_build_takes_a_ros2_bag_folder(tmp_path, capsys):
+    sim = ["simulate", "--bags", "3", "--minutes", "0.3", "--jobs", "1", "--width", "64", "--height", "48"]
+    assert main([*sim, "--storage", "mcap", "--out", str(tmp_path / "bags")]) == 0
+    bags = sorted((tmp_path / "bags").iterdir())
+    assert all((b / "metadata.yaml").is_file() for b in bags)
+    assert main(["dataset", "build", *map(str, bags), "--split", "1", "1", "1", "--out", str(tmp_path / "c")]) == 0
+    assert "test: 21 windows from 1 bags" in capsys.readouterr().out

@@ -46,7 +46,8 @@ def field_comments(cls: type) -> dict[str, str]:
         if no in comments and not line.strip().startswith("#"):
             out[name] = comments[no]
             continue
-        above, j = [], no - 1
+        above: list[str] = []
+        j = no - 1
         while j in comments and lines[j - 1].strip().startswith("#"):
             above.insert(0, comments[j])
             j -= 1

@@ -7,12 +7,16 @@ import json
 import re
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from intentnav.errors import ConfigError
 from intentnav.io import write_text
+
+if TYPE_CHECKING:
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.model.config import GanConfig
 
 # The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
 PAPER_TABLE = {
@@ -96,7 +100,7 @@ def _mean_curves(results: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
     return out
 
 
-def _pick_examples(ds: Any, out: Path, seed: int, k: int, n: int) -> list[dict[str, Any]]:
+def _pick_examples(ds: BagDataset, out: Path, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
     from intentnav.evaluation.experiments import fuse, scene_estimator
@@ -148,9 +152,9 @@ def est_weights(out: Path) -> str:
 
 def write_report(
     folder: Path,
-    ds: Any,
+    ds: BagDataset,
     out: Path,
-    cfgs: dict[int, Any],
+    cfgs: dict[int, GanConfig],
     results: dict[str, Any],
     info: dict[str, Any],
     examples: int,

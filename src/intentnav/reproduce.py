@@ -23,11 +23,16 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from intentnav import __version__
 from intentnav.errors import ConfigError, IntentNavError
 from intentnav.io import write_json
+
+if TYPE_CHECKING:
+    from intentnav.data.rosbag import BagDataset, BuildConfig
+    from intentnav.model.config import GanConfig
+    from intentnav.sim.recorder import RecordConfig
 
 
 @dataclass(frozen=True)
@@ -197,7 +202,7 @@ class Pipeline:
         )
         return {"report": rep.outputs["report"], "results": ev.outputs["results"]}
 
-    def _simulate(self, record: Any) -> Callable[[Path], dict[str, Any]]:
+    def _simulate(self, record: RecordConfig) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.sim.simulate import simulate
 
@@ -206,7 +211,7 @@ class Pipeline:
 
         return fn
 
-    def _dataset(self, sim: Stage, build: Any) -> Callable[[Path], dict[str, Any]]:
+    def _dataset(self, sim: Stage, build: BuildConfig) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.data.rosbag import build_dataset
 
@@ -215,7 +220,7 @@ class Pipeline:
 
         return fn
 
-    def _gan(self, cfgs: dict[int, Any]) -> Callable[[Path], dict[str, Any]]:
+    def _gan(self, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             import multiprocessing as mp
 
@@ -270,7 +275,7 @@ class Pipeline:
             fn,
         )
 
-    def _segment(self, ds: Any, seg: Stage) -> Callable[[Path], dict[str, Any]]:
+    def _segment(self, ds: BagDataset, seg: Stage) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
@@ -292,7 +297,7 @@ class Pipeline:
 
         return fn
 
-    def _evaluate(self, ds: Any, cfgs: dict[int, Any]) -> Callable[[Path], dict[str, Any]]:
+    def _evaluate(self, ds: BagDataset, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             results = evaluate_seeds(ds, self.out, cfgs, self.cfg.k)
             write_json(results, folder / "results.json")
@@ -300,7 +305,7 @@ class Pipeline:
 
         return fn
 
-    def _report(self, ds: Any, cfgs: dict[int, Any], seg: Stage) -> Callable[[Path], dict[str, Any]]:
+    def _report(self, ds: BagDataset, cfgs: dict[int, GanConfig], seg: Stage) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.report import write_report
 
@@ -347,7 +352,7 @@ def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
-def evaluate_seeds(ds: Any, out: Path, cfgs: dict[int, Any], k: int) -> dict[str, Any]:
+def evaluate_seeds(ds: BagDataset, out: Path, cfgs: dict[int, GanConfig], k: int) -> dict[str, Any]:
     """Per seed: Table 1 and min_k curves, without scene, with the built-in segmenter and
     with the oracle labels."""
     from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator

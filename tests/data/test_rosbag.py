@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset, read_bag
+from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset, find_bags, read_bag
 from intentnav.errors import DataError
 from intentnav.geometry.camera import Camera
 from intentnav.sim.recorder import RecordConfig, record_bag
@@ -58,7 +58,10 @@ def test_build_dataset_splits_windows_and_cameras(tmp_path, world):
     assert (test.extras["bag"] == 2).all()
     # Future positions project into the window's image, in front of the camera.
     i = 10
-    cam = Camera.from_matrices(test.extras["K"][i], test.extras["cam_R"][i], test.extras["cam_t"][i], 64, 48)
+    cam = ds.camera("test", test, i)
+    e = test.extras
+    direct = Camera.from_matrices(e["K"][i], e["cam_R"][i], e["cam_t"][i], 64, 48)
+    np.testing.assert_array_equal(cam.ground_to_pixel, direct.ground_to_pixel)
     _, depth, _ = cam.project(test.future[i])
     moved = np.linalg.norm(test.future[i, -1] - test.past[i, -1]) > 0.5
     assert not moved or depth[-1] > 0
@@ -125,3 +128,41 @@ def test_bag_without_messages_is_reported(tmp_path):
     rec.finish()
     with pytest.raises(DataError, match=r"empty.bag: topic /carla/ego_vehicle/odometry has no messages"):
         read_bag(tmp_path / "empty.bag")
+
+
+def test_scene_inputs_pair_windows_with_maps_and_cameras(tmp_path, world):
+    bags = [_bag(tmp_path, world, f"b{i}.bag", seed=i, minutes=0.3) for i in range(3)]
+    build_dataset(bags, tmp_path / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1)))
+    ds = BagDataset(tmp_path / "cache")
+    test = ds.load("test")
+    with pytest.raises(DataError, match="intentnav segment .*--segmentation"):
+        ds.scene_inputs("test", test)
+    seg = tmp_path / "seg"
+    seg.mkdir()
+    maps = np.random.default_rng(0).integers(0, 256, (ds.num_images("test"), 48, 64), dtype=np.uint8)
+    np.save(seg / "trav_test.npy", maps)
+    scene = ds.scene_inputs("test", test, seg)
+    assert scene.blind_zone and (scene.width, scene.height) == (64, 48)
+    for i in (0, 7, len(test) - 1):
+        np.testing.assert_array_equal(scene.map(i), maps[test.extras["image"][i]])
+        np.testing.assert_array_equal(scene.camera(i).ground_to_pixel, ds.camera("test", test, i).ground_to_pixel)
+    np.save(seg / "trav_test.npy", maps[:, :10])
+    with pytest.raises(DataError, match="does not match"):
+        ds.scene_inputs("test", test, seg)
+
+
+def test_find_bags_takes_bag_folders_and_folders_of_bags(tmp_path, world):
+    ros2 = _bag(tmp_path, world, "r2", storage="mcap")  # a ROS 2 bag is a folder
+    assert (ros2 / "metadata.yaml").is_file()
+    assert find_bags([ros2]) == [ros2]
+    box = tmp_path / "box"
+    box.mkdir()
+    a = _bag(box, world, "a.bag")
+    (box / "notes.txt").write_text("not a bag")
+    assert find_bags([box, ros2]) == [a, ros2]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DataError, match="no .bag files"):
+        find_bags([empty])
+    with pytest.raises(DataError, match="no such bag"):
+        find_bags([tmp_path / "missing"])

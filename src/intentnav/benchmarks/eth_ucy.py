@@ -44,7 +44,7 @@ SGAN_20V_20 = {
 # batch 64, k = 20 (issue 2); its training script defaults to 10 000 iterations.
 SGAN_SECONDS_PER_STEP = 0.47
 SGAN_STEPS = 10_000
-PROTOCOL = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
+PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
 
 def jobs_for(

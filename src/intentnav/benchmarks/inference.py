@@ -5,6 +5,7 @@ the shipped segmenter at 320 x 240 (torch and ONNX)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import statistics
 import time
@@ -39,7 +40,9 @@ def run(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict
     model = Generator(GanConfig(obs_len=8, pred_len=12)).eval()
     for w in (1, 64):
         past = np.cumsum(rng.normal(0, 0.3, (w, 8, 2)), axis=1)
-        out[f"sample_median_ms_{w}_windows"] = median_ms(lambda p=past: sample_futures(model, p, 20, seed=0), repeats)
+        out[f"sample_median_ms_{w}_windows"] = median_ms(
+            functools.partial(sample_futures, model, past, 20, seed=0), repeats
+        )
     # One estimate per call: the zara1 model of the eth-ucy benchmark on zara1's test windows
     # with its walkable mask and homography.
     adapter = EthUcy(data, "zara1")

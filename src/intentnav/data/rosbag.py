@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -161,10 +162,10 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
                     chosen[key] = conn
             by_conn = {id(c): k for k, c in chosen.items()}
             odom, imgs, labels, tfs = [], [], [], []
-            info = None
+            info: Any = None
             for conn, _, raw in reader.messages(connections=list(chosen.values())):
                 key = by_conn[id(conn)]
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
                 if key == "odometry":
                     p = msg.pose.pose.position
                     odom.append((_stamp(msg), p.x, p.y))
@@ -196,7 +197,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     skipped["odometry_duplicates"] = int((~keep).sum())
     od = od[keep]
 
-    def sort_unique(items: list[tuple]) -> list[tuple]:
+    def sort_unique(items: list[tuple[float, bytes, str]]) -> list[tuple[float, bytes, str]]:
         items = sorted(items, key=lambda it: it[0])
         out = [it for i, it in enumerate(items) if i == 0 or it[0] > items[i - 1][0]]
         skipped["image_duplicates"] += len(items) - len(out)
@@ -231,7 +232,9 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     )
 
 
-def _camera_poses(path: Path, tfs: list[tuple], topics: Topics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _camera_poses(
+    path: Path, tfs: list[tuple[float, str, str, Any]], topics: Topics, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Camera-in-map poses at ``times``: nearest map->vehicle transform, composed with the
     (latest) vehicle->camera transform."""
 
@@ -282,7 +285,10 @@ def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_dataset(
-    bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig(), progress: Any = None
+    bags: list[Path],
+    cache: str | Path,
+    cfg: BuildConfig = BuildConfig(),
+    progress: Callable[[int], object] | None = None,
 ) -> dict[str, Any]:
     """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content."""
     if min(cfg.split) < 1:
@@ -300,9 +306,12 @@ def build_dataset(
             parts: dict[str, list[Any]] = {
                 k: [] for k in ("past", "future", "time", "image", "bag", "K", "cam_R", "cam_t")
             }
-            rgb, rgb_fmt, lab, lab_fmt = [], [], [], []
-            info = []
-            sizes = set()
+            rgb: list[bytes] = []
+            lab: list[bytes] = []
+            rgb_fmt: list[str] = []
+            lab_fmt: list[str] = []
+            info: list[dict[str, Any]] = []
+            sizes: set[tuple[int, int]] = set()
             for b, path in enumerate(bags[start : start + n]):
                 bag = read_bag(path, cfg.topics)
                 win, counts = bag_windows(bag, cfg)
@@ -326,7 +335,7 @@ def build_dataset(
                     progress(1)
             if len(sizes) > 1:
                 raise DataError(f"{split}: bags have different image sizes {sorted(sizes)}")
-            arrays = {k: np.concatenate(v) for k, v in parts.items()}
+            arrays: dict[str, Any] = {k: np.concatenate(v) for k, v in parts.items()}
             if len(arrays["past"]) == 0:
                 raise DataError(f"{split}: no window in bags {[str(p) for p in bags[start : start + n]]}")
             arrays["rgb_data"], arrays["rgb_offsets"] = _blob(rgb)

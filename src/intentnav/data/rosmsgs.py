@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from intentnav.errors import DataError
 
@@ -46,7 +48,7 @@ class Topics:
     camera_frame: str = "ego_vehicle/rgb_front"  # the camera's optical frame (z forward, x right, y down)
 
 
-def typestore(ros2: bool = False):  # noqa: ANN201 - rosbags' Typestore
+def typestore(ros2: bool = False) -> Typestore:
     """A typestore with the message types used here (TFMessage added where missing)."""
     store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     if "tf2_msgs/msg/TFMessage" not in store.types:
@@ -124,7 +126,7 @@ def matrix_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr > 0:
         s = np.sqrt(tr + 1.0) * 2
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+        q: Any = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
     elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
         s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
         q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from intentnav.data.windows import WindowSet
@@ -32,7 +34,7 @@ def turn_angles(windows: WindowSet, min_step: float = 0.05) -> np.ndarray:
     return np.where(ok, np.degrees(d), np.nan)
 
 
-def difficulty(windows: WindowSet, turn_deg: float = 30.0) -> dict[str, float]:
+def difficulty(windows: WindowSet, turn_deg: float = 30.0) -> dict[str, Any]:
     """How multi-modal a split is: share of moving windows turning by more than ``turn_deg``,
     share of windows that stop or start, and the constant-velocity baseline."""
     ang = turn_angles(windows)

@@ -72,7 +72,7 @@ def export_predictions(
     path: str | Path, windows: WindowSet, samples: np.ndarray, fused: FusionResult | None = None
 ) -> None:
     """Save past, ground truth and samples (and the fused ones) to .npz: PREDICTION_KEYS."""
-    extra = {}
+    extra: dict[str, Any] = {}
     if fused is not None:
         extra = {
             "samples_scene": fused.samples,

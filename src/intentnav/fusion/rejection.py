@@ -106,11 +106,11 @@ def rejection_sample(
         active = active[(n_acc[active] < k) & (drawn[active] < cfg.max_proposals)]
 
     samples, liks, rejected = [], [], []
-    for b in range(num_windows):
-        acc = np.concatenate(kept[b])
-        acc_l = np.concatenate(kept_l[b])
-        r = np.concatenate(rej[b])
-        r_l = np.concatenate(rej_l[b])
+    for w in range(num_windows):
+        acc = np.concatenate(kept[w])
+        acc_l = np.concatenate(kept_l[w])
+        r = np.concatenate(rej[w])
+        r_l = np.concatenate(rej_l[w])
         shape = acc.shape[1:] if acc.size else r.shape[1:]
         if acc.shape[0] >= k:
             acc, acc_l = acc[:k], acc_l[:k]

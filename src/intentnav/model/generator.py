@@ -78,13 +78,13 @@ class Generator(nn.Module):
         out, _, _ = torch.lstm(
             zeros,
             (h[None], c[None]),
-            [w_ih, w_hh, torch.zeros_like(bias), bias],
-            True,
-            1,
-            0.0,
-            self.training,
-            False,
-            True,
+            [w_ih, w_hh, torch.zeros_like(bias), bias],  # W_ih, W_hh, b_ih (folded into b_hh), b_hh
+            has_biases=True,
+            num_layers=1,
+            dropout=0.0,
+            train=self.training,
+            bidirectional=False,
+            batch_first=True,
         )
         return out
 

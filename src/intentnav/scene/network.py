@@ -18,6 +18,7 @@ For inference, ``fuse_batchnorm`` folds every BatchNorm into its convolution.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -41,11 +42,11 @@ class SegNetConfig:
     blocks: tuple[int, int] = (3, 4)  # inverted residual blocks at 1/8 and 1/16
     expand: int = 4
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> SegNetConfig:
+    def from_dict(cls, d: dict[str, Any]) -> SegNetConfig:
         d = dict(d)
         d["labels"] = tuple(d["labels"])
         d["blocks"] = tuple(d["blocks"])
@@ -123,7 +124,7 @@ class SegNet(nn.Module):
         return F.interpolate(self.half_probabilities(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
 
 
-def fuse_batchnorm(model: nn.Module) -> nn.Module:
+def fuse_batchnorm(model: SegNet) -> SegNet:
     """Fold each eval-mode BatchNorm into the convolution before it (in place; inference only)."""
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
@@ -131,8 +132,9 @@ def fuse_batchnorm(model: nn.Module) -> nn.Module:
     for child in model.modules():
         if isinstance(child, nn.Sequential):
             for i in range(len(child) - 1):
-                if isinstance(child[i], nn.Conv2d) and isinstance(child[i + 1], nn.BatchNorm2d):
-                    child[i] = fuse_conv_bn_eval(child[i], child[i + 1])
+                conv, bn = child[i], child[i + 1]
+                if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                    child[i] = fuse_conv_bn_eval(conv, bn)
                     child[i + 1] = nn.Identity()
     return model
 
@@ -147,7 +149,7 @@ def standardise(x: torch.Tensor) -> torch.Tensor:
     return (x - torch.tensor(MEAN).view(1, 3, 1, 1)) / torch.tensor(STD).view(1, 3, 1, 1)
 
 
-def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
+def save_weights(model: SegNet, path: str, metrics: dict[str, Any] | None = None) -> None:
     """A torch file holding the config, float16 weights and training metrics (``weights_only``
     loadable)."""
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
@@ -161,7 +163,7 @@ def save_weights(model: SegNet, path: str, metrics: dict | None = None) -> None:
         torch.save(blob, tmp)
 
 
-def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegNet, dict]:
+def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegNet, dict[str, Any]]:
     """Load a SegNet; with ``labels``, refuse weights trained for another label set."""
     from pathlib import Path
 
@@ -198,7 +200,7 @@ class NetworkSegmenter:
         self.path = str(path or default_weights())
         model, self.metrics = load_weights(self.path)
         self.model = fuse_batchnorm(model)
-        self.labels = self.model.cfg.labels
+        self.labels: tuple[str, ...] = model.cfg.labels
         if threads is not None:
             torch.set_num_threads(threads)
 

@@ -29,7 +29,7 @@ from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE, IGNORE
 class Segmenter(Protocol):
     labels: tuple[str, ...]
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:
+    def __call__(self, image: np.ndarray, /) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (C, H, W) float32 class probabilities (C = len(labels))."""
         ...
 

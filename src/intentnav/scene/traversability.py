@@ -111,7 +111,18 @@ def waypoint_likelihood(
 
 
 @numba.njit(cache=True, nogil=True)
-def _likelihood_kernel(points, current, g, maps, scale, map_index, foot_r2, blind, outside, out):
+def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
+    points: np.ndarray,
+    current: np.ndarray,
+    g: np.ndarray,
+    maps: np.ndarray,
+    scale: float,
+    map_index: np.ndarray,
+    foot_r2: float,
+    blind: bool,
+    outside: float,
+    out: np.ndarray,
+) -> None:
     height, width = maps.shape[1], maps.shape[2]
     for b in range(points.shape[0]):
         m = map_index[b]

@@ -8,6 +8,7 @@ Bags are written under a temporary name and renamed when complete.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -75,6 +76,7 @@ class _BagWriter:
     """A thin layer over rosbags' ROS 1 and ROS 2 writers."""
 
     def __init__(self, path: Path, storage: str) -> None:
+        self.writer: Any
         self.ros2 = storage == "mcap"
         self.store = typestore(self.ros2)
         if self.ros2:
@@ -82,9 +84,9 @@ class _BagWriter:
 
             self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         else:
-            from rosbags.rosbag1 import Writer
+            from rosbags.rosbag1 import Writer as Writer1
 
-            self.writer = Writer(path)
+            self.writer = Writer1(path)
         self.writer.open()
         self.conns: dict[str, Any] = {}
 
@@ -262,7 +264,11 @@ def _remove(path: Path) -> None:
 
 
 def record_bag(
-    path: str | Path, cfg: RecordConfig, seed: int, world: World | None = None, progress: Any = None
+    path: str | Path,
+    cfg: RecordConfig,
+    seed: int,
+    world: World | None = None,
+    progress: Callable[[int], object] | None = None,
 ) -> dict[str, Any]:
     """Simulate one drive and write it to ``path`` (a .bag file, or a folder for mcap).
 

@@ -16,6 +16,7 @@ is the depth along the optical axis, in metres.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -120,7 +121,18 @@ def _screen_boxes(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _cast_numba(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # noqa: ANN001
+def _cast_numba(
+    o: np.ndarray,
+    dirs: np.ndarray,
+    boxes: np.ndarray,
+    cyls: np.ndarray,
+    win: np.ndarray,
+    nb: int,
+    t_best: np.ndarray,
+    kind: np.ndarray,
+    prim: np.ndarray,
+    normal: np.ndarray,
+) -> None:
     for p in range(win.shape[0]):
         u0, u1, v0, v1 = win[p, 0], win[p, 1], win[p, 2], win[p, 3]
         for i in range(v0, v1):
@@ -181,7 +193,18 @@ def _cast_numba(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # n
                         normal[i, j] = hit
 
 
-def _cast_numpy(o, dirs, boxes, cyls, win, nb, t_best, kind, prim, normal):  # noqa: ANN001
+def _cast_numpy(
+    o: np.ndarray,
+    dirs: np.ndarray,
+    boxes: np.ndarray,
+    cyls: np.ndarray,
+    win: np.ndarray,
+    nb: int,
+    t_best: np.ndarray,
+    kind: np.ndarray,
+    prim: np.ndarray,
+    normal: np.ndarray,
+) -> None:
     """The same computation as _cast_numba, vectorised over each primitive's pixel window."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for p in range(win.shape[0]):
@@ -317,8 +340,8 @@ def render(
     prim = np.full((h, w), -1, dtype=np.int64)
     normal = np.full((h, w), -1, dtype=np.int64)
     win, nb, _ = _screen_boxes(world, K, R, o, w, h, max_range)
-    cast = {"numba": _cast_numba, "numpy": _cast_numpy}[backend]
-    cast(o, dirs, world.boxes, world.cylinders, win, nb, t_best, kind, prim, normal)
+    casts: dict[str, Callable[..., None]] = {"numba": _cast_numba, "numpy": _cast_numpy}
+    casts[backend](o, dirs, world.boxes, world.cylinders, win, nb, t_best, kind, prim, normal)
     return _shade(world, o, dirs, t_best, kind, prim, normal, nb)
 
 

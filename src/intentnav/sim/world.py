@@ -20,6 +20,7 @@ Same seed, same world: every random draw comes from one ``numpy.random.Generator
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -192,7 +193,7 @@ class _Builder:
         y1: float,
         label: str,
         color: tuple[int, int, int],
-        pattern=None,
+        pattern: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         """Paint a rectangle, or only where ``pattern(X, Y)`` is true inside it."""
         sl = self.rect(x0, y0, x1, y1)
@@ -371,7 +372,8 @@ class _Builder:
         """Corner nodes at the sidewalk centre; sidewalk edges and zebra-crossing edges."""
         cfg = self.cfg
         off = cfg.sidewalk_width / 2 + 0.4  # the free centre of the sidewalk
-        nodes, index = [], {}
+        nodes: list[tuple[float, float]] = []
+        index: dict[tuple[int, int, int], int] = {}
         for bx in range(cfg.blocks_x):
             for by in range(cfg.blocks_y):
                 x0, y0, x1, y1 = self.block_bounds(bx, by)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -12,6 +13,11 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from intentnav.geometry.camera import Camera
 
 
 def _palette(labels: tuple[str, ...]) -> np.ndarray:
@@ -85,7 +91,7 @@ def min_k_figure(curves: dict[str, dict[str, list[float]]], path: str | Path) ->
     return path
 
 
-def _draw_world(a, past, truth, accepted, rejected) -> None:  # noqa: ANN001
+def _draw_world(a: Axes, past: np.ndarray, truth: np.ndarray, accepted: np.ndarray, rejected: np.ndarray) -> None:
     for r in rejected:
         a.plot(r[:, 0], r[:, 1], color="tab:blue", alpha=0.25, lw=0.8)
     for s in accepted:
@@ -99,10 +105,18 @@ def _draw_world(a, past, truth, accepted, rejected) -> None:  # noqa: ANN001
     a.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=2)
 
 
-def _draw_image(a, background, camera, past, truth, accepted, rejected) -> None:  # noqa: ANN001
+def _draw_image(
+    a: Axes,
+    background: np.ndarray,
+    camera: Camera,
+    past: np.ndarray,
+    truth: np.ndarray,
+    accepted: np.ndarray,
+    rejected: np.ndarray,
+) -> None:
     a.imshow(background)
 
-    def line(traj: np.ndarray, **kw) -> None:  # noqa: ANN003
+    def line(traj: np.ndarray, **kw: Any) -> None:
         full = np.concatenate([past[-1:], traj])
         pix, _, vis = camera.project(full)
         pix = np.where(vis[:, None], pix, np.nan)
@@ -121,7 +135,7 @@ def _draw_image(a, background, camera, past, truth, accepted, rejected) -> None:
     a.set_axis_off()
 
 
-def examples_figure(examples: list[dict], path: str | Path) -> Path:
+def examples_figure(examples: list[dict[str, Any]], path: str | Path) -> Path:
     """The paper's Fig. 5, one row per example: (left) the world frame with the past
     (black), ground truth (green), accepted (red) and rejected (blue) samples and their means
     (bold); (middle) projected onto the segmentation; (right) onto the camera image.
@@ -150,9 +164,9 @@ def examples_figure(examples: list[dict], path: str | Path) -> Path:
 
 def first_person_figure(
     image: np.ndarray,
-    camera,
+    camera: Camera,
     past: np.ndarray,
-    truth: np.ndarray,  # noqa: ANN001
+    truth: np.ndarray,
     accepted: np.ndarray,
     path: str | Path,
 ) -> Path:
