@@ -255,7 +255,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
         suite = eth_ucy if args.suite == "eth-ucy" else eth_ucy_scene
-        suite.run(args.data, args.scenes, args.seeds, args.steps, args.results, args.runs, args.jobs, args.force)
+        suite.run(config_from(args, eth_ucy.Pieces, scenes=tuple(args.scenes), seeds=tuple(args.seeds)))
     elif args.suite == "simulation":
         simulation.run(args.results, args.runs, jobs=args.jobs)
     else:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import platform
 import resource
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,23 +49,46 @@ SGAN_STEPS = 10_000
 PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
 
-def jobs_for(
-    suite: str,
-    data: Path,
-    scenes: list[str],
-    seeds: list[int],
-    steps: int | None,
-    results: Path,
-    runs: Path,
-    force: bool,
-) -> list[Job]:
-    """The (scene, seed) pieces of ``suite`` that still lack a result file (all if forced)."""
-    return [
-        {"data": str(data), "scene": scene, "seed": seed, "results": str(results), "runs": str(runs), "steps": steps}
-        for scene in scenes
-        for seed in seeds
-        if force or not piece_path(results, suite, f"{scene}_s{seed}").exists()
-    ]
+@dataclass(frozen=True)
+class Pieces:
+    """Which (scene, seed) pieces to run and where: the options of both ETH/UCY suites."""
+
+    data: Path  # ETH/UCY root
+    scenes: tuple[str, ...]  # held-out scenes
+    seeds: tuple[int, ...]  # training seeds
+    steps: int | None  # training steps per run (None: GanConfig's)
+    results: Path  # tables and piece records
+    runs: Path  # checkpoints
+    jobs: int = 1  # pieces in parallel, one thread each
+    force: bool = False  # redo pieces that have a record
+
+    def todo(self, suite: str) -> list[Job]:
+        """The pieces of ``suite`` that still lack a result file (all if forced)."""
+        return [
+            {
+                "data": str(self.data),
+                "scene": scene,
+                "seed": seed,
+                "results": str(self.results),
+                "runs": str(self.runs),
+                "steps": self.steps,
+            }
+            for scene in self.scenes
+            for seed in self.seeds
+            if self.force or not piece_path(self.results, suite, f"{scene}_s{seed}").exists()
+        ]
+
+
+def run_suite(
+    suite: str, worker: Callable[[Job], dict[str, Any]], merge: Callable[[Path], dict[str, Any]], pieces: Pieces
+) -> dict[str, Any]:
+    """Run the missing pieces of ``suite`` in ``pieces.jobs`` processes, then merge every
+    piece on disk into the suite's table (and print it)."""
+    todo = pieces.todo(suite)
+    run_pieces(worker, todo, pieces.jobs, f"{suite} runs", lambda r: f"{r['scene']} seed {r['seed']}")
+    table = merge(pieces.results)
+    print((Path(pieces.results) / f"{suite}.md").read_text())
+    return table
 
 
 def checkpoint_path(job: Job) -> Path:
@@ -111,22 +136,9 @@ def run_one(job: Job) -> dict[str, Any]:
     return record
 
 
-def run(
-    data: Path,
-    scenes: list[str],
-    seeds: list[int],
-    steps: int | None,
-    results: Path,
-    runs: Path,
-    jobs: int = 1,
-    force: bool = False,
-) -> dict[str, Any]:
-    """Run the missing pieces in ``jobs`` processes, then merge every piece into the table."""
-    todo = jobs_for(SUITE, data, scenes, seeds, steps, results, runs, force)
-    run_pieces(run_one, todo, jobs, f"{SUITE} runs", lambda r: f"{r['scene']} seed {r['seed']}")
-    table = merge(results)
-    print((Path(results) / f"{SUITE}.md").read_text())
-    return table
+def run(pieces: Pieces) -> dict[str, Any]:
+    """Train and evaluate the missing pieces, then merge all of them into the table."""
+    return run_suite(SUITE, run_one, merge, pieces)
 
 
 def merge(results: Path) -> dict[str, Any]:

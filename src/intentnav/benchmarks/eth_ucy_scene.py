@@ -9,18 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from intentnav.benchmarks import eth_ucy
-from intentnav.benchmarks.runner import (
-    Job,
-    by_scene,
-    fmt,
-    load_pieces,
-    one_thread,
-    piece_path,
-    run_pieces,
-    stats,
-    write_table,
-)
+from intentnav.benchmarks import eth_ucy, runner
 from intentnav.data.eth_ucy import SCENES
 from intentnav.metrics import PROTOCOLS
 
@@ -28,14 +17,14 @@ SUITE = "eth_ucy_scene"
 SCENE_FOOT_RADIUS = 0.5  # metres
 
 
-def scene_one(job: Job) -> dict[str, Any]:
+def scene_one(job: runner.Job) -> dict[str, Any]:
     """Table 1 with and without the walkable mask for one (scene, seed) checkpoint."""
     from intentnav.data.eth_ucy import EthUcy
     from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
     from intentnav.io import write_json
     from intentnav.model.training import load_generator
 
-    one_thread()
+    runner.one_thread()
     ckpt = eth_ucy.checkpoint_path(job)
     if not ckpt.exists():
         eth_ucy.run_one(job)
@@ -55,41 +44,30 @@ def scene_one(job: Job) -> dict[str, Any]:
         "wall_s": time.perf_counter() - w0,
         **report,
     }
-    write_json(record, piece_path(job["results"], SUITE, f"{job['scene']}_s{job['seed']}"))
+    write_json(record, runner.piece_path(job["results"], SUITE, f"{job['scene']}_s{job['seed']}"))
     return record
 
 
-def run(
-    data: Path,
-    scenes: list[str],
-    seeds: list[int],
-    steps: int | None,
-    results: Path,
-    runs: Path,
-    jobs: int = 1,
-    force: bool = False,
-) -> dict[str, Any]:
-    """Run the missing pieces in ``jobs`` processes, then merge every piece into the table."""
-    todo = eth_ucy.jobs_for(SUITE, data, scenes, seeds, steps, results, runs, force)
-    run_pieces(scene_one, todo, jobs, f"{SUITE} runs", lambda r: f"{r['scene']} seed {r['seed']}")
-    table = merge(results)
-    print((Path(results) / f"{SUITE}.md").read_text())
-    return table
+def run(pieces: eth_ucy.Pieces) -> dict[str, Any]:
+    """Evaluate the missing pieces (training their checkpoints where missing), then merge."""
+    return eth_ucy.run_suite(SUITE, scene_one, merge, pieces)
 
 
 def merge(results: Path) -> dict[str, Any]:
     """Aggregate the pieces into eth_ucy_scene.json and .md."""
     per_scene: dict[str, Any] = {}
-    for scene, rs in by_scene(load_pieces(Path(results) / SUITE / "runs"), SCENES).items():
+    for scene, rs in runner.by_scene(runner.load_pieces(Path(results) / SUITE / "runs"), SCENES).items():
         entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
         for proto in PROTOCOLS:
             entry[proto] = {
-                part: {m: stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
+                part: {m: runner.stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
                 for part in ("no_scene", "with_scene")
             }
-            entry[proto]["change_pct"] = {m: stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")}
+            entry[proto]["change_pct"] = {
+                m: runner.stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")
+            }
         for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
-            entry[key] = stats([r["fusion"][key] for r in rs])
+            entry[key] = runner.stats([r["fusion"][key] for r in rs])
         entry["windows"] = rs[0]["with_scene"]["windows"]
         per_scene[scene] = entry
     table = {"protocol": eth_ucy.PROTOCOL, "foot_radius": SCENE_FOOT_RADIUS, "scenes": per_scene}
@@ -112,11 +90,11 @@ def merge(results: Path) -> dict[str, Any]:
             props = f"{e['proposals_mean']['mean']:.1f}" if i == 0 else ""
             lines.append(
                 f"| {scene if i == 0 else ''} | {proto.replace('min_k', 'min_20')} "
-                f"| {fmt(p_['no_scene']['ade'])} | {fmt(p_['with_scene']['ade'])} "
+                f"| {runner.fmt(p_['no_scene']['ade'])} | {runner.fmt(p_['with_scene']['ade'])} "
                 f"| {p_['change_pct']['ade']['mean']:+.1f}% "
-                f"| {fmt(p_['no_scene']['fde'])} | {fmt(p_['with_scene']['fde'])} "
+                f"| {runner.fmt(p_['no_scene']['fde'])} | {runner.fmt(p_['with_scene']['fde'])} "
                 f"| {p_['change_pct']['fde']['mean']:+.1f}% | {acc} | {props} |"
             )
     lines.append("")
-    write_table(results, SUITE, table, "\n".join(lines))
+    runner.write_table(results, SUITE, table, "\n".join(lines))
     return table
