@@ -153,3 +153,12 @@ def test_dataset_build_takes_a_ros2_bag_folder(tmp_path, capsys):
     assert all((b / "metadata.yaml").is_file() for b in bags)
     assert main(["dataset", "build", *map(str, bags), "--split", "1", "1", "1", "--out", str(tmp_path / "c")]) == 0
     assert "test: 21 windows from 1 bags" in capsys.readouterr().out
+
+
+def test_benchmark_eth_ucy_piece_from_the_cli(tmp_path, eth_ucy_root, capsys):
+    res, runs = tmp_path / "res", tmp_path / "runs"
+    args = ["--data", str(eth_ucy_root), "--scenes", "eth", "--seeds", "0", "--results", str(res), "--runs", str(runs)]
+    assert main(["benchmark", "eth-ucy", *args, "--steps", "2"]) == 0
+    assert (res / "eth_ucy" / "runs" / "eth_s0.json").is_file() and "| eth | 1 |" in (res / "eth_ucy.md").read_text()
+    assert main(["benchmark", "eth-ucy-scene", *args]) == 0  # reuses the checkpoint
+    assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["windows"] == 181

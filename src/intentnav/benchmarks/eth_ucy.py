@@ -56,9 +56,9 @@ class Pieces:
     data: Path  # ETH/UCY root
     scenes: tuple[str, ...]  # held-out scenes
     seeds: tuple[int, ...]  # training seeds
-    steps: int | None  # training steps per run (None: GanConfig's)
     results: Path  # tables and piece records
     runs: Path  # checkpoints
+    steps: int | None = None  # training steps per run (None: GanConfig's)
     jobs: int = 1  # pieces in parallel, one thread each
     force: bool = False  # redo pieces that have a record
 

@@ -41,6 +41,7 @@ from intentnav.data.tracks import Track, resample, sliding_windows
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError
 from intentnav.geometry.camera import Camera
+from intentnav.io import write_json
 
 CACHE_VERSION = 1
 
@@ -348,7 +349,7 @@ def build_dataset(
             ws = WindowSet(arrays["past"], arrays["future"], np.arange(len(arrays["past"])), cfg.dt)
             meta["splits"][split] = {"bags": info, "windows": len(ws), "difficulty": difficulty(ws)}
             start += n
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        write_json(meta, tmp / "meta.json")
         if cache.exists():
             shutil.rmtree(cache)
         os.replace(tmp, cache)
