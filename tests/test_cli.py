@@ -83,7 +83,7 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     bags = tmp_path / "bags"
     sim = ["simulate", "--bags", "3", "--minutes", "0.3", "--jobs", "1", "--width", "64", "--height", "48", "--out"]
     assert main([*sim, str(bags)]) == 0
-    assert sorted(p.name for p in bags.iterdir()) == [f"drive_0{i}.bag" for i in range(3)]
+    assert sorted(p.name for p in bags.glob("*.bag")) == [f"drive_0{i}.bag" for i in range(3)]
     cache = tmp_path / "cache"
     assert main(["dataset", "build", str(bags), "--split", "1", "1", "1", "--out", str(cache)]) == 0
     out = capsys.readouterr().out
@@ -149,7 +149,7 @@ def test_quickstart_trains_and_evaluates(tmp_path, eth_ucy_root, capsys):
 def test_dataset_build_takes_a_ros2_bag_folder(tmp_path, capsys):
     sim = ["simulate", "--bags", "3", "--minutes", "0.3", "--jobs", "1", "--width", "64", "--height", "48"]
     assert main([*sim, "--storage", "mcap", "--out", str(tmp_path / "bags")]) == 0
-    bags = sorted((tmp_path / "bags").iterdir())
+    bags = sorted((tmp_path / "bags").glob("drive_*"))
     assert all((b / "metadata.yaml").is_file() for b in bags)
     assert main(["dataset", "build", *map(str, bags), "--split", "1", "1", "1", "--out", str(tmp_path / "c")]) == 0
     assert "test: 21 windows from 1 bags" in capsys.readouterr().out

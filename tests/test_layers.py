@@ -12,7 +12,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "intentnav"
 LAYERS = (
-    ("__init__", "errors", "io", "labels", "metrics"),
+    ("__init__", "errors"),
+    ("io", "labels", "metrics", "process"),
     ("geometry",),
     ("data",),
     ("model", "scene", "sim"),

@@ -389,11 +389,12 @@ def _topic_flag(field: str) -> str:
 def cmd_dataset_build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from intentnav.data.rosbag import BuildConfig, build_dataset, find_bags
+    from intentnav.data.rosbag import BuildConfig, build_dataset, check_output, find_bags
     from intentnav.data.rosmsgs import Topics
 
     bags = find_bags(args.bags)
     cfg = config_from(args, BuildConfig, topics=config_from(args, Topics))
+    check_output(bags, args.out, cfg)  # before the progress bar
     with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
         meta = build_dataset(bags, args.out, cfg, progress=bar.update)
     for split, info in meta["splits"].items():

@@ -1,8 +1,15 @@
-"""Atomic file writes: every checkpoint, JSON, array, ONNX file and cache goes through here.
+"""Atomic file writes and owned folders: every checkpoint, JSON, array, ONNX file and cache
+goes through here.
 
 A file is written under a temporary name in its own folder (same file system, so the rename
 is atomic), flushed to disk with fsync, then renamed over the target: a reader sees the old
-file or the new one, never half of one, whatever interrupts the writer.
+file or the new one, never half of one, whatever interrupts the writer. Temporary names carry
+the writer's process id (``.<name>.tmp<pid>...``); the next write of the same target removes
+those whose process is gone (an interrupted run's leftovers).
+
+Folders that intentnav may later replace or empty (dataset caches, run folders, reproduce
+outputs, published reports) hold a marker file, ``.intentnav``. A folder is only ever removed
+or overwritten when it holds that marker (or is empty): nothing of the user's is deleted.
 """
 
 from __future__ import annotations
@@ -10,9 +17,15 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from intentnav.errors import ConfigError
+
+MARKER = ".intentnav"  # a file in every folder intentnav owns (may replace or empty)
 
 
 def _fsync(path: Path) -> None:
@@ -29,6 +42,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     on success it is synced and renamed to ``path``, on any exception removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path.parent, f".{path.stem}.tmp")
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
     try:
         yield tmp
@@ -51,3 +65,85 @@ def write_text(text: str, path: str | Path) -> Path:
 def write_json(obj: Any, path: str | Path) -> Path:
     """Write ``obj`` as indented JSON to ``path`` atomically."""
     return write_text(json.dumps(obj, indent=2, default=str) + "\n", path)
+
+
+def temporary_name(path: Path) -> Path:
+    """A temporary sibling of ``path`` for a whole folder or bag written then renamed; the
+    stale ones of earlier, interrupted writers are removed first."""
+    remove_stale_temporaries(path.parent, f".{path.name}.tmp")
+    return path.with_name(f".{path.name}.tmp{os.getpid()}")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path, prefix: str) -> list[Path]:
+    """Remove ``<folder>/<prefix><pid>...`` entries whose writing process no longer runs."""
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    pattern = re.compile(re.escape(prefix) + r"(\d+)")
+    for entry in folder.iterdir():
+        m = pattern.match(entry.name)
+        if m and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+            removed.append(entry)
+    return removed
+
+
+def is_owned(folder: Path, legacy: tuple[str, ...] = ()) -> bool:
+    """Whether ``folder`` holds intentnav's marker, or (``legacy``: relative paths) every file
+    an intentnav version before the marker left there."""
+    folder = Path(folder)
+    return (folder / MARKER).is_file() or (bool(legacy) and all((folder / p).exists() for p in legacy))
+
+
+def claim_folder(folder: str | Path, what: str = "output", legacy: tuple[str, ...] = ()) -> Path:
+    """Make ``folder`` one of intentnav's: create it with the marker, or accept it when it is
+    empty or already ours (see ``is_owned``); refuse a folder holding anything else
+    (ConfigError naming it)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{folder}: {what} folder is a file")
+    if folder.is_dir() and not is_owned(folder, legacy) and any(folder.iterdir()):
+        raise ConfigError(
+            f"{folder}: {what} folder exists and was not written by intentnav (no {MARKER} in it); "
+            "choose a new or empty folder"
+        )
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / MARKER).touch()
+    except OSError as exc:
+        raise ConfigError(f"{folder}: cannot write there ({exc.strerror or exc})") from exc
+    return folder
+
+
+def remove_owned(folder: str | Path, legacy: tuple[str, ...] = ()) -> None:
+    """Delete ``folder`` if intentnav owns it (see ``is_owned``) or it is empty; refuse otherwise."""
+    folder = Path(folder)
+    if not folder.exists():
+        return
+    if folder.is_dir() and (is_owned(folder, legacy) or not any(folder.iterdir())):
+        shutil.rmtree(folder)
+        return
+    raise ConfigError(f"{folder}: not written by intentnav (no {MARKER} in it); refusing to replace it")
+
+
+def refuse_inputs_inside(inputs: list[Path], output: Path) -> None:
+    """Refuse when an input lies inside ``output`` (or is it): replacing the output would
+    delete it."""
+    out = Path(output).resolve()
+    for p in inputs:
+        q = Path(p).resolve()
+        if q == out or out in q.parents:
+            raise ConfigError(f"{p} is inside the output folder {output}; write the output elsewhere")

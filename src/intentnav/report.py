@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from intentnav.errors import ConfigError
-from intentnav.io import write_text
+from intentnav.io import MARKER, remove_owned, write_text
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset
@@ -334,10 +333,8 @@ def update_readme(readme: Path, results: dict[str, Any], report_link: str) -> No
 def publish(report: Path, results: Path, dest: Path, readme: Path = Path("README.md")) -> None:
     """Copy a reproduce report folder and its results.json to ``dest`` (replacing an earlier
     copy) and regenerate the README's results block from them."""
-    if dest.exists():
-        if not (dest / "report.md").is_file():
-            raise ConfigError(f"{dest}: exists and is not a published report; choose another --publish folder")
-        shutil.rmtree(dest)
+    remove_owned(dest, legacy=("report.md", "results.json"))
     shutil.copytree(report, dest, ignore=shutil.ignore_patterns("stage.json"))
     shutil.copy(results, dest / "results.json")
+    (dest / MARKER).touch()
     update_readme(readme, json.loads(Path(results).read_text()), f"{dest}/report.md")

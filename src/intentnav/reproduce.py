@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 from intentnav import __version__
 from intentnav.errors import ConfigError, IntentNavError
-from intentnav.io import write_json
+from intentnav.io import claim_folder, write_json
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset, BuildConfig
@@ -82,13 +82,7 @@ class Pipeline:
 
     # -- bookkeeping ---------------------------------------------------------------------
     def _preflight(self) -> None:
-        try:
-            self.out.mkdir(parents=True, exist_ok=True)
-            probe = self.out / ".write_test"
-            probe.write_text("ok")
-            probe.unlink()
-        except OSError as exc:
-            raise ConfigError(f"{self.out}: cannot write there ({exc.strerror})") from None
+        claim_folder(self.out, "reproduce output", legacy=("simulate/stage.json",))
         need = 0.2e9 if self.cfg.quick else 1.5e9
         free = shutil.disk_usage(self.out).free
         if free < need:
@@ -124,8 +118,9 @@ class Pipeline:
             self.log(f"[{n}/{self.total}] {name}: inputs changed or cache invalid, redoing")
         self.log(f"[{n}/{self.total}] {name}: running (about {_fmt_s(estimate_s)})")
         if self.force or marker.exists():
-            # Forced, or finished with other inputs: start clean. Without a marker the stage
-            # was interrupted, and what it left (e.g. the GAN's last.pt) lets it resume.
+            # Forced, or finished with other inputs: start clean (a stage folder of the owned
+            # output folder). Without a marker the stage was interrupted, and what it left
+            # (e.g. the GAN's last.pt) lets it resume.
             shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
@@ -222,13 +217,12 @@ class Pipeline:
 
     def _gan(self, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            import multiprocessing as mp
+            from intentnav.process import worker_pool
 
             jobs = [
                 (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), c.to_dict()) for s, c in cfgs.items()
             ]
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(max(1, min(self.cfg.jobs, len(jobs)))) as pool:
+            with worker_pool(min(self.cfg.jobs, len(jobs))) as pool:
                 results = pool.map(_train_gan, jobs)
             return {str(s): r for s, r in zip(cfgs, results, strict=True)}
 

@@ -4,7 +4,6 @@ files merged into one table, Markdown + JSON output, statistics and timing."""
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import statistics
 import time
 from collections.abc import Callable
@@ -14,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.io import write_json, write_text
+from intentnav.process import worker_pool
 
 Job = dict[str, Any]
 
@@ -44,9 +44,8 @@ def run_pieces(
     if not jobs:
         return []
     done = []
-    ctx = mp.get_context("spawn")
     with (
-        ctx.Pool(max(1, processes), maxtasksperchild=1) as pool,
+        worker_pool(processes, maxtasksperchild=1) as pool,
         tqdm(total=len(jobs), desc=desc, unit="run") as bar,
     ):
         for rec in pool.imap_unordered(worker, jobs):

@@ -20,7 +20,8 @@ transform), and writes a cache folder:
 
 Images stay compressed (decode with ``BagDataset.image``), so the cache is about the size of
 the bags and training never re-reads them. The folder is written under a temporary name
-and renamed at the end.
+and renamed at the end; it holds intentnav's ownership marker (``intentnav.io``), and only
+such a folder is ever replaced.
 """
 
 from __future__ import annotations
@@ -41,9 +42,10 @@ from intentnav.data.tracks import Track, resample, sliding_windows
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError
 from intentnav.geometry.camera import Camera
-from intentnav.io import write_json
+from intentnav.io import MARKER, is_owned, refuse_inputs_inside, remove_owned, temporary_name, write_json
 
 CACHE_VERSION = 1
+LEGACY_CACHE = ("meta.json", "train.npz")  # what marks a cache built before the ownership marker
 
 
 @dataclass(frozen=True)
@@ -285,21 +287,35 @@ def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     return data, offsets
 
 
+def check_output(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
+    """Everything ``build_dataset`` can refuse before reading a bag: the split against the
+    bags, a bag inside the output, an output that is not a cache of intentnav's. Returns the
+    absolute cache path."""
+    if min(cfg.split) < 1:
+        raise DataError(f"split {cfg.split}: every split (train, val, test) needs at least one bag")
+    if sum(cfg.split) != len(bags):
+        raise DataError(f"split {cfg.split} needs {sum(cfg.split)} bags, got {len(bags)}")
+    cache = Path(cache).resolve()
+    refuse_inputs_inside(bags, cache)
+    if cache.exists() and not (cache.is_dir() and (is_owned(cache, legacy=LEGACY_CACHE) or not any(cache.iterdir()))):
+        raise DataError(f"{cache}: exists and is not a dataset cache of intentnav's; choose a new --out")
+    return cache
+
+
 def build_dataset(
     bags: list[Path],
     cache: str | Path,
     cfg: BuildConfig = BuildConfig(),
     progress: Callable[[int], object] | None = None,
 ) -> dict[str, Any]:
-    """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content."""
-    if min(cfg.split) < 1:
-        raise DataError(f"split {cfg.split}: every split (train, val, test) needs at least one bag")
-    if sum(cfg.split) != len(bags):
-        raise DataError(f"split {cfg.split} needs {sum(cfg.split)} bags, got {len(bags)}")
-    cache = Path(cache)
-    tmp = cache.with_name(f".{cache.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    """Read ``bags`` (in this order) and write the cache folder; returns meta.json's content.
+
+    ``cache`` must be new, empty or a cache of intentnav's (it is then replaced); a bag inside
+    it is refused, before any work (``check_output``)."""
+    cache = check_output(bags, cache, cfg)
+    tmp = temporary_name(cache)
     tmp.mkdir(parents=True)
+    (tmp / MARKER).touch()
     meta: dict[str, Any] = {"version": CACHE_VERSION, "config": asdict(cfg), "splits": {}}
     start = 0
     try:
@@ -350,8 +366,7 @@ def build_dataset(
             meta["splits"][split] = {"bags": info, "windows": len(ws), "difficulty": difficulty(ws)}
             start += n
         write_json(meta, tmp / "meta.json")
-        if cache.exists():
-            shutil.rmtree(cache)
+        remove_owned(cache, legacy=LEGACY_CACHE)
         os.replace(tmp, cache)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

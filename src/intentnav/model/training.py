@@ -21,7 +21,7 @@ from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError, DataError
-from intentnav.io import atomic_path, write_json
+from intentnav.io import atomic_path, claim_folder, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
@@ -298,7 +298,8 @@ def train_run(
 ) -> RunResult:
     """Train one GAN into ``out`` (config.json, best.pt, last.pt).
 
-    mode: ``new`` refuses a folder that holds a last.pt; ``resume`` continues it (the config
+    ``out`` must be new, empty or a run folder of intentnav's. mode: ``new`` refuses a folder
+    that holds a last.pt; ``resume`` continues it (the config
     must match in every field but ``steps``); ``auto`` resumes when it can and starts afresh
     otherwise; ``overwrite`` starts afresh, replacing earlier checkpoints.
     ``progress(first_step)``, called once before training (the step it resumes at), returns
@@ -309,6 +310,7 @@ def train_run(
     last = out / "last.pt"
     if mode not in ("new", "resume", "auto", "overwrite"):
         raise ValueError(f"unknown mode {mode!r}")
+    claim_folder(out, "run", legacy=("config.json",))
     if mode == "new" and last.exists():
         raise CheckpointError(f"{last} exists: pass --resume to continue it, or a new --out")
     if mode == "overwrite":

@@ -22,6 +22,7 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.rosbag import BagDataset
+from intentnav.io import claim_folder
 from intentnav.labels import IGNORE
 from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights, standardise
 from intentnav.scene.segmenters import OracleSegmenter
@@ -168,7 +169,7 @@ def train_segmenter(
     progress: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Train from scratch; writes ``out``/best.pt and last.pt. Returns the best metrics."""
-    out = Path(out)
+    out = claim_folder(out, "segmenter run", legacy=("last.pt",))
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     model = SegNet(cfg.net)

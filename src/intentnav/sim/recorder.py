@@ -25,6 +25,7 @@ from intentnav.data.rosmsgs import (
 )
 from intentnav.errors import ConfigError
 from intentnav.geometry.camera import look_at
+from intentnav.io import temporary_name
 from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.renderer import CameraConfig, render
 from intentnav.sim.rider import Rider, RiderConfig, VehicleState
@@ -204,8 +205,7 @@ class BagRecorder:
     def __init__(self, path: str | Path, cfg: RecordConfig) -> None:
         self.path = Path(path)
         self.cfg = cfg
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp{os.getpid()}")
-        _remove(self.tmp)
+        self.tmp = temporary_name(self.path)
         self.w = _BagWriter(self.tmp, cfg.storage)
         self.msgs = _Messages(self.w.store, cfg, self.w.ros2)
         top = cfg.topics

@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from intentnav.io import claim_folder
+from intentnav.process import worker_pool
 from intentnav.sim.recorder import RecordConfig, record_bag
 
 _counter: Any = None
@@ -44,22 +46,21 @@ def simulate(
 ) -> dict[str, Any]:
     """Record ``bags`` drives into ``out`` (rider seeds seed * 100 + i; one shared world).
 
-    Existing bags are kept unless ``force``. Returns a summary of what is on disk.
+    Existing bags are kept unless ``force``. ``out`` must be new, empty or an earlier
+    ``simulate`` output. Returns a summary of what is on disk.
     """
     from tqdm import tqdm
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_folder(out, "bag", legacy=(bag_name(0, cfg),))
     paths = [out / bag_name(i, cfg) for i in range(bags)]
     todo = [(str(p), cfg, seed * 100 + i) for i, p in enumerate(paths) if force or not p.exists()]
     per_bag = int(round(cfg.minutes * 60 * cfg.image_rate))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
     w0 = time.perf_counter()
     if todo:
-        ctx = mp.get_context("spawn")
-        counter = ctx.Value("q", 0)
+        counter = mp.get_context("spawn").Value("q", 0)
         with (
-            ctx.Pool(jobs, initializer=_init, initargs=(counter,)) as pool,
+            worker_pool(jobs, initializer=_init, initargs=(counter,)) as pool,
             tqdm(total=per_bag * len(todo), desc=f"simulate {len(todo)} bags", unit="frame") as bar,
         ):
             result = pool.map_async(_record, todo, chunksize=1)
