@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from intentnav.errors import IntentNavError
+from intentnav.errors import IntentNavError, Interrupted
 
 if TYPE_CHECKING:
     from intentnav.data.windows import TrajectoryAdapter, WindowSet
@@ -155,9 +155,11 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
 
     try:
         run = train_run(cfg, train, val, out, mode, progress, args.device)
-    except KeyboardInterrupt:
-        print(f"interrupted; state saved to {out}/last.pt, continue with --resume", file=sys.stderr)
-        return 130
+    except Interrupted as exc:
+        for bar in bars:
+            bar.close()
+        print(f"intentnav: interrupted: {exc}; continue with --resume", file=sys.stderr)
+        return 128 + exc.signum
     finally:
         for bar in bars:
             bar.close()
@@ -250,7 +252,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, inference, simulation
+    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, inference, simulation
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -258,6 +260,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         suite.run(config_from(args, eth_ucy.Pieces, scenes=tuple(args.scenes), seeds=tuple(args.seeds)))
     elif args.suite == "simulation":
         simulation.run(args.results, args.runs, jobs=args.jobs)
+    elif args.suite == "faults":
+        faults.run(args.results, args.runs)
     else:
         inference.run(args.results, args.data, args.checkpoint)
     return 0
@@ -593,6 +597,9 @@ def main(argv: list[str] | None = None) -> int:
     except IntentNavError as exc:
         print(f"intentnav: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        print(f"intentnav: interrupted: {exc}", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("intentnav: interrupted", file=sys.stderr)
         return 130

@@ -15,3 +15,11 @@ class CheckpointError(IntentNavError):
 
 class ConfigError(IntentNavError):
     """An invalid option or configuration value."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped on SIGINT or SIGTERM after saving what it had finished (``signum``)."""
+
+    def __init__(self, signum: int, message: str) -> None:
+        super().__init__(message)
+        self.signum = signum

@@ -1,13 +1,16 @@
-"""Worker processes that never outlive the command that started them."""
+"""Processes and signals: worker pools that never outlive their command, and SIGINT / SIGTERM
+deferred to the end of a unit of work."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import multiprocessing as mp
 import os
 import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from multiprocessing.pool import Pool
 from typing import Any
 
@@ -44,3 +47,37 @@ def worker_pool(
         initargs=(os.getpid(), initializer, initargs),
         maxtasksperchild=maxtasksperchild,
     )
+
+
+class StopRequest:
+    """Set by ``deferred_interrupts`` when SIGINT or SIGTERM arrived: ``signum`` (None until)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+@contextlib.contextmanager
+def deferred_interrupts(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
+    """Within the block, the first SIGINT or SIGTERM only sets the yielded request, so the
+    caller can finish its current unit of work (a training step) and save before stopping;
+    a second one interrupts at once (KeyboardInterrupt). Outside the main thread, where
+    Python delivers no signals, the request is never set."""
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        if stop:
+            raise KeyboardInterrupt
+        stop.signum = signum
+
+    old = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -20,12 +20,13 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
-from intentnav.errors import CheckpointError, DataError
+from intentnav.errors import CheckpointError, DataError, Interrupted
 from intentnav.io import atomic_path, claim_folder, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
 from intentnav.model.generator import Generator, past_displacements, sample_futures
+from intentnav.process import deferred_interrupts
 
 CHECKPOINT_VERSION = 1
 
@@ -86,6 +87,9 @@ class Trainer:
         device: str = "cpu",
     ) -> None:
         for ws in (train, val):
+            positions = np.concatenate([ws.past.reshape(-1, 2), ws.future.reshape(-1, 2)])
+            if not np.isfinite(positions).all():
+                raise DataError(f"{ws.name}: non-finite positions; training needs finite data")
             if (ws.obs_len, ws.pred_len) != (cfg.obs_len, cfg.pred_len):
                 raise DataError(
                     f"{ws.name}: windows are {ws.obs_len}+{ws.pred_len} steps but the config "
@@ -241,20 +245,30 @@ class Trainer:
     def train(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> TrainState:
         """Run until ``cfg.steps``; writes last.pt (and best.pt on a better validation).
 
-        ``progress(step, losses)`` is called after every step. On KeyboardInterrupt the current
-        state is saved to last.pt before the interrupt propagates.
+        ``progress(step, losses)`` is called after every step. SIGINT or SIGTERM lets the
+        current step finish, saves it to last.pt and raises ``Interrupted``: resuming from that
+        file continues exactly as if nothing had happened. A second signal, or SIGKILL, stops
+        at once; last.pt then holds the last validation step (also an exact resume point). A
+        non-finite loss stops training with a DataError.
         """
         cfg = self.cfg
         self.out_dir.mkdir(parents=True, exist_ok=True)
         write_json(cfg.to_dict(), self.out_dir / "config.json")
-        losses: dict[str, float] = {}
-        try:
-            while self.state.step < cfg.steps:
+        with deferred_interrupts() as stop:
+            while self.state.step < cfg.steps and not stop:
                 d = [self._d_step() for _ in range(cfg.d_steps)]
                 for _ in range(cfg.g_steps):
                     adv, l2 = self._g_step()
-                self.state.step += 1
                 losses = {"d": float(np.mean(d)), "g_adv": adv, "g_l2": l2}
+                bad = [k for k, v in losses.items() if not math.isfinite(v)]
+                if bad:
+                    last = self.out_dir / "last.pt"
+                    kept = f"{last} holds step {load_checkpoint(last)['step']}" if last.exists() else "nothing saved"
+                    raise DataError(
+                        f"training diverged at step {self.state.step + 1}: loss {bad[0]} is {losses[bad[0]]}; "
+                        f"{kept} (try a lower --g-lr or --clip)"
+                    )
+                self.state.step += 1
                 if self.state.step % cfg.val_every == 0 or self.state.step == cfg.steps:
                     val = self.validate()
                     self.state.history.append({"step": self.state.step, **losses, **val})
@@ -265,9 +279,9 @@ class Trainer:
                     losses.update(val)
                 if progress is not None:
                     progress(self.state.step, losses)
-        except KeyboardInterrupt:
-            self.save("last.pt")
-            raise
+            if stop.signum is not None:
+                path = self.save("last.pt")
+                raise Interrupted(stop.signum, f"stopped after step {self.state.step}; saved {path}")
         return self.state
 
 
@@ -303,8 +317,8 @@ def train_run(
     must match in every field but ``steps``); ``auto`` resumes when it can and starts afresh
     otherwise; ``overwrite`` starts afresh, replacing earlier checkpoints.
     ``progress(first_step)``, called once before training (the step it resumes at), returns
-    the per-step callback of ``Trainer.train``. KeyboardInterrupt propagates after last.pt is
-    saved.
+    the per-step callback of ``Trainer.train``. ``Interrupted`` (SIGINT, SIGTERM) propagates
+    after the finished steps are saved to last.pt.
     """
     out = Path(out)
     last = out / "last.pt"
