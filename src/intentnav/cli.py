@@ -311,8 +311,10 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
         val = load_split(ds, "val", limit=cfg.val_images, progress=bar.update)
     bar, progress = _training_bar(cfg.steps, "train segmenter")
-    best = train_segmenter(cfg, train, val, args.out, progress)
-    bar.close()
+    try:
+        best = train_segmenter(cfg, train, val, args.out, progress, resume=args.resume)
+    finally:
+        bar.close()
     print(f"best validation mIoU {best['miou']:.3f} at step {best['step']}; weights in {args.out}")
     export_onnx(args.out / "best.pt", args.out / "best.onnx")
     print(f"exported {args.out / 'best.onnx'}")
@@ -467,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     _gan_options(p)
     _common(p)
     p.add_argument("--out", type=Path, required=True, help="run folder for checkpoints")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out (Ctrl-C and SIGTERM save it)")
     p.set_defaults(func=cmd_train)
 
     for name, func, text in (
@@ -535,6 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = ssub.add_parser("train", help="train it on a dataset cache's labelled images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--out", type=Path, default=Path("runs/segmenter"), help="folder for the weights")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out (Ctrl-C and SIGTERM save it)")
     add_fields(p.add_argument_group("training"), SegTrainConfig)
     _common(p)
     p.set_defaults(func=cmd_segmenter_train)

@@ -180,3 +180,34 @@ def test_traversable_loss_is_the_binary_cross_entropy_of_the_class_sum():
     valid = labels != 255
     ref = torch.nn.functional.binary_cross_entropy(p[valid], target[valid])
     assert torch.allclose(traversable_loss(logits, labels, trav), ref, atol=1e-6)
+
+
+def test_segmenter_training_resumes_bit_identically_after_a_signal(tmp_path):
+    import signal
+
+    from intentnav.errors import CheckpointError, Interrupted
+
+    rng = np.random.default_rng(0)
+    imgs = rng.integers(0, 256, (8, 32, 48, 3), dtype=np.uint8)
+    labels = rng.integers(0, 3, (8, 32, 48), dtype=np.uint8)
+    cfg = SegTrainConfig(steps=6, batch=2, crop=(32, 48), val_every=3, val_images=2)
+    data = ((imgs, labels), (imgs[:2], labels[:2]))
+    train_segmenter(cfg, *data, tmp_path / "ref")
+
+    def interrupt_at_4(step, info):
+        if step == 4:
+            signal.raise_signal(signal.SIGTERM)  # deferred: step 4 finishes, then it stops
+
+    with pytest.raises(Interrupted, match="after step 4"):
+        train_segmenter(cfg, *data, tmp_path / "cut", interrupt_at_4)
+    with pytest.raises(CheckpointError, match="pass --resume"):
+        train_segmenter(cfg, *data, tmp_path / "cut")
+    train_segmenter(cfg, *data, tmp_path / "cut", resume=True)
+    for name in ("last.pt", "best.pt"):
+        a = torch.load(tmp_path / "ref" / name, weights_only=True)["state"]
+        b = torch.load(tmp_path / "cut" / name, weights_only=True)["state"]
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    with pytest.raises(CheckpointError, match="different config"):
+        train_segmenter(
+            SegTrainConfig(steps=6, batch=3, crop=(32, 48), val_every=3), *data, tmp_path / "cut", resume=True
+        )

@@ -10,6 +10,7 @@ and a class-balanced cross-entropy: class c weighs (median frequency / frequency
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -22,8 +23,10 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.rosbag import BagDataset
-from intentnav.io import claim_folder
+from intentnav.errors import CheckpointError, DataError, Interrupted
+from intentnav.io import atomic_path, claim_folder
 from intentnav.labels import IGNORE
+from intentnav.process import deferred_interrupts
 from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights, standardise
 from intentnav.scene.segmenters import OracleSegmenter
 
@@ -55,7 +58,6 @@ def load_split(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Decoded images (n, H, W, 3) uint8 and label ids (n, H, W) uint8 of a cache split."""
     if not ds.has_labels(split):
-        from intentnav.errors import DataError
 
         raise DataError(f"{ds.cache}/{split}: the bags have no semantic images to train on")
     idx = np.arange(0, ds.num_images(split), every)
@@ -161,20 +163,41 @@ def evaluate_segmenter(model: SegNet, images: np.ndarray, labels: np.ndarray, ba
     }
 
 
+STATE = "state.pt"  # the full training state beside the weights, for an exact resume
+
+
 def train_segmenter(
     cfg: SegTrainConfig,
     train: tuple[np.ndarray, np.ndarray],
     val: tuple[np.ndarray, np.ndarray],
     out: str | Path,
     progress: Callable[[int, dict[str, float]], None] | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Train from scratch; writes ``out``/best.pt and last.pt. Returns the best metrics."""
+    """Train from scratch, or with ``resume`` continue ``out``/state.pt; writes ``out``/best.pt
+    and last.pt (float16 weights) and state.pt. Returns the best validation metrics.
+
+    state.pt (model, optimiser, schedule, random stream, best so far) is saved at every
+    validation and, on SIGINT or SIGTERM, after the current step (then ``Interrupted`` is
+    raised): a resumed run gives the weights of an uninterrupted one, bit for bit.
+    """
     out = claim_folder(out, "segmenter run", legacy=("last.pt",))
+    if (out / STATE).exists() and not resume:
+        raise CheckpointError(f"{out / STATE} exists: pass --resume to continue it, or a new --out")
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     model = SegNet(cfg.net)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.steps, pct_start=0.1)
+    best: dict[str, Any] = {"miou": -math.inf}
+    first, wall0 = 1, 0.0
+    if resume:
+        state = _load_state(out / STATE, cfg)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        gen.set_state(state["rng"])
+        best, first, wall0 = state["best"], state["step"] + 1, state["train_wall_s"]
     images, labels = train
     n, h, w = labels.shape
     ch, cw = min(cfg.crop[0], h), min(cfg.crop[1], w)
@@ -182,40 +205,78 @@ def train_segmenter(
     trav = torch.zeros(len(cfg.net.labels), dtype=torch.bool)
     trav[[cfg.net.labels.index(c) for c in cfg.traversable if c in cfg.net.labels]] = True
     vsel = np.linspace(0, len(val[0]) - 1, min(cfg.val_images, len(val[0]))).astype(int)
-    best: dict[str, Any] = {"miou": -math.inf}
-    w0 = time.perf_counter()
-    for step in range(1, cfg.steps + 1):
-        model.train()
-        idx = torch.randint(0, n, (cfg.batch,), generator=gen).numpy()
-        y0 = torch.randint(0, h - ch + 1, (1,), generator=gen).item()
-        x0 = torch.randint(0, w - cw + 1, (1,), generator=gen).item()
-        img = images[idx, y0 : y0 + ch, x0 : x0 + cw]
-        lab = torch.as_tensor(labels[idx, y0 : y0 + ch, x0 : x0 + cw].astype(np.int64))
-        x = augment(img, gen)
-        if torch.rand(1, generator=gen).item() < 0.5:
-            x, lab = x.flip(-1), lab.flip(-1)
-        logits = F.interpolate(model(standardise(x)), size=(ch, cw), mode="bilinear", align_corners=False)
-        loss = F.cross_entropy(logits, lab, weight=weight, ignore_index=IGNORE)
-        if cfg.traversable_weight > 0:
-            loss = loss + cfg.traversable_weight * traversable_loss(logits, lab, trav)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        info = {"loss": float(loss.detach())}
-        if step % cfg.val_every == 0 or step == cfg.steps:
-            metrics = evaluate_segmenter(model, val[0][vsel], val[1][vsel])
-            info["val_miou"] = metrics["miou"]
-            meta = {
-                "step": step,
-                "train_config": asdict(cfg),
-                "val": metrics,
-                "train_wall_s": time.perf_counter() - w0,
-            }
-            if metrics["miou"] > best["miou"]:
-                best = {**metrics, "step": step}
-                save_weights(model, str(out / "best.pt"), meta)
-            save_weights(model, str(out / "last.pt"), meta)
-        if progress is not None:
-            progress(step, info)
+    w0 = time.perf_counter() - wall0
+
+    def save_state(step: int) -> None:
+        blob = {
+            "train_config": asdict(cfg),
+            "step": step,
+            "model": model.state_dict(),
+            "opt": opt.state_dict(),
+            "sched": sched.state_dict(),
+            "rng": gen.get_state(),
+            "best": best,
+            "train_wall_s": time.perf_counter() - w0,
+        }
+        with atomic_path(out / STATE) as tmp:
+            torch.save(blob, tmp)
+
+    step = first - 1
+    with deferred_interrupts() as stop:
+        for step in range(first, cfg.steps + 1):
+            model.train()
+            idx = torch.randint(0, n, (cfg.batch,), generator=gen).numpy()
+            y0 = torch.randint(0, h - ch + 1, (1,), generator=gen).item()
+            x0 = torch.randint(0, w - cw + 1, (1,), generator=gen).item()
+            img = images[idx, y0 : y0 + ch, x0 : x0 + cw]
+            lab = torch.as_tensor(labels[idx, y0 : y0 + ch, x0 : x0 + cw].astype(np.int64))
+            x = augment(img, gen)
+            if torch.rand(1, generator=gen).item() < 0.5:
+                x, lab = x.flip(-1), lab.flip(-1)
+            logits = F.interpolate(model(standardise(x)), size=(ch, cw), mode="bilinear", align_corners=False)
+            loss = F.cross_entropy(logits, lab, weight=weight, ignore_index=IGNORE)
+            if cfg.traversable_weight > 0:
+                loss = loss + cfg.traversable_weight * traversable_loss(logits, lab, trav)
+            if not torch.isfinite(loss):
+                raise DataError(f"segmenter training diverged at step {step}: loss {float(loss)} (try a lower --lr)")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            info = {"loss": float(loss.detach())}
+            if step % cfg.val_every == 0 or step == cfg.steps:
+                metrics = evaluate_segmenter(model, val[0][vsel], val[1][vsel])
+                info["val_miou"] = metrics["miou"]
+                meta = {
+                    "step": step,
+                    "train_config": asdict(cfg),
+                    "val": metrics,
+                    "train_wall_s": time.perf_counter() - w0,
+                }
+                if metrics["miou"] > best["miou"]:
+                    best = {**metrics, "step": step}
+                    save_weights(model, str(out / "best.pt"), meta)
+                save_weights(model, str(out / "last.pt"), meta)
+                save_state(step)
+            if progress is not None:
+                progress(step, info)
+            if stop:
+                save_state(step)
+                raise Interrupted(stop.signum or 0, f"stopped after step {step}; saved {out / STATE}")
     return best
+
+
+def _load_state(path: Path, cfg: SegTrainConfig) -> dict[str, Any]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: nothing to resume (no training state)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        saved = state["train_config"]
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
+        raise CheckpointError(f"{path}: not a readable training state ({exc.__class__.__name__})") from exc
+    mine = json.loads(json.dumps(asdict(cfg)))
+    theirs = json.loads(json.dumps(saved))
+    diff = [k for k in mine if k != "steps" and mine[k] != theirs.get(k)]
+    if diff or theirs.get("steps") != mine["steps"]:
+        raise CheckpointError(f"{path}: cannot resume with a different config ({', '.join(diff or ['steps'])})")
+    return dict(state)
