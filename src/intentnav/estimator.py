@@ -11,6 +11,7 @@ in which ``camera`` is posed; one step is the generator's training period.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ import torch
 from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
-from intentnav.model.generator import Generator, sample_futures
+from intentnav.model.generator import Generator, sample_futures, sample_offsets
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
@@ -113,13 +114,7 @@ class IntentEstimator:
             traversability = self.traversability(check_image(image), camera)
         elif traversability.shape != (camera.height, camera.width):
             raise DataError(f"traversability map {traversability.shape} does not match the camera")
-        res = self.estimate_batch(
-            past[None],
-            traversability[None],
-            camera.ground_to_pixel[None],
-            seed=seed,
-            keep_rejected=True,
-        )
+        res = self.estimate_batch(past[None], traversability[None], [camera], seed=seed, keep_rejected=True)
         assert res.rejected is not None
         return Estimate(
             trajectories=res.samples[0],
@@ -136,28 +131,35 @@ class IntentEstimator:
         self,
         past: np.ndarray,
         maps: np.ndarray,
-        ground_to_pixel: np.ndarray,
+        cameras: Sequence[Camera],
         map_index: np.ndarray | None = None,
         seed: int | None = None,
         keep_rejected: bool = False,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
-        past: (B, M, 2) metres; maps: (T, H, W) traversability; ground_to_pixel: (B, 3, 3) or
-        (3, 3); map_index: (B,) which map each window uses (default: window b uses map b).
+        past: (B, M, 2) metres, world frame; maps: (T, H, W) traversability; cameras: B
+        cameras (window b's image); map_index: (B,) which map each window uses (default: map
+        b). Proposals are scored relative to each window's current position, so the result
+        does not depend on where the world frame's origin lies.
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
-        g = np.asarray(ground_to_pixel, dtype=np.float64)
-        g = np.broadcast_to(g, (past.shape[0], 3, 3)) if g.ndim == 2 else g
-        idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
+        past = np.asarray(past, dtype=np.float64)
         current = past[:, -1]
+        if len(cameras) != past.shape[0]:
+            raise DataError(f"{len(cameras)} cameras for {past.shape[0]} windows")
+        g = np.stack([cam.relative_to(c) for cam, c in zip(cameras, current, strict=True)])
+        idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
 
         def propose(active: np.ndarray, n: int) -> np.ndarray:
-            return sample_futures(self.generator, past[active], n, gen)
+            return sample_offsets(self.generator, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
-            way = waypoint_likelihood(props, current[active], g[active], maps, idx_map[active], self.trav_cfg)
-            return trajectory_likelihood(way)
+            return trajectory_likelihood(waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg))
 
-        return rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)
+        res = rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)
+        res.samples = res.samples + current[:, None, None]
+        if res.rejected is not None:
+            res.rejected = [r + c for r, c in zip(res.rejected, current, strict=True)]
+        return res

@@ -12,7 +12,7 @@ def test_factory_builds_eth_ucy_with_its_scene_inputs(eth_ucy_root):
     test = ad.load("test")
     scene = ad.scene_inputs("test", test)
     assert not scene.blind_zone and scene.maps.shape[0] == 1
-    assert scene.ground_to_pixel.shape == (len(test), 3, 3) and (scene.map_index == 0).all()
+    assert len(scene.cameras) == len(test) and (scene.map_index == 0).all()
     # The true positions project into the mask's image (homography camera of that size).
     pix, _, vis = scene.camera(0).project(test.future[:50].reshape(-1, 2))
     assert vis.mean() > 0.9 and np.isfinite(pix[vis]).all()

@@ -142,7 +142,7 @@ def test_scene_inputs_pair_windows_with_maps_and_cameras(tmp_path, world):
     maps = np.random.default_rng(0).integers(0, 256, (ds.num_images("test"), 48, 64), dtype=np.uint8)
     np.save(seg / "trav_test.npy", maps)
     scene = ds.scene_inputs("test", test, seg)
-    assert scene.blind_zone and (scene.width, scene.height) == (64, 48)
+    assert scene.blind_zone and scene.maps.shape[1:] == (48, 64)
     for i in (0, 7, len(test) - 1):
         np.testing.assert_array_equal(scene.map(i), maps[test.extras["image"][i]])
         np.testing.assert_array_equal(scene.camera(i).ground_to_pixel, ds.camera("test", test, i).ground_to_pixel)

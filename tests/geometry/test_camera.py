@@ -101,6 +101,6 @@ def test_project_ground_broadcasts_per_window_homographies():
     pix, _, vis = project_ground(pts, g[:, None], 320, 240)
     for i, c in enumerate(cams):
         p, _, v = c.project(pts[i])
-        np.testing.assert_array_equal(np.nan_to_num(pix[i]), np.nan_to_num(p))
+        np.testing.assert_allclose(np.nan_to_num(pix[i]), np.nan_to_num(p), atol=1e-9)
         np.testing.assert_array_equal(vis[i], v)
 

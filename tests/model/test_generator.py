@@ -5,7 +5,7 @@ import torch
 from intentnav.errors import CheckpointError, ConfigError
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.generator import Generator, past_displacements, sample_futures
+from intentnav.model.generator import Generator, displacements, sample_futures
 
 
 def test_shapes_and_relative_output():
@@ -19,9 +19,8 @@ def test_shapes_and_relative_output():
     assert samples.shape == (5, 7, 12, 2) and samples.dtype == np.float64
     # Predictions are displacements accumulated from the last observed position.
     with torch.no_grad():
-        p = torch.as_tensor(past, dtype=torch.float32)
         noise = torch.randn(5, 7, cfg.noise_dim, generator=torch.Generator().manual_seed(3))
-        rel = g(past_displacements(p), 7, noise=noise).double().numpy()
+        rel = g(torch.as_tensor(displacements(past), dtype=torch.float32), 7, noise=noise).double().numpy()
     np.testing.assert_allclose(samples[:, :, 0], past[:, None, -1] + rel[:, :, 0], atol=1e-4)
 
 

@@ -39,10 +39,10 @@ def test_waypoint_rules():
     cfg = TraversabilityConfig(foot_radius=0.3)
     pix, _, vis = cam.project(pts[0, 0])
     assert vis.tolist() == [False, True, True, False, False] and pix[4, 1] > 239.5
-    lik = waypoint_likelihood(pts, np.zeros((1, 2)), cam.ground_to_pixel, trav, cfg=cfg)
+    lik = waypoint_likelihood(pts, cam.relative_to([0, 0]), trav, cfg=cfg)
     np.testing.assert_allclose(lik[0, 0], [1.0, 1.0, 0.0, 0.5, 1.0])
     no_blind = TraversabilityConfig(foot_radius=0.3, blind_zone=False)
-    lik = waypoint_likelihood(pts, np.zeros((1, 2)), cam.ground_to_pixel, trav, cfg=no_blind)
+    lik = waypoint_likelihood(pts, cam.relative_to([0, 0]), trav, cfg=no_blind)
     assert lik[0, 0, 4] == 0.5
     assert trajectory_likelihood(lik)[0, 0] == 0.0
 
@@ -52,8 +52,8 @@ def test_nearest_pixel_lookup_and_map_index():
     cam = Camera.from_homography(np.eye(3), 4, 3)
     maps = np.stack([np.arange(12, dtype=np.float32).reshape(3, 4) / 12, np.ones((3, 4))])
     pts = np.array([[[[1.4, 0.6], [3.49, 2.49], [3.6, 0.0]]]] * 2)
-    cur = np.full((2, 2), 100.0)
-    lik = waypoint_likelihood(pts, cur, cam.ground_to_pixel, maps, np.array([0, 1]))
+    cur = np.full(2, 100.0)  # the windows' current position: offsets are taken from it
+    lik = waypoint_likelihood(pts - cur, cam.relative_to(cur), maps, np.array([0, 1]))
     np.testing.assert_allclose(lik[0, 0], [5 / 12, 11 / 12, 0.5])  # (1, 1), (3, 2), outside
     np.testing.assert_allclose(lik[1, 0], [1.0, 1.0, 0.5])
 
@@ -61,5 +61,5 @@ def test_nearest_pixel_lookup_and_map_index():
 def test_uint8_maps_read_as_value_over_255():
     cam = Camera.from_homography(np.eye(3), 4, 3)
     maps = np.full((1, 3, 4), 51, dtype=np.uint8)
-    lik = waypoint_likelihood(np.array([[[[1.0, 1.0]]]]), np.full((1, 2), 100.0), cam.ground_to_pixel, maps)
+    lik = waypoint_likelihood(np.array([[[[1.0, 1.0]]]]) - 100, cam.relative_to([100, 100]), maps)
     assert lik[0, 0, 0] == pytest.approx(0.2)

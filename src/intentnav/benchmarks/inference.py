@@ -32,7 +32,7 @@ def run(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict
 
     if not Path(checkpoint).exists():
         raise ConfigError(f"{checkpoint}: missing; run `intentnav benchmark eth-ucy --scenes zara1 --seeds 0`")
-    waypoint_likelihood(np.zeros((1, 1, 1, 2)), np.zeros((1, 2)), np.eye(3), np.ones((1, 1, 1)))  # compile
+    waypoint_likelihood(np.zeros((1, 1, 1, 2)), np.eye(3), np.ones((1, 1, 1)))  # compile
     one_thread()
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -68,9 +68,9 @@ def run(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict
     )
     trav = rng.random((240, 320)).astype(np.float32)
     pts = rng.uniform(-2, 10, (1000, 50, 20, 2))  # 10^6 waypoints, 320 x 240 vehicle camera
-    cur = np.zeros((1000, 2))
+    g = camera.relative_to([0.0, 0.0])  # the windows' current position: the origin
     out["lookup_median_ms_1e6_waypoints"] = median_ms(
-        lambda: waypoint_likelihood(pts, cur, camera.ground_to_pixel, trav[None], np.zeros(1000, int)),
+        lambda: waypoint_likelihood(pts, g, trav[None], np.zeros(1000, int)),
         max(5, repeats // 30),
     )
     # The shipped segmenter at 320 x 240 (torch and ONNX), on a rendered frame.

@@ -171,14 +171,7 @@ class EthUcy:
             raise DataError(f"{self.name}: the scene's walkable mask is its segmentation; --segmentation is for bags")
         mask, camera = load_scene_map(self.root, self.scene)
         n = len(windows)
-        return SceneInputs(
-            maps=mask[None],
-            ground_to_pixel=np.broadcast_to(camera.ground_to_pixel, (n, 3, 3)),
-            map_index=np.zeros(n, dtype=np.int64),
-            width=camera.width,
-            height=camera.height,
-            blind_zone=False,
-        )
+        return SceneInputs(mask[None], (camera,) * n, np.zeros(n, dtype=np.int64), blind_zone=False)
 
 
 def load_scene_map(root: str | Path, scene: str) -> tuple[np.ndarray, Camera]:

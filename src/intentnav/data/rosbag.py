@@ -439,8 +439,8 @@ class BagDataset:
         w, h = self.image_size(split)
         if maps.shape != (self.num_images(split), h, w):
             raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
-        g = np.stack([self.camera(split, windows, i).ground_to_pixel for i in range(len(windows))])
-        return SceneInputs(maps, g, windows.extras["image"].astype(np.int64), w, h, blind_zone=True)
+        cameras = tuple(self.camera(split, windows, i) for i in range(len(windows)))
+        return SceneInputs(maps, cameras, windows.extras["image"].astype(np.int64), blind_zone=True)
 
     def image_size(self, split: str) -> tuple[int, int]:
         a = self.arrays(split)

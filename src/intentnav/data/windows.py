@@ -83,33 +83,32 @@ class SceneInputs:
     """What scene fusion reads for a set of windows: traversability maps and cameras.
 
     maps: (T, H, W) P(traversable), float32 in [0, 1] or uint8 meaning P x 255.
-    ground_to_pixel: (W, 3, 3) float64 ground homographies, world ground (x, y, 1) -> pixels
-        (see ``intentnav.geometry.camera``), one per window.
+    cameras: W cameras, window w's image (the same object may serve many windows).
     map_index: (W,) int64, which map each window's image is.
-    width, height: the maps' (and cameras') size in pixels.
     blind_zone: whether the ground between the vehicle and the first visible image row counts
         as the robot's foot (an on-board camera: yes; an overhead view such as ETH/UCY's: no).
     """
 
     maps: np.ndarray
-    ground_to_pixel: np.ndarray
+    cameras: tuple[Camera, ...]
     map_index: np.ndarray
-    width: int
-    height: int
     blind_zone: bool
 
     def __post_init__(self) -> None:
         w = self.map_index.shape[0]
-        if self.maps.ndim != 3 or self.maps.shape[1:] != (self.height, self.width):
-            raise DataError(f"scene maps must be (T, {self.height}, {self.width}), got {self.maps.shape}")
-        if self.ground_to_pixel.shape != (w, 3, 3):
-            raise DataError(f"ground homographies must be ({w}, 3, 3), got {self.ground_to_pixel.shape}")
+        if self.maps.ndim != 3:
+            raise DataError(f"scene maps must be (T, H, W), got {self.maps.shape}")
+        if len(self.cameras) != w:
+            raise DataError(f"{len(self.cameras)} cameras for {w} windows")
+        sizes = {(c.height, c.width) for c in self.cameras}
+        if sizes and sizes != {self.maps.shape[1:]}:
+            raise DataError(f"cameras of {sorted(sizes)} pixels for maps of {self.maps.shape[1:]}")
         if w and not 0 <= int(self.map_index.min()) <= int(self.map_index.max()) < len(self.maps):
             raise DataError(f"map indices outside the {len(self.maps)} maps")
 
     def camera(self, i: int) -> Camera:
         """Window ``i``'s camera."""
-        return Camera(self.ground_to_pixel[i], self.width, self.height)
+        return self.cameras[i]
 
     def map(self, i: int) -> np.ndarray:
         """Window ``i``'s traversability map (H, W)."""

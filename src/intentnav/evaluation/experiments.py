@@ -177,5 +177,5 @@ def fuse(
 ) -> FusionResult:
     """Rejection sampling for every window of ``windows`` with its scene inputs."""
     return estimator.estimate_batch(
-        windows.past, scene.maps, scene.ground_to_pixel, scene.map_index, seed=seed, keep_rejected=keep_rejected
+        windows.past, scene.maps, scene.cameras, scene.map_index, seed=seed, keep_rejected=keep_rejected
     )

@@ -12,6 +12,13 @@ camera's orientation and position in the world. For z = 0 that is a 3 x 3 homogr
 G = K R^T [e1, e2, -t] from ground (x, y, 1) to homogeneous pixels, whose third component is
 the point's depth along the optical axis. A camera given only by a ground homography (as
 ETH/UCY ship them) uses it directly, its sign chosen so that visible points have w > 0.
+
+Large world frames (map / UTM coordinates, 10^5 to 10^7 m from their origin): every
+computation that mixes positions first subtracts a float64 origin near them (``relative_to``:
+the homography of ground points given relative to that origin, computed from ``t - origin``
+for metric cameras), so results do not depend on where the world frame's origin lies.
+Degeneracy tests are scale-free: relative to the camera's own ground point and the matrix's
+norm, not to the distance from the world origin.
 """
 
 from __future__ import annotations
@@ -21,11 +28,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from intentnav.errors import DataError
 
 # Depth below which a point counts as at the horizon (metres for metric cameras).
 MIN_DEPTH = 1e-6
+MAX_COORDINATE = 1e7  # metres: the largest world coordinate accepted (UTM northings are < 10^7)
 
 
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
@@ -55,11 +64,14 @@ class Camera:
         g = _finite("ground homography", np.asarray(self.ground_to_pixel, dtype=np.float64))
         if g.shape != (3, 3):
             raise DataError(f"camera: ground homography must be 3 x 3, got {g.shape}")
-        if abs(np.linalg.det(g)) < 1e-12 * max(1.0, np.abs(g).max() ** 3):
-            raise DataError("camera: ground homography is singular")
+        if not (isinstance(self.width, int | np.integer) and isinstance(self.height, int | np.integer)):
+            raise DataError(f"camera: image size must be whole pixels, got {self.width} x {self.height}")
         if self.width < 1 or self.height < 1:
             raise DataError(f"camera: bad image size {self.width} x {self.height}")
         object.__setattr__(self, "ground_to_pixel", g)
+        local = self.relative_to(self.reference_point())
+        if not np.isfinite(local).all() or abs(np.linalg.det(local)) < 1e-12 * np.abs(local).max() ** 3:
+            raise DataError("camera: ground homography is singular")
 
     # -- constructors --------------------------------------------------------------------
     @classmethod
@@ -75,12 +87,12 @@ class Camera:
             raise DataError("camera: K is singular")
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise DataError("camera: R is not a rotation (orthonormal, det +1)")
+        if not t[2] > 0:
+            raise DataError(f"camera: it must be above the ground plane (z > 0), got z = {t[2]:g} m")
+        if np.abs(t).max() > MAX_COORDINATE:
+            raise DataError(f"camera: position {t.tolist()} is more than {MAX_COORDINATE:g} m from the origin")
         K = K / K[2, 2]
-        # G = K R^T [e1, e2, -t], written as a stack of one so that every camera built from
-        # matrices gets bit-identical homographies, however many are built together.
-        Rt = R.T[None]
-        G = K[None] @ np.concatenate([Rt[:, :, :2], -(Rt @ t[None, :, None])], axis=2)
-        return cls(G[0], int(width), int(height), K, R, t)
+        return cls(_homographies(K[None], R[None], t[None])[0], int(width), int(height), K, R, t)
 
     @classmethod
     def from_camera_info(cls, info: Mapping[str, Any] | Any, camera_in_world: np.ndarray) -> Camera:
@@ -116,9 +128,33 @@ class Camera:
         return cls(g, int(width), int(height))
 
     # -- queries -------------------------------------------------------------------------
+    def reference_point(self) -> np.ndarray:
+        """(2,) float64 metres: a ground point near what the camera sees, the origin its
+        degeneracy test and projections use: the camera's own ground point for a metric
+        camera, the image centre's ground point for a homography camera (world origin when
+        that lies beyond the horizon)."""
+        if self.t is not None:
+            return np.asarray(self.t, dtype=np.float64)[:2].copy()
+        g = self.ground_to_pixel
+        with np.errstate(all="ignore"):
+            c = np.linalg.solve(g, [(self.width - 1) / 2, (self.height - 1) / 2, 1.0])
+        return c[:2] / c[2] if np.isfinite(c).all() and abs(c[2]) > 1e-12 * np.abs(c).max() else np.zeros(2)
+
+    def relative_to(self, origin: ArrayLike) -> np.ndarray:
+        """(3, 3) float64 homography of ground points given relative to ``origin`` (2,) metres,
+        world frame: (x - ox, y - oy, 1) -> (w u, w v, w). Exact at any distance for metric
+        cameras (built from ``t - origin``)."""
+        o = np.asarray(origin, dtype=np.float64).reshape(2)
+        if self.K is not None and self.R is not None and self.t is not None:
+            return _homographies(self.K[None], self.R[None], (self.t - np.array([o[0], o[1], 0.0]))[None])[0]
+        shift = np.array([[1.0, 0.0, o[0]], [0.0, 1.0, o[1]], [0.0, 0.0, 1.0]])
+        return self.ground_to_pixel @ shift
+
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Project ground points; see :func:`project_ground`."""
-        return project_ground(points, self.ground_to_pixel, self.width, self.height)
+        """Project ground points (..., 2) metres, world frame; see :func:`project_ground`.
+        Positions are taken relative to ``reference_point`` first (float64)."""
+        o = self.reference_point()
+        return project_ground(np.asarray(points, dtype=np.float64) - o, self.relative_to(o), self.width, self.height)
 
     def sees_ground(self) -> bool:
         """Whether any pixel's ray meets the ground in front of the camera.
@@ -134,7 +170,7 @@ class Camera:
                 [self.width - 0.5, self.height - 0.5, 1],
             ]
         )
-        ground = np.linalg.solve(self.ground_to_pixel, corners.T).T  # (4, 3) homogeneous
+        ground = np.linalg.solve(self.relative_to(self.reference_point()), corners.T).T  # (4, 3) homogeneous
         # Reprojecting gives corners * s with s = 1 / ground[:, 2]; in front iff depth > 0.
         return bool((1.0 / ground[:, 2] > MIN_DEPTH).any())
 
@@ -187,3 +223,9 @@ def look_at(position: Sequence[float], yaw: float, pitch: float = 0.0) -> tuple[
     down = np.cross(forward, right)
     return np.column_stack([right, down, forward]), np.asarray(position, dtype=np.float64)
 
+
+def _homographies(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """G = K R^T [e1, e2, -t] for a stack of cameras: K (B, 3, 3) with K[2, 2] = 1, R (B, 3, 3)
+    camera-to-world, t (B, 3) metres (relative to whatever ground origin is wanted)."""
+    Rt = np.swapaxes(R, 1, 2)
+    return K @ np.concatenate([Rt[:, :, :2], -(Rt @ t[:, :, None])], axis=2)

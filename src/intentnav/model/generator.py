@@ -9,9 +9,11 @@ from torch import nn
 from intentnav.model.config import GanConfig
 
 
-def past_displacements(past: torch.Tensor) -> torch.Tensor:
-    """(B, M, 2) positions, metres -> (B, M, 2) displacements, the first one zero (as sgan)."""
-    return torch.cat([torch.zeros_like(past[:, :1]), past[:, 1:] - past[:, :-1]], dim=1)
+def displacements(positions: np.ndarray) -> np.ndarray:
+    """(B, T, 2) positions, metres -> (B, T, 2) float64 displacements, the first one zero (as
+    sgan). Taken in float64, before any cast to the network's float32."""
+    p = np.asarray(positions, dtype=np.float64)
+    return np.concatenate([np.zeros_like(p[:, :1]), np.diff(p, axis=1)], axis=1)
 
 
 class Generator(nn.Module):
@@ -103,16 +105,30 @@ def sample_futures(
     ``past[:, -1]``. Repeatable for a given seed; a ``torch.Generator`` continues its stream.
     """
     past = np.asarray(past, dtype=np.float64)
+    return sample_offsets(model, past, k, seed, batch_size) + past[:, -1][:, None, None, :]
+
+
+def sample_offsets(
+    model: Generator,
+    past: np.ndarray,
+    k: int,
+    seed: int | torch.Generator | None = 0,
+    batch_size: int = 4096,
+) -> np.ndarray:
+    """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
+    (W, k, N, 2) float64 metres. The model sees displacements taken in float64, so samples do
+    not depend on where the world frame's origin lies."""
+    past = np.asarray(past, dtype=np.float64)
     if past.ndim != 3 or past.shape[1:] != (model.cfg.obs_len, 2):
         raise ValueError(f"past must be (W, {model.cfg.obs_len}, 2), got {past.shape}")
     gen = torch.Generator().manual_seed(seed) if isinstance(seed, int) else seed
     out = np.empty((past.shape[0], k, model.cfg.pred_len, 2))
+    rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
     was_training = model.training
     model.eval()
     with torch.inference_mode():
         for a in range(0, past.shape[0], batch_size):
-            p = torch.as_tensor(past[a : a + batch_size], dtype=torch.float32)
-            rel = model(past_displacements(p), k, generator=gen)
+            rel = model(rel_past[a : a + batch_size], k, generator=gen)
             out[a : a + batch_size] = torch.cumsum(rel, dim=2).double().numpy()
     model.train(was_training)
-    return out + past[:, -1][:, None, None, :]
+    return out

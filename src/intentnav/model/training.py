@@ -25,7 +25,7 @@ from intentnav.io import atomic_path, claim_folder, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.generator import Generator, past_displacements, sample_futures
+from intentnav.model.generator import Generator, displacements, sample_futures
 from intentnav.process import deferred_interrupts
 
 CHECKPOINT_VERSION = 1
@@ -67,10 +67,8 @@ class TrainState:
 
 def _tensors(windows: WindowSet) -> tuple[torch.Tensor, torch.Tensor]:
     """Past (W, M, 2) and future (W, N, 2) displacements as float32 tensors."""
-    past = torch.as_tensor(windows.past, dtype=torch.float32)
-    fut = torch.as_tensor(windows.future, dtype=torch.float32)
-    full = torch.cat([past, fut], dim=1)
-    rel = past_displacements(full)
+    full = np.concatenate([windows.past, windows.future], axis=1)
+    rel = torch.as_tensor(displacements(full), dtype=torch.float32)  # float64 differences first
     m = windows.obs_len
     return rel[:, :m].contiguous(), rel[:, m:].contiguous()
 

@@ -64,8 +64,7 @@ def traversability_map(probs: np.ndarray, indices: list[int]) -> np.ndarray:
 
 
 def waypoint_likelihood(
-    points: np.ndarray,
-    current: np.ndarray,
+    offsets: np.ndarray,
     ground_to_pixel: np.ndarray,
     maps: np.ndarray,
     map_index: np.ndarray | None = None,
@@ -73,17 +72,19 @@ def waypoint_likelihood(
 ) -> np.ndarray:
     """Likelihood of every waypoint, vectorised over windows x samples x waypoints.
 
-    points: (B, K, N, 2) metres, world frame (waypoints of K samples for B windows).
-    current: (B, 2) metres, the current position of each window.
-    ground_to_pixel: (B, 3, 3) or (3, 3) ground homographies (see geometry.camera).
+    offsets: (B, K, N, 2) metres, world-frame axes, relative to each window's current
+        position (waypoints of K samples for B windows): small numbers wherever the world
+        frame's origin is.
+    ground_to_pixel: (B, 3, 3) or (3, 3) homographies of those offsets
+        (``Camera.relative_to(current)``, see geometry.camera).
     maps: (T, H, W) traversability maps, float in [0, 1] or uint8 (value / 255, a quarter of
         the memory for many frames); ``map_index`` (B,) picks window b's map (default: map b).
     Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
     (halves round up).
     """
-    points = np.ascontiguousarray(points, dtype=np.float64)
+    points = np.ascontiguousarray(offsets, dtype=np.float64)
     if points.ndim != 4 or points.shape[-1] != 2:
-        raise ValueError(f"points must be (B, K, N, 2), got {points.shape}")
+        raise ValueError(f"offsets must be (B, K, N, 2), got {points.shape}")
     b = points.shape[0]
     if maps.ndim != 3:
         raise ValueError(f"maps must be (T, H, W), got {maps.shape}")
@@ -92,12 +93,10 @@ def waypoint_likelihood(
         raise ValueError(f"map_index must be (B,) = ({b},) indices into {maps.shape[0]} maps")
     g = np.asarray(ground_to_pixel, dtype=np.float64)
     g = np.ascontiguousarray(np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g)
-    cur = np.ascontiguousarray(current, dtype=np.float64).reshape(b, 2)
     out = np.empty(points.shape[:3])
     quantised = maps.dtype == np.uint8
     _likelihood_kernel(
         points,
-        cur,
         g,
         np.ascontiguousarray(maps if quantised else maps.astype(np.float32, copy=False)),
         1.0 / 255.0 if quantised else 1.0,
@@ -113,7 +112,6 @@ def waypoint_likelihood(
 @numba.njit(cache=True, nogil=True)
 def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
     points: np.ndarray,
-    current: np.ndarray,
     g: np.ndarray,
     maps: np.ndarray,
     scale: float,
@@ -126,11 +124,10 @@ def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
     height, width = maps.shape[1], maps.shape[2]
     for b in range(points.shape[0]):
         m = map_index[b]
-        cx, cy = current[b, 0], current[b, 1]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
                 x, y = points[b, k, n, 0], points[b, k, n, 1]
-                if (x - cx) ** 2 + (y - cy) ** 2 <= foot_r2:
+                if x * x + y * y <= foot_r2:
                     out[b, k, n] = 1.0
                     continue
                 w = g[b, 2, 0] * x + g[b, 2, 1] * y + g[b, 2, 2]
