@@ -59,10 +59,51 @@ def test_bad_inputs():
     est, cam, image, past = _setup()
     with pytest.raises(DataError, match="image is 160 x 120 pixels but the camera is 320 x 240"):
         est.estimate(past, image[:120, :160], cam)
-    with pytest.raises(DataError, match=r"past must be finite \(8, 2\)"):
+    with pytest.raises(DataError, match=r"past must be \(8 x 2\) metres"):
         est.estimate(past[:5], image, cam)
     sky = Camera.from_matrices(cam.K, *look_at([0, 0, 1.2], 0.0, -1.2), 320, 240)
     with pytest.raises(DataError, match="sees no ground"):
         est.estimate(past, image, sky)
     with pytest.raises(DataError, match="grayscale"):
         est.estimate(past, image[..., 0], cam)
+
+
+def test_inputs_are_checked_at_the_boundary():
+    """Each bad input gets the project's own error with one line, never NaN or a traceback."""
+    from intentnav.errors import ConfigError
+
+    est, cam, image, past = _setup()
+    trav = np.ones((240, 320), np.float32)
+    bad_past = {
+        "huge": past * 1e39,
+        "nan": np.where(np.arange(16).reshape(8, 2) == 3, np.nan, past),
+        "teleport": past + np.r_[np.zeros((7, 2)), [[100.0, 0.0]]],
+        "text": [["a", "b"]] * 8,
+    }
+    for name, p in bad_past.items():
+        with pytest.raises(DataError) as err:
+            est.estimate(p, None, cam, traversability=trav)
+        assert "\n" not in str(err.value), name
+    # Maps: float in [0, 1], uint8 = P x 255, bool; a uint8 map of ones is ambiguous.
+    ones = np.ones((240, 320), np.uint8)
+    with pytest.raises(DataError, match="ambiguous"):
+        est.estimate(past, None, cam, traversability=ones)
+    a = est.estimate(past, None, cam, traversability=ones.astype(bool), seed=1)
+    b = est.estimate(past, None, cam, traversability=ones * 255, seed=1)
+    c = est.estimate(past, None, cam, traversability=ones.astype(np.float32).tolist(), seed=1)  # a list
+    assert a.acceptance_rate == b.acceptance_rate == c.acceptance_rate > 0
+    np.testing.assert_array_equal(a.trajectories, b.trajectories)
+    with pytest.raises(DataError, match=r"\[0, 1\]"):
+        est.estimate(past, None, cam, traversability=trav * 2)
+    with pytest.raises(DataError, match="empty"):
+        est.estimate(past, np.zeros((0, 0, 3), np.uint8), cam)
+    for seed in (-1, 1.5, 2**70, True):
+        with pytest.raises(ConfigError, match="seed"):
+            est.estimate(past, None, cam, traversability=trav, seed=seed)
+    for k in (0, -3, 2.5):
+        with pytest.raises(ConfigError, match="k must"):
+            FusionConfig(k=k)
+    with pytest.raises(DataError, match="is empty"):
+        est.estimate_batch(np.zeros((0, 8, 2)), trav[None], [])
+    with pytest.raises(DataError, match="k must hold 9 numbers"):
+        Camera.from_camera_info({"k": [1, 0, 0, 1], "width": 320, "height": 240}, np.eye(4))

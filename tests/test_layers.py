@@ -13,7 +13,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "intentnav"
 LAYERS = (
     ("__init__", "errors"),
-    ("io", "labels", "metrics", "process"),
+    ("checks", "io", "labels", "metrics", "process"),
     ("geometry",),
     ("data",),
     ("model", "scene", "sim"),

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from intentnav import checks
 from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
@@ -38,7 +39,9 @@ class Estimate:
     trajectories: (k, N, 2) metres, world frame: k equally probable, scene-compliant futures.
     likelihood: (k,) their scene likelihood P(X~ | I) (up to scale).
     proposals: proposals drawn from the GAN; accepted: genuinely accepted (k unless capped).
-    acceptance_rate: accepted / proposals. capped: the proposal cap was hit (fallback used).
+    acceptance_rate: acceptances / proposals over every proposal drawn (the last round of 32
+        may accept more than the k kept), an unbiased estimate of E[P(X~ | I)] under the GAN.
+    capped: the proposal cap was hit (fallback used).
     rejected: (R, N, 2) metres, the rejected proposals, for plotting.
     traversability: (H, W) float32 P(traversable) of the image.
     """
@@ -104,16 +107,18 @@ class IntentEstimator:
         image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
             ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread).
         """
-        past = np.asarray(past, dtype=np.float64)
-        if past.shape != (self.generator.cfg.obs_len, 2) or not np.isfinite(past).all():
-            raise DataError(f"past must be finite ({self.generator.cfg.obs_len}, 2), got {past.shape}")
+        past = checks.positions(past, (self.generator.cfg.obs_len, 2))
+        if not isinstance(camera, Camera):
+            raise DataError(f"camera must be an intentnav Camera, got {type(camera).__name__}")
         camera.require_ground()
         if traversability is None:
             if image is None:
                 raise DataError("estimate needs an image or a traversability map")
             traversability = self.traversability(check_image(image), camera)
-        elif traversability.shape != (camera.height, camera.width):
-            raise DataError(f"traversability map {traversability.shape} does not match the camera")
+        else:
+            traversability = checks.traversability(traversability)
+            if traversability.shape != (camera.height, camera.width):
+                raise DataError(f"traversability map {traversability.shape} does not match the camera")
         res = self.estimate_batch(past[None], traversability[None], [camera], seed=seed, keep_rejected=True)
         assert res.rejected is not None
         return Estimate(
@@ -145,7 +150,10 @@ class IntentEstimator:
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
-        past = np.asarray(past, dtype=np.float64)
+        past = checks.positions(past, (None, self.generator.cfg.obs_len, 2))
+        maps = checks.traversability(maps, "traversability maps")
+        if maps.ndim != 3:
+            raise DataError(f"traversability maps must be (T, H, W), got {maps.shape}")
         current = past[:, -1]
         if len(cameras) != past.shape[0]:
             raise DataError(f"{len(cameras)} cameras for {past.shape[0]} windows")

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from intentnav.errors import CheckpointError, ConfigError
+from intentnav.errors import CheckpointError, ConfigError, DataError
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
 from intentnav.model.generator import Generator, displacements, sample_futures
@@ -31,7 +31,7 @@ def test_sampling_is_seeded_and_noise_matters():
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, sample_futures(g, past, 4, seed=2))
     assert np.std(a[:, :, -1], axis=1).min() > 0  # different noise, different futures
-    with pytest.raises(ValueError, match=r"\(W, 8, 2\)"):
+    with pytest.raises(DataError, match=r"\(n x 8 x 2\)"):
         sample_futures(g, past[:, :5], 4)
 
 

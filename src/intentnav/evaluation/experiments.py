@@ -26,7 +26,7 @@ PREDICTION_KEYS = {
     "likelihood_scene": "(W, K) float64: scene likelihood of each of samples_scene",
     "accepted": "(W,) int64: genuinely accepted samples (K unless the proposal cap was hit)",
     "proposals": "(W,) int64: proposals drawn from the GAN",
-    "acceptance_rate": "(W,) float64: accepted / proposals",
+    "acceptance_rate": "(W,) float64: acceptances / proposals drawn (estimates E[L]; may exceed accepted / proposals)",
 }
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from intentnav.errors import ConfigError
+from intentnav import checks
 
 # propose(window_indices (A,), n) -> (A, n, N, 2) proposals; likelihood(window_indices,
 # proposals) -> (A, n) values in [0, 1].
@@ -39,8 +39,10 @@ class FusionConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.k < 1 or self.batch < 1 or self.max_proposals < self.k:
-            raise ConfigError("fusion needs k >= 1, batch >= 1 and max_proposals >= k")
+        checks.whole(self.k, "k")
+        checks.whole(self.batch, "batch")
+        checks.whole(self.max_proposals, "max_proposals", self.k)
+        checks.seed(self.seed)
 
 
 @dataclass
@@ -51,7 +53,8 @@ class FusionResult:
     likelihood: (B, k) scene likelihood of each returned sample.
     accepted: (B,) int, genuinely accepted samples among ``samples`` (k unless the cap hit).
     proposals: (B,) int, proposals drawn.
-    acceptance_rate: (B,) float, accepted / proposals over all rounds (estimates E[L]).
+    acceptance_rate: (B,) float, acceptances / proposals over every proposal drawn, counting
+        acceptances beyond the k kept in the last round: an unbiased estimate of E[L].
     capped: (B,) bool, the cap was hit before k acceptances (fallback applied).
     rejected: per window, the rejected proposals (R_b, N, 2), if kept.
     """

@@ -30,11 +30,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from intentnav.checks import MAX_COORDINATE
 from intentnav.errors import DataError
 
 # Depth below which a point counts as at the horizon (metres for metric cameras).
 MIN_DEPTH = 1e-6
-MAX_COORDINATE = 1e7  # metres: the largest world coordinate accepted (UTM northings are < 10^7)
 
 
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
@@ -110,8 +110,12 @@ class Camera:
         T = _finite("camera pose", np.asarray(camera_in_world, dtype=np.float64))
         if T.shape != (4, 4):
             raise DataError(f"camera: pose must be 4 x 4, got {T.shape}")
-        K = np.asarray(get("k"), dtype=np.float64).reshape(3, 3)
-        return cls.from_matrices(K, T[:3, :3], T[:3, 3], int(get("width")), int(get("height")))
+        try:
+            K = np.asarray(get("k"), dtype=np.float64).reshape(3, 3)
+            width, height = int(get("width")), int(get("height"))
+        except (TypeError, ValueError) as exc:
+            raise DataError(f"camera info: k must hold 9 numbers and width, height be whole pixels ({exc})") from exc
+        return cls.from_matrices(K, T[:3, :3], T[:3, 3], width, height)
 
     @classmethod
     def from_homography(cls, world_to_pixel: np.ndarray, width: int, height: int) -> Camera:

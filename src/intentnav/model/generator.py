@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 from torch import nn
 
+from intentnav import checks
+from intentnav.errors import ConfigError
 from intentnav.model.config import GanConfig
 
 
@@ -104,7 +108,7 @@ def sample_futures(
     Returns (W, k, N, 2) float64, metres, world frame: displacements accumulated from
     ``past[:, -1]``. Repeatable for a given seed; a ``torch.Generator`` continues its stream.
     """
-    past = np.asarray(past, dtype=np.float64)
+    past = checks.positions(past, (None, model.cfg.obs_len, 2))
     return sample_offsets(model, past, k, seed, batch_size) + past[:, -1][:, None, None, :]
 
 
@@ -118,10 +122,15 @@ def sample_offsets(
     """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
     (W, k, N, 2) float64 metres. The model sees displacements taken in float64, so samples do
     not depend on where the world frame's origin lies."""
-    past = np.asarray(past, dtype=np.float64)
-    if past.ndim != 3 or past.shape[1:] != (model.cfg.obs_len, 2):
-        raise ValueError(f"past must be (W, {model.cfg.obs_len}, 2), got {past.shape}")
-    gen = torch.Generator().manual_seed(seed) if isinstance(seed, int) else seed
+    past = checks.positions(past, (None, model.cfg.obs_len, 2))
+    k = checks.whole(k, "k")
+    need = 4 * past.shape[0] * k * model.cfg.pred_len * 2 * 8  # bytes: the output and torch's copies
+    if need > memory_bytes() / 2:
+        raise ConfigError(
+            f"k = {k} for {past.shape[0]} windows needs about {need / 2**30:.1f} GiB, more than half of this "
+            f"machine's {memory_bytes() / 2**30:.1f} GiB; use a smaller k or fewer windows"
+        )
+    gen = seed if isinstance(seed, torch.Generator) else torch.Generator().manual_seed(checks.seed(seed or 0))
     out = np.empty((past.shape[0], k, model.cfg.pred_len, 2))
     rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
     was_training = model.training
@@ -132,3 +141,8 @@ def sample_offsets(
             out[a : a + batch_size] = torch.cumsum(rel, dim=2).double().numpy()
     model.train(was_training)
     return out
+
+
+def memory_bytes() -> int:
+    """This machine's physical memory in bytes."""
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))

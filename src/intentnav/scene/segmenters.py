@@ -43,6 +43,8 @@ def check_image(image: np.ndarray) -> np.ndarray:
         raise DataError(f"image must be (H, W, 3) RGB, got {a.shape} (RGBA or BGRA? drop alpha)")
     if a.dtype != np.uint8:
         raise DataError(f"image must be uint8, got {a.dtype}")
+    if a.shape[0] < 1 or a.shape[1] < 1:
+        raise DataError(f"image is empty ({a.shape[1]} x {a.shape[0]} pixels)")
     return a
 
 
