@@ -132,7 +132,7 @@ def test_config_flags_are_generated_with_help():
     assert "--hfov-deg" in simulate and "horizontal field of view" in simulate
     assert "{jpeg,png}" in simulate and "--no-compressed" in simulate
     train = sub["train"].format_help()
-    assert "generator Adam learning rate (default 0.0005)" in " ".join(train.split())
+    assert "generator Adam learning rate (default 0.0005; 1e-09 to 1)" in " ".join(train.split())
     seg = next(a for a in sub["segmenter"]._actions if a.dest == "segmenter_command").choices["train"]
     assert "--traversable-weight" in seg.format_help() and "--crop" in seg.format_help()
 

@@ -92,3 +92,29 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
     if not np.isfinite(a).all() or a.min() < 0 or a.max() > 1:
         raise DataError(f"{name} must hold probabilities in [0, 1]")
     return a.astype(np.float32, copy=False)
+
+
+def in_ranges(cfg: object) -> None:
+    """Check every field named in ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
+    whole numbers where the field's default is an int, finite reals otherwise; tuples element
+    by element), raising ConfigError naming the first field out of range."""
+    import dataclasses
+
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}  # type: ignore[arg-type]
+    for name, (low, high) in getattr(type(cfg), "RANGES", {}).items():
+        value, default = getattr(cfg, name), defaults[name]
+        integral = isinstance(default[0] if isinstance(default, tuple) else default, int)
+        for v in value if isinstance(value, tuple) else (value,):
+            if integral:
+                whole(v, name, int(low), None if high == np.inf else int(high))
+            else:
+                number(v, name, low, high)
+
+
+def describe(low: float, high: float) -> str:
+    """``[low, high]`` as the CLI's help shows it (``>= low`` without an upper bound)."""
+
+    def fmt(x: float) -> str:
+        return f"{x:g}"
+
+    return f">= {fmt(low)}" if high == np.inf else f"{fmt(low)} to {fmt(high)}"

@@ -12,6 +12,7 @@ import dataclasses
 import functools
 import inspect
 import io
+import math
 import sys
 import tokenize
 import types
@@ -20,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from intentnav.checks import describe
 from intentnav.errors import IntentNavError, Interrupted
 
 if TYPE_CHECKING:
@@ -72,6 +74,7 @@ def add_fields(
     ``defaults`` overrides what the help shows for a command with other defaults."""
     hints = typing.get_type_hints(cls)
     helps = field_comments(cls)
+    ranges = getattr(cls, "RANGES", {})
     for f in dataclasses.fields(cls):
         if f.name in skip or dataclasses.is_dataclass(hints[f.name]):
             continue
@@ -81,7 +84,8 @@ def add_fields(
             tp = next(a for a in args if a is not type(None))
             args = typing.get_args(tp)
         default = (defaults or {}).get(f.name, f.default)
-        text = f"{helps.get(f.name, f.name.replace('_', ' '))} (default {default})"
+        valid = f"; {describe(*ranges[f.name])}" if f.name in ranges else ""
+        text = f"{helps.get(f.name, f.name.replace('_', ' '))} (default {default}{valid})"
         kw: dict[str, Any] = {"default": None, "help": text, "dest": f.name}
         origin = typing.get_origin(tp)
         if tp is bool:
@@ -106,11 +110,56 @@ def config_from(args: argparse.Namespace, cls: type, **fixed: Any) -> Any:
     return cls(**given, **fixed)
 
 
+def ranged(kind: type, low: float, high: float = math.inf) -> Callable[[str], Any]:
+    """An argparse type: a ``kind`` (int or float) in [low, high], refused before any work."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'a whole number' if kind is int else 'a number'}"
+            ) from None
+        if not low <= value <= high or (kind is float and not math.isfinite(value)):
+            raise argparse.ArgumentTypeError(f"{text} is outside {describe(low, high)}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SEED = ranged(int, 0, 2**63 - 1)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors in one line (the usage stays in --help)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"intentnav: error: {self.prog}: {message}\n")
+
+
 # -- shared pieces -----------------------------------------------------------------------
 def _threads(args: argparse.Namespace) -> None:
     import torch
 
     torch.set_num_threads(args.threads)
+
+
+def _device(name: str) -> str:
+    """A torch device this machine has, or a ConfigError."""
+    import torch
+
+    from intentnav.errors import ConfigError
+
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ConfigError(f"--device {name}: not a torch device (cpu, cuda, cuda:1, ...)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {name}: this torch has no CUDA (a CPU build, or no GPU); use --device cpu")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"--device {name}: only cpu and cuda are supported")
+    return name
 
 
 def _adapter(args: argparse.Namespace, obs_len: int | None = None, pred_len: int | None = None) -> TrajectoryAdapter:
@@ -140,8 +189,10 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
     from intentnav.model.config import GanConfig
     from intentnav.model.training import train_run
 
+    device = _device(args.device)
+    cfg = config_from(args, GanConfig)  # options checked before any data is read
     adapter = _adapter(args)
-    cfg = config_from(args, GanConfig, obs_len=adapter.obs_len, pred_len=adapter.pred_len)
+    cfg = cfg.replace(obs_len=adapter.obs_len, pred_len=adapter.pred_len)
     if steps is not None and args.steps is None:
         cfg = cfg.replace(steps=steps)
     train, val = adapter.load("train"), adapter.load("val")
@@ -154,7 +205,7 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
         return callback
 
     try:
-        run = train_run(cfg, train, val, out, mode, progress, args.device)
+        run = train_run(cfg, train, val, out, mode, progress, device)
     except Interrupted as exc:
         for bar in bars:
             bar.close()
@@ -304,8 +355,8 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
     from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
     _threads(args)
-    ds = BagDataset(args.data)
     cfg = config_from(args, SegTrainConfig)
+    ds = BagDataset(args.data)
     n_train = len(range(0, ds.num_images("train"), cfg.every))
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
@@ -347,10 +398,13 @@ def cmd_segment(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from intentnav.data.rosbag import BagDataset
+    from intentnav.errors import ConfigError
     from intentnav.scene.segment import make_segmenter, segment_split
 
     _threads(args)
     ds = BagDataset(args.data)
+    if args.figure is not None and args.figure >= ds.num_images(args.split):
+        raise ConfigError(f"--figure {args.figure}: the {args.split} split has {ds.num_images(args.split)} images")
     out = args.out or args.data / f"segment_{args.backend}"
     seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
     oracle = args.backend == "oracle"
@@ -419,7 +473,7 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
 
 # -- parser ------------------------------------------------------------------------------
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=ranged(int, 1, 256), default=1, help="torch threads (default 1; 1 to 256)")
 
 
 def _data_options(p: argparse.ArgumentParser) -> None:
@@ -429,8 +483,8 @@ def _data_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", choices=DATASETS, default="eth_ucy", help="eth_ucy: Social-GAN files; bags: a cache")
     p.add_argument("--data", type=Path, default=None, help=f"ETH/UCY root (default {DEFAULT_ROOT}) or the cache")
     p.add_argument("--scene", choices=SCENES, default="zara1", help="held-out ETH/UCY scene")
-    p.add_argument("--obs-len", type=int, default=None, help="observed steps (default 8)")
-    p.add_argument("--pred-len", type=int, default=None, help="predicted steps (ETH/UCY: 12)")
+    p.add_argument("--obs-len", type=ranged(int, 2, 100), default=None, help="observed steps (default 8; 2 to 100)")
+    p.add_argument("--pred-len", type=ranged(int, 1, 100), default=None, help="predicted steps (ETH/UCY: 12; 1 to 100)")
 
 
 def _gan_options(p: argparse.ArgumentParser, steps: int | None = None) -> None:
@@ -458,9 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     from intentnav.scene.training import SegTrainConfig
     from intentnav.sim.carla_recorder import CarlaConfig
 
-    parser = argparse.ArgumentParser(
-        prog="intentnav", description="Multi-modal, scene-compliant user intention estimation."
-    )
+    parser = _Parser(prog="intentnav", description="Multi-modal, scene-compliant user intention estimation.")
     parser.add_argument("--version", action="version", version=f"intentnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -481,11 +533,23 @@ def build_parser() -> argparse.ArgumentParser:
         _common(p)
         p.add_argument("--checkpoint", type=Path, required=True, help="a best.pt or last.pt of `intentnav train`")
         p.add_argument("--split", choices=["train", "val", "test"], default="test", help="windows to use")
-        p.add_argument("--k", type=int, default=20, help="samples per window (default 20)")
-        p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+        p.add_argument(
+            "--k", type=ranged(int, 1, 10_000), default=20, help="samples per window (default 20; 1 to 10000)"
+        )
+        p.add_argument("--seed", type=SEED, default=0, help="sampling seed (default 0; >= 0)")
         p.add_argument("--with-scene", action="store_true", help="also fuse scene information (ETH/UCY: walkable mask)")
-        p.add_argument("--foot-radius", type=float, default=0.5, help="metres around the vehicle counted traversable")
-        p.add_argument("--max-proposals", type=int, default=2000, help="proposal cap per window (default 2000)")
+        p.add_argument(
+            "--foot-radius",
+            type=ranged(float, 0, 100),
+            default=0.5,
+            help="metres around the vehicle counted traversable (0 to 100)",
+        )
+        p.add_argument(
+            "--max-proposals",
+            type=ranged(int, 1, 10**7),
+            default=2000,
+            help="proposal cap per window (default 2000; >= k)",
+        )
         p.add_argument(
             "--segmentation",
             type=Path,
@@ -506,17 +570,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_quickstart, with_scene=False)
 
     p = sub.add_parser("simulate", help="drive the embedded city and record ROS bags")
-    p.add_argument("--bags", type=int, default=6, help="drives to record (default 6)")
+    p.add_argument("--bags", type=ranged(int, 1, 1000), default=6, help="drives to record (default 6; 1 to 1000)")
     p.add_argument("--out", type=Path, default=Path("data/bags"), help="folder for the bags")
-    p.add_argument("--seed", type=int, default=0, help="world seed; bag i's rider uses seed*100+i")
-    p.add_argument("--jobs", type=int, default=None, help="processes (default: cores, at most one per bag)")
+    p.add_argument("--seed", type=SEED, default=0, help="world seed; bag i's rider uses seed*100+i (>= 0)")
+    p.add_argument(
+        "--jobs",
+        type=ranged(int, 1, 256),
+        default=None,
+        help="processes (default: cores, at most one per bag; 1 to 256)",
+    )
     p.add_argument("--force", action="store_true", help="re-record bags that exist")
     _record_options(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("carla-record", help="record the same bags from a running CARLA server")
     p.add_argument("--out", type=Path, required=True, help=".bag file to write")
-    p.add_argument("--seed", type=int, default=0, help="rider seed")
+    p.add_argument("--seed", type=SEED, default=0, help="rider seed (>= 0)")
     add_fields(p.add_argument_group("CARLA"), CarlaConfig)
     _record_options(p, skip=("compressed", "rgb_format", "storage"))
     p.set_defaults(func=cmd_carla_record)
@@ -526,8 +595,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short bags and few steps (tests, CI)")
     p.add_argument("--force", action="store_true", help="redo every stage")
     p.add_argument("--train-segmenter", action="store_true", help="train the segmenter instead of the shipped one")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="GAN seeds (default 0 1 2)")
-    p.add_argument("--jobs", type=int, default=2, help="processes for simulation and GAN training")
+    p.add_argument("--seeds", nargs="+", type=SEED, default=[0, 1, 2], help="GAN seeds (default 0 1 2)")
+    p.add_argument(
+        "--jobs", type=ranged(int, 1, 256), default=2, help="processes for simulation and GAN training (1 to 256)"
+    )
     p.add_argument("--publish", type=Path, default=None, help="copy the report here and update README.md")
     _common(p)
     p.set_defaults(func=cmd_reproduce)
@@ -545,7 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--weights", type=Path, default=None, help="default: the shipped weights")
     p.add_argument("--split", choices=["train", "val", "test"], default="test", help="images to use")
-    p.add_argument("--limit", type=int, default=None, help="at most this many images")
+    p.add_argument("--limit", type=ranged(int, 1), default=None, help="at most this many images (>= 1)")
     p.add_argument("--json", type=Path, default=None, help="also write the result here")
     _common(p)
     p.set_defaults(func=cmd_segmenter_evaluate)
@@ -557,7 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", type=Path, default=None, help="weights / model / checkpoint folder")
     p.add_argument("--traversable", nargs="+", default=["road", "sidewalk"], help="traversable classes")
     p.add_argument("--out", type=Path, default=None, help="default: <data>/segment_<backend>")
-    p.add_argument("--figure", type=int, default=None, help="also draw Fig. 3 for this image")
+    p.add_argument("--figure", type=ranged(int, 0), default=None, help="also draw Fig. 3 for this image index (>= 0)")
     _common(p)
     p.set_defaults(func=cmd_segment)
 
@@ -576,11 +647,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", choices=SUITES)
     p.add_argument("--data", type=Path, default=DEFAULT_ROOT, help="ETH/UCY root")
     p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES), help="ETH/UCY scenes")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds")
-    p.add_argument("--steps", type=int, default=None, help="training steps per run")
+    p.add_argument("--seeds", nargs="+", type=SEED, default=[0, 1, 2], help="training seeds (>= 0)")
+    p.add_argument("--steps", type=ranged(int, 1), default=None, help="training steps per run (>= 1)")
     p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables are written")
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
-    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
+    p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument(
         "--checkpoint",

@@ -17,6 +17,10 @@ class ConfigError(IntentNavError):
     """An invalid option or configuration value."""
 
 
+class OutputError(IntentNavError):
+    """An output cannot be written (no permission, a file in the way, a full disk)."""
+
+
 class Interrupted(KeyboardInterrupt):
     """A run stopped on SIGINT or SIGTERM after saving what it had finished (``signum``)."""
 

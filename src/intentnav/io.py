@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from intentnav.errors import ConfigError
+from intentnav.errors import ConfigError, OutputError
 
 MARKER = ".intentnav"  # a file in every folder intentnav owns (may replace or empty)
 
@@ -41,13 +41,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (same suffix, so numpy and torch keep the name);
     on success it is synced and renamed to ``path``, on any exception removed."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path.parent, f".{path.stem}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path.parent, f".{path.stem}.tmp")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write there ({exc.strerror or exc})") from exc
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
     try:
         yield tmp
         _fsync(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write it ({exc.strerror or exc}); earlier outputs are intact") from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -29,13 +29,15 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from intentnav.checks import in_ranges
 from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
 from intentnav.data.statistics import difficulty
 from intentnav.data.tracks import Track, resample, sliding_windows
@@ -45,6 +47,10 @@ from intentnav.geometry.camera import Camera
 from intentnav.io import MARKER, is_owned, refuse_inputs_inside, remove_owned, temporary_name, write_json
 
 CACHE_VERSION = 1
+REQUIRED_ARRAYS = frozenset(
+    ("past", "future", "time", "bag", "image", "K", "cam_R", "cam_t", "width", "height")
+    + ("rgb_data", "rgb_offsets", "rgb_format")
+)
 LEGACY_CACHE = ("meta.json", "train.npz")  # what marks a cache built before the ownership marker
 
 
@@ -56,6 +62,17 @@ class BuildConfig:
     tolerance: float = 0.15  # most seconds between a window's current time and its image
     split: tuple[int, int, int] = (4, 1, 1)  # bags for train, val, test, in the order given
     topics: Topics = field(default_factory=Topics)
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "obs_len": (2, 100),
+        "pred_len": (1, 100),
+        "dt": (0.01, 60.0),
+        "tolerance": (0.0, 60.0),
+        "split": (1, 10_000),
+    }
+
+    def __post_init__(self) -> None:
+        in_ranges(self)
 
 
 @dataclass
@@ -401,10 +418,15 @@ class BagDataset:
         if split not in SPLITS:
             raise DataError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
         if split not in self._arrays:
+            path = self.cache / f"{split}.npz"
             try:
-                self._arrays[split] = dict(np.load(self.cache / f"{split}.npz", allow_pickle=False))
-            except (OSError, ValueError) as exc:
-                raise DataError(f"{self.cache / (split + '.npz')}: unreadable ({exc}); rebuild the cache") from None
+                arrays = dict(np.load(path, allow_pickle=False))
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+                raise DataError(f"{path}: unreadable ({exc.__class__.__name__}: {exc}); rebuild the cache") from exc
+            missing = sorted(REQUIRED_ARRAYS - set(arrays))
+            if missing:
+                raise DataError(f"{path}: lacks {', '.join(missing)}; rebuild the cache")
+            self._arrays[split] = arrays
         return self._arrays[split]
 
     def load(self, split: str) -> WindowSet:

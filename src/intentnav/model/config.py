@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
+from intentnav.checks import in_ranges
 from intentnav.errors import CheckpointError, ConfigError
 
 
@@ -42,26 +44,35 @@ class GanConfig:
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
     seed: int = 0  # seed of the initialisation, batches, augmentation and noise
 
+    # Valid values (inclusive), checked on construction and shown in the CLI's help.
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "obs_len": (2, 100),
+        "pred_len": (1, 100),
+        "embedding_dim": (1, 4096),
+        "hidden_dim": (1, 4096),
+        "mlp_dim": (1, 4096),
+        "noise_dim": (0, 4095),
+        "d_hidden_dim": (1, 4096),
+        "k": (1, 1000),
+        "batch_size": (1, 100_000),
+        "g_lr": (1e-9, 1.0),
+        "d_lr": (1e-9, 1.0),
+        "d_steps": (1, 100),
+        "g_steps": (1, 100),
+        "clip": (1e-6, 1e6),
+        "l2_weight": (0.0, 1e6),
+        "adv_weight": (0.0, 1e6),
+        "augment_scale": (0.0, 3.0),
+        "steps": (1, 10_000_000),
+        "val_every": (1, 10_000_000),
+        "val_windows": (0, math.inf),
+        "seed": (0, 2**63 - 1),
+    }
+
     def __post_init__(self) -> None:
-        positive = [
-            "obs_len",
-            "pred_len",
-            "embedding_dim",
-            "hidden_dim",
-            "mlp_dim",
-            "d_hidden_dim",
-            "k",
-            "batch_size",
-            "steps",
-            "val_every",
-        ]
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.noise_dim < 0 or self.noise_dim >= self.hidden_dim:
+        in_ranges(self)
+        if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
-        if self.obs_len < 2:
-            raise ConfigError("obs_len must be at least 2 (one displacement)")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

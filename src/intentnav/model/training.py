@@ -42,7 +42,10 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
     if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
-    ckpt["config"] = GanConfig.from_dict(ckpt["config"])
+    try:
+        ckpt["config"] = GanConfig.from_dict(dict(ckpt["config"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: the checkpoint's config is unreadable ({exc})") from exc
     if expect is not None:
         diff = ckpt["config"].mismatches(expect)
         if diff:
@@ -53,8 +56,15 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
 def load_generator(path: str | Path, expect: GanConfig | None = None) -> Generator:
     """The trained generator of a checkpoint, in eval mode on the CPU."""
     ckpt = load_checkpoint(path, expect)
+    if "generator" not in ckpt:
+        raise CheckpointError(f"{path}: holds no generator weights")
     model = Generator(ckpt["config"])
-    model.load_state_dict(ckpt["generator"])
+    try:
+        model.load_state_dict(ckpt["generator"])
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        raise CheckpointError(
+            f"{path}: the generator weights do not fit its config ({str(exc).splitlines()[0]})"
+        ) from exc
     return model.eval()
 
 
@@ -281,7 +291,6 @@ class Trainer:
                 path = self.save("last.pt")
                 raise Interrupted(stop.signum, f"stopped after step {self.state.step}; saved {path}")
         return self.state
-
 
 
 @dataclass

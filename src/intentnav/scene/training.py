@@ -16,14 +16,15 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
+from intentnav.checks import in_ranges
 from intentnav.data.rosbag import BagDataset
-from intentnav.errors import CheckpointError, DataError, Interrupted
+from intentnav.errors import CheckpointError, ConfigError, DataError, Interrupted
 from intentnav.io import atomic_path, claim_folder
 from intentnav.labels import IGNORE
 from intentnav.process import deferred_interrupts
@@ -47,6 +48,25 @@ class SegTrainConfig:
     traversable_weight: float = 0.5
     traversable: tuple[str, ...] = ("road", "sidewalk")  # classes of that loss term
     net: SegNetConfig = SegNetConfig()
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "steps": (1, 10_000_000),
+        "batch": (1, 1024),
+        "crop": (16, 4096),
+        "lr": (1e-9, 1.0),
+        "weight_decay": (0.0, 1.0),
+        "every": (1, 1_000_000),
+        "val_every": (1, 10_000_000),
+        "val_images": (1, 1_000_000),
+        "seed": (0, 2**63 - 1),
+        "balance": (0.0, 4.0),
+        "traversable_weight": (0.0, 100.0),
+    }
+
+    def __post_init__(self) -> None:
+        in_ranges(self)
+        if len(self.crop) != 2 or any(c % 16 for c in self.crop):
+            raise ConfigError(f"crop must be two sizes divisible by 16, got {self.crop}")
 
 
 def load_split(

@@ -11,10 +11,11 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from intentnav.checks import in_ranges
 from intentnav.data.rosmsgs import (
     Topics,
     encode_compressed,
@@ -47,9 +48,10 @@ class RecordConfig:
     rider: RiderConfig = field(default_factory=RiderConfig)
     topics: Topics = field(default_factory=Topics)
 
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"minutes": (0.01, 1440.0), "image_rate": (0.1, 20.0)}
+
     def __post_init__(self) -> None:
-        if self.minutes <= 0 or self.image_rate <= 0:
-            raise ConfigError("minutes and image_rate must be positive")
+        in_ranges(self)
         if self.rgb_format not in ("jpeg", "png") or self.storage not in ("ros1", "mcap"):
             raise ConfigError("rgb_format is jpeg or png; storage is ros1 or mcap")
         ticks = 1.0 / (self.image_rate * self.rider.dt)

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numba
 import numpy as np
 
+from intentnav.checks import in_ranges
 from intentnav.sim.world import ID, World
 
 SKY, GROUND, BOX, CYL = 0, 1, 2, 3
@@ -42,6 +44,18 @@ class CameraConfig:
     mount_height: float = 1.2  # camera height above the ground, metres
     pitch_deg: float = 8.0  # downward pitch, degrees
     forward_offset: float = 0.3  # camera ahead of the vehicle's origin, metres
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "width": (8, 8192),
+        "height": (8, 8192),
+        "hfov_deg": (1.0, 170.0),
+        "mount_height": (0.05, 100.0),
+        "pitch_deg": (-80.0, 89.0),
+        "forward_offset": (-10.0, 10.0),
+    }
+
+    def __post_init__(self) -> None:
+        in_ranges(self)
 
     @property
     def K(self) -> np.ndarray:

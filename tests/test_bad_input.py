@@ -1,0 +1,92 @@
+"""Bad input from the command line gets one line on stderr and exit status 2, before any work."""
+
+import numpy as np
+import pytest
+import torch
+
+from intentnav.cli import main
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory, eth_ucy_root):
+    run = tmp_path_factory.mktemp("run")
+    small = ["--steps", "1", "--val-every", "1", "--batch-size", "16", "--k", "2", "--val-windows", "20"]
+    assert main(["train", "--data", str(eth_ucy_root), "--scene", "eth", "--out", str(run), *small]) == 0
+    return run / "best.pt"
+
+
+def _one_line_error(capsys, argv):
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, (argv, code, err)
+    assert len(err) >= 1 and err[-1].startswith("intentnav: error:"), (argv, err)
+    assert not any("Traceback" in line for line in err), (argv, err)
+    return err[-1]
+
+
+def _main_exit(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's own errors exit
+        return exc.code
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["evaluate", "--checkpoint", "x.pt", "--k", "0"], "--k"),
+        (["evaluate", "--checkpoint", "x.pt", "--k", "-3"], "--k"),
+        (["evaluate", "--checkpoint", "x.pt", "--k", "1000000"], "--k"),
+        (["evaluate", "--checkpoint", "x.pt", "--seed", "-1"], "--seed"),
+        (["train", "--out", "r", "--clip", "-1"], "clip"),
+        (["train", "--out", "r", "--d-steps", "0"], "d_steps"),
+        (["train", "--out", "r", "--threads", "0"], "--threads"),
+        (["train", "--out", "r", "--device", "cuda"], "CUDA"),
+        (["train", "--out", "r", "--device", "bogus"], "not a torch device"),
+        (["simulate", "--width", "0"], "width"),
+        (["simulate", "--hfov-deg", "0"], "hfov_deg"),
+        (["simulate", "--hfov-deg", "180"], "hfov_deg"),
+        (["simulate", "--bags", "-2"], "--bags"),
+        (["simulate", "--minutes", "nan"], "minutes"),
+        (["segmenter", "train", "--data", "d", "--lr", "-1"], "lr"),
+    ],
+)
+def test_cli_options_out_of_range(tmp_path, capsys, monkeypatch, argv, says):
+    monkeypatch.chdir(tmp_path)
+    code = _main_exit(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("intentnav: error:") and says in err[0], err
+    assert not any(tmp_path.iterdir()), "nothing may be written before the options are checked"
+
+
+def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_root):
+    data = ["--data", str(eth_ucy_root), "--scene", "eth"]
+    # Checkpoints: truncated, random bytes, missing the generator, config not matching weights.
+    blob = checkpoint.read_bytes()
+    bad = tmp_path / "bad.pt"
+    for content in (blob[: len(blob) // 2], b"", np.random.default_rng(0).bytes(1000)):
+        bad.write_bytes(content)
+        assert "checkpoint" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
+    ckpt = torch.load(checkpoint, weights_only=False)
+    torch.save({k: v for k, v in ckpt.items() if k != "generator"}, bad)
+    assert "generator" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
+    ckpt["config"] = {**ckpt["config"], "hidden_dim": 64}
+    torch.save(ckpt, bad)
+    assert "weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
+    # Outputs under a file, or where nothing can be written.
+    (tmp_path / "afile").write_text("x")
+    for out in (tmp_path / "afile" / "e.json", "/proc/intentnav/e.json"):
+        _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(checkpoint), "--k", "2", "--json", str(out)])
+    # Dataset caches: empty, truncated or with the wrong keys.
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "meta.json").write_text('{"version": 1, "config": {"dt": 0.5, "obs_len": 8, "pred_len": 8}}')
+    for content in (b"", b"PK\x03\x04junk"):
+        (cache / "train.npz").write_bytes(content)
+        assert "rebuild" in _one_line_error(
+            capsys, ["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "r")]
+        )
+    np.savez(cache / "train.npz", wrong=np.zeros(3))
+    assert "rebuild" in _one_line_error(
+        capsys, ["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "r")]
+    )
