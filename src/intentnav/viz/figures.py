@@ -10,8 +10,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from intentnav.io import atomic_path  # noqa: E402
 from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE  # noqa: E402
 
 if TYPE_CHECKING:
@@ -59,50 +62,59 @@ def scene_figure(
     fig.colorbar(im, ax=ax[2], fraction=0.04)
     for a in ax:
         a.set_axis_off()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    return _save(fig, path, 110)
+
+
+def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
-    return path
+    return Path(path)
 
 
 def min_k_figure(curves: dict[str, dict[str, list[float]]], path: str | Path) -> Path:
     """The paper's Fig. 4: min_k ADE (left) and FDE (right) against k, one line per entry of
     ``curves`` ({"name": {"k": [...], "ade": [...], "fde": [...], "ade_std": ..., ...}})."""
-    colours = {"no scene": "tab:blue", "scene": "tab:red", "oracle scene": "tab:orange"}
+    # The oracle ablation is drawn dashed and underneath, so the built-in curve (often on top
+    # of it) stays visible.
+    style = {
+        "no scene": {"color": "tab:blue", "zorder": 2},
+        "scene": {"color": "tab:red", "marker": ".", "zorder": 3},
+        "oracle scene": {"color": "tab:orange", "ls": "--", "zorder": 1},
+    }
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
     for name, c in curves.items():
+        kw = style.get(name, {})
         for a, m in zip(ax, ("ade", "fde"), strict=True):
             k = np.asarray(c["k"])
             y = np.asarray(c[m])
-            a.plot(k, y, label=name, color=colours.get(name))
+            a.plot(k, y, label=name, **kw)
             if f"{m}_std" in c:
                 s = np.asarray(c[f"{m}_std"])
-                a.fill_between(k, y - s, y + s, alpha=0.2, color=colours.get(name))
+                a.fill_between(k, y - s, y + s, alpha=0.15, color=kw.get("color"), zorder=0)
     for a, m in zip(ax, ("ADE", "FDE"), strict=True):
         a.set_xlabel("k (samples)")
         a.set_ylabel(f"min_k {m} (m)")
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))
         a.grid(alpha=0.3)
     ax[0].legend()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110)
 
 
 def _draw_world(a: Axes, past: np.ndarray, truth: np.ndarray, accepted: np.ndarray, rejected: np.ndarray) -> None:
+    def line(traj: np.ndarray, **kw: Any) -> None:  # futures start at the current position
+        full = np.concatenate([past[-1:], traj])
+        a.plot(full[:, 0], full[:, 1], **kw)
+
     for r in rejected:
-        a.plot(r[:, 0], r[:, 1], color="tab:blue", alpha=0.25, lw=0.8)
+        line(r, color="tab:blue", alpha=0.25, lw=0.8)
     for s in accepted:
-        a.plot(s[:, 0], s[:, 1], color="tab:red", alpha=0.5, lw=0.8)
+        line(s, color="tab:red", alpha=0.5, lw=0.8)
     if len(rejected):
-        m = np.mean(rejected, axis=0)
-        a.plot(m[:, 0], m[:, 1], color="tab:blue", lw=2.5)
-    m = np.mean(accepted, axis=0)
-    a.plot(m[:, 0], m[:, 1], color="tab:red", lw=2.5)
-    a.plot(past[:, 0], past[:, 1], "k.-", lw=2)
-    a.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=2)
+        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5, label="rejected (mean bold)")
+    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5, label="accepted (mean bold)")
+    a.plot(past[:, 0], past[:, 1], "k.-", lw=2, label="observed past")
+    line(truth, color="tab:green", lw=2, label="ground truth")
 
 
 def _draw_image(
@@ -127,9 +139,9 @@ def _draw_image(
     for s in accepted:
         line(s, color="tab:red", alpha=0.6, lw=0.8)
     if len(rejected):
-        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5)
-    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5)
-    line(truth, color="lime", lw=2)
+        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5, label="rejected proposals (mean bold)")
+    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5, label="intentions (mean bold)")
+    line(truth, color="lime", lw=2, label="ground truth")
     a.set_xlim(0, camera.width)
     a.set_ylim(camera.height, 0)
     a.set_axis_off()
@@ -146,20 +158,18 @@ def examples_figure(examples: list[dict[str, Any]], path: str | Path) -> Path:
     fig, axes = plt.subplots(
         len(examples), 3, figsize=(13, 3.3 * len(examples)), constrained_layout=True, squeeze=False
     )
-    for row, ex in zip(axes, examples, strict=True):
+    for i, (row, ex) in enumerate(zip(axes, examples, strict=True)):
         args = (ex["past"], ex["truth"], ex["accepted"], ex["rejected"])
         _draw_world(row[0], *args)
         row[0].set_aspect("equal")
         row[0].set_title(ex.get("title", ""), fontsize=9)
         row[0].set_xlabel("x (m)")
         row[0].set_ylabel("y (m)")
+        if i == 0:
+            row[0].legend(fontsize=7, loc="best")
         _draw_image(row[1], ex["segmentation"], ex["camera"], *args)
         _draw_image(row[2], ex["image"], ex["camera"], *args)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 100)
 
 
 def first_person_figure(
@@ -174,8 +184,5 @@ def first_person_figure(
     probable intentions (red)."""
     fig, a = plt.subplots(figsize=(6, 4.6), constrained_layout=True)
     _draw_image(a, image, camera, past, truth, accepted, np.zeros((0,) + truth.shape))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    a.legend(loc="lower left", fontsize=8, framealpha=0.8)
+    return _save(fig, path, 110)
