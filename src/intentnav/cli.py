@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from intentnav.checks import describe
 from intentnav.errors import IntentNavError, Interrupted
+from intentnav.process import training_bar
 
 if TYPE_CHECKING:
     from intentnav.data.windows import TrajectoryAdapter, WindowSet
@@ -168,23 +169,6 @@ def _adapter(args: argparse.Namespace, obs_len: int | None = None, pred_len: int
     return make_adapter(args.dataset, args.data, args.scene, obs_len or args.obs_len, pred_len or args.pred_len)
 
 
-def _training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Callable[[int, dict[str, float]], None]]:
-    """A step progress bar and the ``progress(step, values)`` callback that shows the
-    latest running values (losses, validation metrics) beside it."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, initial=initial, desc=desc, unit="step")
-    shown: dict[str, float] = {}
-
-    def progress(step: int, values: dict[str, float]) -> None:
-        shown.update(values)
-        bar.update(1)
-        if step % 20 == 0 or any(k.startswith("val_") for k in values):
-            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
-
-    return bar, progress
-
-
 def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = None) -> int:
     from intentnav.model.config import GanConfig
     from intentnav.model.training import train_run
@@ -200,7 +184,7 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
     bars: list[Any] = []
 
     def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
-        bar, callback = _training_bar(cfg.steps, "train", first_step)
+        bar, callback = training_bar(cfg.steps, "train", first_step)
         bars.append(bar)
         return callback
 
@@ -361,7 +345,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
     with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
         val = load_split(ds, "val", limit=cfg.val_images, progress=bar.update)
-    bar, progress = _training_bar(cfg.steps, "train segmenter")
+    bar, progress = training_bar(cfg.steps, "train segmenter")
     try:
         best = train_segmenter(cfg, train, val, args.out, progress, resume=args.resume)
     finally:

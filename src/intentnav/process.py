@@ -49,6 +49,59 @@ def worker_pool(
     )
 
 
+_counter: Any = None  # in a worker of map_with_progress: the shared count of work done
+
+
+def _set_counter(counter: Any) -> None:
+    global _counter  # noqa: PLW0603 - the worker's handle on the shared progress counter
+    _counter = counter
+
+
+def report_progress(n: int = 1) -> None:
+    """In a worker of ``map_with_progress``: ``n`` more units done (elsewhere: nothing)."""
+    if _counter is not None:
+        with _counter.get_lock():
+            _counter.value += n
+
+
+def map_with_progress(
+    worker: Callable[[Any], Any], jobs: list[Any], processes: int, total: int, desc: str, unit: str
+) -> list[Any]:
+    """``worker`` over ``jobs`` in a ``worker_pool``, with one progress bar (and its ETA,
+    measured from the work done so far) fed by ``report_progress`` calls in the workers."""
+    from tqdm import tqdm
+
+    counter = mp.get_context("spawn").Value("q", 0)
+    with (
+        worker_pool(min(processes, len(jobs)), initializer=_set_counter, initargs=(counter,)) as pool,
+        tqdm(total=total, desc=desc, unit=unit) as bar,
+    ):
+        result = pool.map_async(worker, jobs, chunksize=1)
+        while not result.ready():
+            result.wait(0.5)
+            bar.update(counter.value - bar.n)
+        out = result.get()
+        bar.update(counter.value - bar.n)
+    return list(out)
+
+
+def training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Callable[[int, dict[str, float]], None]]:
+    """A step progress bar and the ``progress(step, values)`` callback that shows the
+    latest running values (losses, validation metrics) beside it."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=initial, desc=desc, unit="step")
+    shown: dict[str, float] = {}
+
+    def progress(step: int, values: dict[str, float]) -> None:
+        shown.update(values)
+        bar.update(1)
+        if step % 20 == 0 or any(k.startswith("val_") for k in values):
+            bar.set_postfix({k: f"{v:.3f}" for k, v in shown.items()}, refresh=False)
+
+    return bar, progress
+
+
 class StopRequest:
     """Set by ``deferred_interrupts`` when SIGINT or SIGTERM arrived: ``signum`` (None until)."""
 

@@ -67,7 +67,6 @@ def _file_hash(path: Path) -> str:
 class Stage:
     name: str
     inputs: dict[str, Any]
-    estimate_s: float
     outputs: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     cached: bool = False
@@ -92,7 +91,6 @@ class Pipeline:
         self,
         name: str,
         inputs: dict[str, Any],
-        estimate_s: float,
         fn: Callable[[Path], dict[str, Any]],
         valid: Callable[[Path], bool] = lambda p: True,
     ) -> Stage:
@@ -100,7 +98,7 @@ class Pipeline:
         marker = folder / "stage.json"
         fp = _fingerprint(inputs)
         n = len(self.stages) + 1
-        stage = Stage(name, inputs, estimate_s)
+        stage = Stage(name, inputs)
         if not self.force and marker.exists():
             try:
                 done = json.loads(marker.read_text())
@@ -116,7 +114,7 @@ class Pipeline:
             except (OSError, ValueError, KeyError, IntentNavError):
                 pass  # a corrupt or stale marker: redo the stage
             self.log(f"[{n}/{self.total}] {name}: inputs changed or cache invalid, redoing")
-        self.log(f"[{n}/{self.total}] {name}: running (about {_fmt_s(estimate_s)})")
+        self.log(f"[{n}/{self.total}] {name}: running")
         if self.force or marker.exists():
             # Forced, or finished with other inputs: start clean (a stage folder of the owned
             # output folder). Without a marker the stage was interrupted, and what it left
@@ -140,11 +138,9 @@ class Pipeline:
         cfg = self.cfg
         self._preflight()
         record = RecordConfig(minutes=cfg.minutes)
-        frames = cfg.bags * cfg.minutes * 60 * record.image_rate
         sim = self._run(
             "simulate",
             {"bags": cfg.bags, "record": asdict(record), "seed": 0},
-            frames * 0.045 / max(1, min(cfg.jobs, cfg.bags)),
             self._simulate(record),
             valid=lambda p: all(
                 Path(b).exists() for b in json.loads((p / "stage.json").read_text())["outputs"]["bags"]
@@ -154,7 +150,6 @@ class Pipeline:
         data = self._run(
             "dataset",
             {"sim": _fingerprint(sim.inputs), "build": asdict(build)},
-            5 + frames * 0.004,
             self._dataset(sim, build),
             valid=lambda p: _cache_ok(p / "cache"),
         )
@@ -163,14 +158,12 @@ class Pipeline:
             s: GanConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, steps=cfg.gan_steps, seed=s)
             for s in cfg.seeds
         }
-        per_step = 0.07
         gan = self._run(
             "gan",
             {
                 "data": _fingerprint(data.inputs),
                 "configs": {s: c.to_dict() for s, c in gan_cfgs.items()},
             },
-            len(cfg.seeds) * cfg.gan_steps * per_step / max(1, min(cfg.jobs, len(cfg.seeds))),
             self._gan(gan_cfgs),
             valid=lambda p: all((p / f"seed{s}" / "best.pt").exists() for s in cfg.seeds),
         )
@@ -178,21 +171,18 @@ class Pipeline:
         segd = self._run(
             "segment",
             {"data": _fingerprint(data.inputs), "segmenter": seg.outputs["hash"]},
-            ds.num_images("test") * 0.03,
             self._segment(ds, seg),
             valid=lambda p: (p / "builtin" / "trav_test.npy").exists() and (p / "oracle" / "trav_test.npy").exists(),
         )
         ev = self._run(
             "evaluate",
             {"gan": _fingerprint(gan.inputs), "segment": _fingerprint(segd.inputs), "k": cfg.k},
-            len(cfg.seeds) * 20.0,
             self._evaluate(ds, gan_cfgs),
             valid=lambda p: (p / "results.json").exists(),
         )
         rep = self._run(
             "report",
             {"evaluate": _fingerprint(ev.inputs), "version": __version__, "examples": cfg.examples},
-            30.0,
             self._report(ds, gan_cfgs, seg),
         )
         return {"report": rep.outputs["report"], "results": ev.outputs["results"]}
@@ -208,22 +198,26 @@ class Pipeline:
 
     def _dataset(self, sim: Stage, build: BuildConfig) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
+            from tqdm import tqdm
+
             from intentnav.data.rosbag import build_dataset
 
-            meta = build_dataset([Path(b) for b in sim.outputs["bags"]], folder / "cache", build)
+            bags = [Path(b) for b in sim.outputs["bags"]]
+            with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
+                meta = build_dataset(bags, folder / "cache", build, progress=bar.update)
             return {s: {"windows": v["windows"], "difficulty": v["difficulty"]} for s, v in meta["splits"].items()}
 
         return fn
 
     def _gan(self, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            from intentnav.process import worker_pool
+            from intentnav.process import map_with_progress
 
             jobs = [
                 (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), c.to_dict()) for s, c in cfgs.items()
             ]
-            with worker_pool(min(self.cfg.jobs, len(jobs))) as pool:
-                results = pool.map(_train_gan, jobs)
+            total = sum(c.steps for c in cfgs.values())
+            results = map_with_progress(_train_gan, jobs, self.cfg.jobs, total, f"train {len(jobs)} GANs", "step")
             return {str(s): r for s, r in zip(cfgs, results, strict=True)}
 
         return fn
@@ -236,7 +230,6 @@ class Pipeline:
             return self._run(
                 "segmenter",
                 {"shipped": _file_hash(w)},
-                0.1,
                 lambda folder: {"weights": str(w), "hash": _file_hash(w), "trained": False},
             )
 
@@ -244,6 +237,7 @@ class Pipeline:
             import torch
 
             from intentnav.data.rosbag import BagDataset
+            from intentnav.process import training_bar
             from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
             ds = BagDataset(self.out / "dataset" / "cache")
@@ -251,7 +245,11 @@ class Pipeline:
             train = load_split(ds, "train", tcfg.every)
             torch.set_num_threads(self.cfg.jobs)  # as the shipped weights were trained: one process, jobs threads
             try:
-                best = train_segmenter(tcfg, train, load_split(ds, "val", limit=tcfg.val_images), folder)
+                bar, progress = training_bar(tcfg.steps, "train segmenter")
+                with bar:
+                    val = load_split(ds, "val", limit=tcfg.val_images)
+                    resume = (folder / "state.pt").exists()  # an interrupted stage continues
+                    best = train_segmenter(tcfg, train, val, folder, progress, resume=resume)
             finally:
                 torch.set_num_threads(1)
             w = folder / "best.pt"
@@ -265,22 +263,25 @@ class Pipeline:
         return self._run(
             "segmenter",
             {"data": _fingerprint(data.inputs), "steps": self.cfg.segmenter_steps},
-            self.cfg.segmenter_steps * 0.25,
             fn,
         )
 
     def _segment(self, ds: BagDataset, seg: Stage) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
+            from tqdm import tqdm
+
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
             from intentnav.scene.segmenters import OracleSegmenter
             from intentnav.scene.training import evaluate_segmenter, load_split
 
-            t0 = time.perf_counter()
-            net = NetworkSegmenter(seg.outputs["weights"])
-            segment_split(ds, "test", net, folder / "builtin")
-            t_net = time.perf_counter() - t0
-            segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True)
+            n = ds.num_images("test")
+            with tqdm(total=2 * n, desc="segment test images (network, oracle)", unit="img") as bar:
+                t0 = time.perf_counter()
+                net = NetworkSegmenter(seg.outputs["weights"])
+                segment_split(ds, "test", net, folder / "builtin", progress=bar.update)
+                t_net = time.perf_counter() - t0
+                segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True, progress=bar.update)
             images, labels = load_split(ds, "test", limit=300)
             metrics = evaluate_segmenter(net.model, images, labels)
             return {
@@ -338,31 +339,40 @@ def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     from intentnav.data.rosbag import BagDataset
     from intentnav.model.config import GanConfig
     from intentnav.model.training import train_run
+    from intentnav.process import report_progress
 
     torch.set_num_threads(1)
     cache, out, cfg_d = job
     ds = BagDataset(cache)
-    run = train_run(GanConfig.from_dict(cfg_d), ds.load("train"), ds.load("val"), out, mode="auto")
+    def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
+        report_progress(first_step)  # a resumed run has done these already
+        return lambda step, values: report_progress(1)
+
+    run = train_run(GanConfig.from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
 def evaluate_seeds(ds: BagDataset, out: Path, cfgs: dict[int, GanConfig], k: int) -> dict[str, Any]:
     """Per seed: Table 1 and min_k curves, without scene, with the built-in segmenter and
     with the oracle labels."""
+    from tqdm import tqdm
+
     from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
     from intentnav.model.training import load_generator
 
     test = ds.load("test")
     scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
     per_seed: dict[str, Any] = {}
-    for seed in cfgs:
-        model = load_generator(out / "gan" / f"seed{seed}" / "best.pt")
-        entry = {}
-        for source, scene in scenes.items():
-            est = scene_estimator(model, scene, k=k, seed=seed)
-            report, _, _ = evaluate_with_scene(est, test, scene, seed=seed)
-            entry[source] = report
-        per_seed[str(seed)] = entry
+    with tqdm(total=len(cfgs) * len(scenes), desc="fuse and evaluate", unit="run") as bar:
+        for seed in cfgs:
+            model = load_generator(out / "gan" / f"seed{seed}" / "best.pt")
+            entry = {}
+            for source, scene in scenes.items():
+                est = scene_estimator(model, scene, k=k, seed=seed)
+                report, _, _ = evaluate_with_scene(est, test, scene, seed=seed)
+                entry[source] = report
+                bar.update(1)
+            per_seed[str(seed)] = entry
     return {"k": k, "windows": len(test), "seeds": per_seed}
 
 

@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import time
 from pathlib import Path
 from typing import Any
 
 from intentnav.io import claim_folder
-from intentnav.process import worker_pool
+from intentnav.process import map_with_progress, report_progress
 from intentnav.sim.recorder import RecordConfig, record_bag
-
-_counter: Any = None
-
-
-def _init(counter: Any) -> None:
-    global _counter  # noqa: PLW0603 - the worker's handle on the shared progress counter
-    _counter = counter
-
-
-def _progress(n: int) -> None:
-    with _counter.get_lock():
-        _counter.value += n
 
 
 def _record(job: tuple[str, RecordConfig, int]) -> dict[str, Any]:
     from intentnav.sim.world import build_world
 
     path, cfg, seed = job
-    return record_bag(path, cfg, seed, build_world(cfg.world), progress=_progress)
+    return record_bag(path, cfg, seed, build_world(cfg.world), progress=report_progress)
 
 
 def bag_name(i: int, cfg: RecordConfig) -> str:
@@ -49,7 +36,6 @@ def simulate(
     Existing bags are kept unless ``force``. ``out`` must be new, empty or an earlier
     ``simulate`` output. Returns a summary of what is on disk.
     """
-    from tqdm import tqdm
 
     out = claim_folder(out, "bag", legacy=(bag_name(0, cfg),))
     paths = [out / bag_name(i, cfg) for i in range(bags)]
@@ -58,17 +44,7 @@ def simulate(
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
     w0 = time.perf_counter()
     if todo:
-        counter = mp.get_context("spawn").Value("q", 0)
-        with (
-            worker_pool(jobs, initializer=_init, initargs=(counter,)) as pool,
-            tqdm(total=per_bag * len(todo), desc=f"simulate {len(todo)} bags", unit="frame") as bar,
-        ):
-            result = pool.map_async(_record, todo, chunksize=1)
-            while not result.ready():
-                result.wait(0.5)
-                bar.update(counter.value - bar.n)
-            result.get()
-            bar.update(counter.value - bar.n)
+        map_with_progress(_record, todo, jobs, per_bag * len(todo), f"simulate {len(todo)} bags", "frame")
 
     def size(p: Path) -> int:
         return p.stat().st_size if p.is_file() else sum(q.stat().st_size for q in p.rglob("*"))
