@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +19,12 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     assert (out / "report" / "report.html").read_text().count("<img") == 4
     results = json.loads((out / "evaluate" / "results.json").read_text())
     assert set(results["seeds"]) == {"0", "1", "2"}
+    # The README's control-loop snippet runs as written on this run's outputs.
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    snippet = readme.split("## In a control loop", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    scope: dict[str, object] = {}
+    exec(snippet.replace("runs/reproduce/", f"{out}/"), scope)  # noqa: S102 - the README's own code
+    assert scope["out"].trajectories.shape == (20, 8, 2)  # type: ignore[attr-defined]
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0

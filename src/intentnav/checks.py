@@ -76,7 +76,10 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
     """P(traversable) maps (..., H, W): float in [0, 1] (returned as float32), uint8 meaning
     P x 255 (returned as is; a uint8 map whose maximum is 1 is refused as ambiguous: 0/1
     probabilities or 1/255?), or bool (returned as float32)."""
-    a = np.asarray(maps)
+    try:
+        a = np.asarray(maps)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"{name} must be an (H, W) array ({exc})") from exc
     if a.ndim < 2 or a.shape[-1] < 1 or a.shape[-2] < 1:
         raise DataError(f"{name} must be (H, W), got shape {a.shape}")
     if a.dtype == np.bool_:
@@ -95,12 +98,30 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
 
 
 def in_ranges(cfg: object) -> None:
-    """Check every field named in ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
+    """Check that bool, str and tuple fields hold those types, and every field named in
+    ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
     whole numbers where the field's default is an int, finite reals otherwise; tuples element
     by element), raising ConfigError naming the first field out of range."""
     import dataclasses
 
-    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}  # type: ignore[arg-type]
+    defaults = {
+        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
+        for f in dataclasses.fields(cfg)  # type: ignore[arg-type]
+    }
+    for name, default in defaults.items():  # flags, names, tuples and nested configs keep their type
+        value = getattr(cfg, name)
+        if dataclasses.is_dataclass(default) and not isinstance(value, type(default)):
+            raise ConfigError(f"{name} must be a {type(default).__name__}, got {value!r}")
+        for kind in (bool, str, tuple):
+            if isinstance(default, kind) and not isinstance(value, kind):
+                raise ConfigError(f"{name} must be a {kind.__name__}, got {value!r}")
+        if (
+            isinstance(default, tuple)
+            and default
+            and isinstance(default[0], str)
+            and not all(isinstance(v, str) for v in value)
+        ):
+            raise ConfigError(f"{name} must be names, got {value!r}")
     for name, (low, high) in getattr(type(cfg), "RANGES", {}).items():
         value, default = getattr(cfg, name), defaults[name]
         integral = isinstance(default[0] if isinstance(default, tuple) else default, int)

@@ -287,7 +287,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, inference, simulation
+    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, simulation
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -297,6 +297,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         simulation.run(args.results, args.runs, jobs=args.jobs)
     elif args.suite == "faults":
         faults.run(args.results, args.runs)
+    elif args.suite == "fuzz":
+        fuzz.run(args.results, args.runs, args.cases)
     else:
         inference.run(args.results, args.data, args.checkpoint)
     return 0
@@ -637,6 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
     p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
+    p.add_argument("--cases", type=ranged(int, 1), default=10_000, help="fuzz: cases per input kind (default 10000)")
     p.add_argument(
         "--checkpoint",
         type=Path,

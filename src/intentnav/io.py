@@ -153,3 +153,16 @@ def refuse_inputs_inside(inputs: list[Path], output: Path) -> None:
         q = Path(p).resolve()
         if q == out or out in q.parents:
             raise ConfigError(f"{p} is inside the output folder {output}; write the output elsewhere")
+
+
+def replace_block(path: str | Path, name: str, content: str) -> None:
+    """Replace the text between ``<!-- <name>:start -->`` and ``<!-- <name>:end -->`` in the
+    file at ``path`` (appending the block when it is missing), atomically."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    text = Path(path).read_text()
+    block = f"{start}\n{content.strip()}\n{end}"
+    if start in text and end in text:
+        text = re.sub(re.escape(start) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    write_text(text, path)

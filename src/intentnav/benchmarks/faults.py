@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.benchmarks.runner import write_table
+from intentnav.benchmarks.runner import update_reliability, write_table
 
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
 
@@ -133,6 +133,7 @@ def run(results: Path, runs: Path, points: int = 10) -> dict[str, Any]:
         steps = ", ".join(str(c["resumed_from_step"]) for c in r["cases"])
         lines.append(f"| {name} | {r['identical']}/{r['points']} | {steps} |")
     write_table(results, "faults", out, "\n".join(lines) + "\n")
+    update_reliability(results)
     print("\n".join(lines))
     return out
 

@@ -26,6 +26,7 @@ such a folder is ever replaced.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -98,6 +99,15 @@ class BagContents:
     cam_R: np.ndarray
     cam_t: np.ndarray
     skipped: dict[str, int]
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def is_bag(path: Path) -> bool:
@@ -379,6 +389,7 @@ def build_dataset(
                 arrays["label_format"] = np.asarray(lab_fmt)
             ((width, height),) = sizes
             np.savez(tmp / f"{split}.npz", width=width, height=height, **arrays)
+            meta.setdefault("sha256", {})[split] = file_digest(tmp / f"{split}.npz")
             ws = WindowSet(arrays["past"], arrays["future"], np.arange(len(arrays["past"])), cfg.dt)
             meta["splits"][split] = {"bags": info, "windows": len(ws), "difficulty": difficulty(ws)}
             start += n
@@ -419,6 +430,9 @@ class BagDataset:
             raise DataError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
         if split not in self._arrays:
             path = self.cache / f"{split}.npz"
+            want = self.meta.get("sha256", {}).get(split)  # caches before the digest have none
+            if want is not None and path.is_file() and file_digest(path) != want:
+                raise DataError(f"{path}: corrupt (its content does not match meta.json's digest); rebuild the cache")
             try:
                 arrays = dict(np.load(path, allow_pickle=False))
             except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -446,6 +460,16 @@ class BagDataset:
         e = windows.extras
         w, h = self.image_size(split)
         return Camera.from_matrices(e["K"][i], e["cam_R"][i], e["cam_t"][i], w, h)
+
+    def estimator_inputs(self, split: str, i: int) -> tuple[np.ndarray, np.ndarray, Camera]:
+        """What a control loop hands ``IntentEstimator.estimate`` at window ``i`` of ``split``:
+        the past (M, 2) float64 metres, map frame, one step apart; the RGB image (H, W, 3)
+        uint8 nearest that moment; and its camera."""
+        windows = self.load(split)
+        if not 0 <= i < len(windows):
+            raise DataError(f"{self.name}/{split}: window {i} of {len(windows)}")
+        image = self.image(split, int(windows.extras["image"][i]))
+        return windows.past[i], image, self.camera(split, windows, i)
 
     def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
         """The traversability maps that `intentnav segment` stored for ``split`` (in

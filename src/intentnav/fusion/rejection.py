@@ -39,6 +39,7 @@ class FusionConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        checks.in_ranges(self)
         checks.whole(self.k, "k")
         checks.whole(self.batch, "batch")
         checks.whole(self.max_proposals, "max_proposals", self.k)

@@ -8,6 +8,7 @@ resumed run reproduces the uninterrupted one bit for bit on the same machine.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -31,6 +32,34 @@ from intentnav.process import deferred_interrupts
 CHECKPOINT_VERSION = 1
 
 
+def content_digest(obj: Any) -> str:
+    """SHA-256 of a checkpoint's content (tensors by value, in key order), stored inside it so
+    that a flipped byte anywhere is detected on loading."""
+    h = hashlib.sha256()
+
+    def feed(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            h.update(f"T{x.dtype}{tuple(x.shape)}".encode())
+            if x.numel():
+                h.update(x.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=repr):
+                h.update(repr(k).encode())
+                feed(x[k])
+            h.update(b"}")
+        elif isinstance(x, list | tuple):
+            h.update(b"[")
+            for v in x:
+                feed(v)
+            h.update(b"]")
+        else:
+            h.update(repr(x).encode())
+
+    feed(obj)
+    return h.hexdigest()
+
+
 def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[str, Any]:
     """Read a checkpoint; with ``expect``, fail naming every architecture field that differs."""
     path = Path(path)
@@ -42,6 +71,9 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
     if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
+    stored = ckpt.pop("sha256", None)  # checkpoints before the digest have none
+    if stored is not None and stored != content_digest(ckpt):
+        raise CheckpointError(f"{path}: corrupt (its content does not match the digest stored in it)")
     try:
         ckpt["config"] = GanConfig.from_dict(dict(ckpt["config"]))
     except (KeyError, TypeError, ValueError) as exc:
@@ -228,8 +260,10 @@ class Trainer:
 
     def save(self, name: str) -> Path:
         path = self.out_dir / name
+        ckpt = self._checkpoint()
+        ckpt["sha256"] = content_digest(ckpt)
         with atomic_path(path) as tmp:
-            torch.save(self._checkpoint(), tmp)
+            torch.save(ckpt, tmp)
         return path
 
     def resume(self, path: str | Path) -> None:

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numba
 import numpy as np
 
+from intentnav.checks import in_ranges
 from intentnav.errors import ConfigError, DataError
 from intentnav.geometry.camera import MIN_DEPTH
 
@@ -41,7 +43,10 @@ class TraversabilityConfig:
     blind_zone: bool = True
     outside_value: float = 0.5
 
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"foot_radius": (0.0, 100.0), "outside_value": (0.0, 1.0)}
+
     def __post_init__(self) -> None:
+        in_ranges(self)
         if not self.traversable:
             raise ConfigError("the traversable class set is empty")
         if self.foot_radius < 0 or not 0 <= self.outside_value <= 1:

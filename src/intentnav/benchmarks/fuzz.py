@@ -1,0 +1,339 @@
+"""``intentnav benchmark fuzz``: generated inputs for every public entry point, each of which
+must either work, giving finite, in-range outputs, or raise the project's own error
+(``IntentNavError``) with a one-line message. Anything else (another exception, a NaN, an
+out-of-range value, a multi-line message) is a failure. Writes ``<results>/fuzz.{json,md}``.
+
+The same properties run in the tests with a few hundred cases each (``tests/test_fuzz.py``);
+the benchmark runs ``cases`` (default 10 000) per input kind. Needs the ``[test]`` extra
+(hypothesis).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.errors import IntentNavError
+
+Outcome = str  # "ok" or "refused" (a one-line IntentNavError); anything else raises
+
+
+def _outcome(fn: Callable[[], Any]) -> Outcome:
+    """Run ``fn``: "ok", or "refused" for a one-line IntentNavError; re-raise anything else."""
+    try:
+        fn()
+    except IntentNavError as exc:
+        text = str(exc)
+        if not text or "\n" in text:
+            raise AssertionError(f"error message is not one line: {text!r}") from exc
+        return "refused"
+    return "ok"
+
+
+def _finite(a: Any, what: str, low: float = -math.inf, high: float = math.inf) -> None:
+    a = np.asarray(a, dtype=np.float64)
+    if not np.isfinite(a).all() or (a.size and (a.min() < low or a.max() > high)):
+        raise AssertionError(f"{what}: non-finite or outside [{low}, {high}]")
+
+
+# -- the properties ------------------------------------------------------------------------
+class Cases:
+    """One method per input kind; each takes generated raw inputs and checks the contract."""
+
+    def __init__(self) -> None:
+        import torch
+
+        from intentnav.estimator import IntentEstimator
+        from intentnav.fusion.rejection import FusionConfig
+        from intentnav.geometry.camera import Camera, look_at
+        from intentnav.model.config import GanConfig
+        from intentnav.model.generator import Generator
+        from intentnav.scene.segmenters import OracleSegmenter
+
+        torch.manual_seed(0)
+        self.generator = Generator(GanConfig()).eval()
+        fusion = FusionConfig(k=4, max_proposals=64)
+        self.estimator = IntentEstimator(self.generator, OracleSegmenter(), fusion=fusion)
+        K = np.array([[40.0, 0, 32], [0, 40, 24], [0, 0, 1]])
+        self.cam = Camera.from_matrices(K, *look_at([0.0, 0.0, 1.2], 0.0, 0.3), 64, 48)
+
+    def trajectory(self, past: np.ndarray, seed: Any, k: Any) -> Outcome:
+        from intentnav.model.generator import sample_futures
+
+        def run() -> None:
+            out = sample_futures(self.generator, past, k, seed=seed)
+            _finite(out, "samples")
+
+        return _outcome(run)
+
+    def camera(self, K: np.ndarray, yaw: float, pitch: float, t: np.ndarray, size: tuple[int, int]) -> Outcome:
+        from intentnav.geometry.camera import Camera, look_at
+
+        def run() -> None:
+            R, _ = look_at([0.0, 0.0, 1.0], yaw, pitch)
+            cam = Camera.from_matrices(K, R, t, *size)
+            pts = cam.reference_point() + np.random.default_rng(0).uniform(-20, 20, (50, 2))
+            pix, _, vis = cam.project(pts)
+            _finite(pix[vis], "visible pixels", -0.5, max(size) + 0.5)
+
+        return _outcome(run)
+
+    def _estimate(self, past: Any, image: Any, trav: Any, seed: Any) -> None:
+        e = self.estimator.estimate(past, image, self.cam, traversability=trav, seed=seed)
+        _finite(e.trajectories, "trajectories")
+        _finite(e.likelihood, "likelihood", 0.0, 1.0)
+        _finite(e.acceptance_rate, "acceptance rate", 0.0, 1.0)
+
+    def estimate(self, past: np.ndarray, trav: Any, seed: Any) -> Outcome:
+        return _outcome(lambda: self._estimate(past, None, trav, seed))
+
+    def image(self, image: np.ndarray) -> Outcome:
+        past = np.cumsum(np.full((8, 2), 0.3), axis=0)
+        return _outcome(lambda: self._estimate(past, image, None, 0))
+
+    def map(self, trav: Any) -> Outcome:
+        from intentnav import checks
+
+        def run() -> None:
+            m = checks.traversability(trav)
+            scale = 255.0 if m.dtype == np.uint8 else 1.0
+            _finite(m / scale, "map", 0.0, 1.0)
+
+        return _outcome(run)
+
+    def segmenter_output(self, probs: np.ndarray, shape: tuple[int, int]) -> Outcome:
+        from intentnav.labels import CITYSCAPES
+        from intentnav.scene.segmenters import check_probs
+        from intentnav.scene.traversability import traversability_map
+
+        def run() -> None:
+            p = check_probs(probs, CITYSCAPES, shape)
+            _finite(traversability_map(p, [0, 1]), "traversability", 0.0, 1.0)
+
+        return _outcome(run)
+
+    def config(self, name: str, kwargs: dict[str, Any]) -> Outcome:
+        from intentnav.data.rosbag import BuildConfig
+        from intentnav.fusion.rejection import FusionConfig
+        from intentnav.model.config import GanConfig
+        from intentnav.scene.training import SegTrainConfig
+        from intentnav.scene.traversability import TraversabilityConfig
+        from intentnav.sim.recorder import RecordConfig
+        from intentnav.sim.renderer import CameraConfig
+
+        cls = {
+            "gan": GanConfig,
+            "fusion": FusionConfig,
+            "traversability": TraversabilityConfig,
+            "segtrain": SegTrainConfig,
+            "record": RecordConfig,
+            "camera": CameraConfig,
+            "build": BuildConfig,
+        }[name]
+
+        def run() -> None:
+            try:
+                cls(**kwargs)
+            except TypeError as exc:  # an unknown keyword: not reachable from the CLI
+                raise AssertionError("generated an unknown field") from exc
+
+        return _outcome(run)
+
+    def bag(self, data: bytes, folder: Path) -> Outcome:
+        from intentnav.data.rosbag import read_bag
+
+        path = folder / "fuzz.bag"
+        path.write_bytes(data)
+        return _outcome(lambda: read_bag(path))
+
+
+# -- strategies ----------------------------------------------------------------------------
+def strategies() -> dict[str, Any]:
+    """Hypothesis strategies per input kind: tuples of arguments for the ``Cases`` method."""
+    from hypothesis import strategies as st
+    from hypothesis.extra import numpy as hnp
+
+    floats = st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True, width=64),
+        st.floats(-1e8, 1e8),
+        st.floats(-30, 30),
+    )
+    floats32 = st.floats(allow_nan=True, allow_infinity=True, width=32)
+    seeds = st.one_of(st.integers(-5, 2**70), st.floats(-2, 2), st.booleans(), st.none())
+    walk = hnp.arrays(np.float64, st.tuples(st.integers(0, 3), st.integers(0, 10), st.integers(1, 3)), elements=floats)
+    base_walk = st.tuples(st.floats(-1e7, 1e7), st.floats(-1e7, 1e7)).map(
+        lambda o: np.cumsum(np.random.default_rng(1).normal(0, 0.5, (1, 8, 2)), axis=1) + np.array(o)
+    )
+    pasts = st.one_of(walk, base_walk, base_walk.map(lambda a: a * 1e3))
+    map_dtypes = st.sampled_from([np.float32, np.float64, np.uint8, np.bool_, np.int32, np.float16])
+    maps: Any = st.one_of(
+        map_dtypes.flatmap(lambda dt: hnp.arrays(dt, st.tuples(st.integers(0, 3), st.integers(0, 5)))),
+        map_dtypes.flatmap(lambda dt: hnp.arrays(dt, (48, 64))),
+        st.just(np.ones((48, 64), np.uint8)),
+        st.lists(st.lists(st.floats(-1, 2), min_size=1, max_size=3), min_size=1, max_size=3),
+    )
+    kmat = st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4), st.floats(-1e3, 1e3)).map(
+        lambda v: np.array([[v[0], 0, v[2]], [0, v[1], v[2]], [0, 0, 1.0]])
+    )
+    field_values = st.one_of(
+        st.integers(-(2**65), 2**65), st.floats(allow_nan=True), st.booleans(), st.text(max_size=3), st.none()
+    )
+    configs = st.sampled_from(["gan", "fusion", "traversability", "segtrain", "record", "camera", "build"]).flatmap(
+        lambda name: st.tuples(st.just(name), st.dictionaries(st.sampled_from(_FIELDS[name]), field_values, max_size=3))
+    )
+    return {
+        "trajectory": st.tuples(pasts, seeds, st.one_of(st.integers(-3, 50), st.floats(-1, 5), st.just(10**9))),
+        "camera": st.tuples(
+            kmat,
+            st.floats(-7, 7),
+            st.floats(-2, 2),
+            hnp.arrays(np.float64, 3, elements=floats),
+            st.tuples(st.integers(-2, 500), st.integers(-2, 500)),
+        ),
+        "estimate": st.tuples(pasts.map(lambda a: a[0] if a.ndim == 3 and len(a) else a), maps, seeds),
+        "image": st.tuples(
+            st.one_of(
+                st.sampled_from([np.uint8, np.float32, np.int16]).flatmap(
+                    lambda dt: (
+                        hnp.arrays(dt, st.tuples(st.integers(0, 6), st.integers(0, 6), st.integers(1, 5)))
+                        | hnp.arrays(dt, st.tuples(st.integers(0, 6), st.integers(0, 6)))
+                    )
+                ),
+                hnp.arrays(np.uint8, (48, 64, 3)),  # the camera's size: segmented and fused
+            )
+        ),
+        "map": st.tuples(maps),
+        "segmenter_output": st.tuples(
+            hnp.arrays(
+                np.float32, st.tuples(st.integers(0, 20), st.integers(0, 4), st.integers(0, 4)), elements=floats32
+            ),
+            st.tuples(st.integers(0, 4), st.integers(0, 4)),
+        ),
+        "config": configs,
+    }
+
+
+def _fields(name: str) -> list[str]:
+    import dataclasses
+
+    from intentnav.data.rosbag import BuildConfig
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.model.config import GanConfig
+    from intentnav.scene.training import SegTrainConfig
+    from intentnav.scene.traversability import TraversabilityConfig
+    from intentnav.sim.recorder import RecordConfig
+    from intentnav.sim.renderer import CameraConfig
+
+    cls = {
+        "gan": GanConfig,
+        "fusion": FusionConfig,
+        "traversability": TraversabilityConfig,
+        "segtrain": SegTrainConfig,
+        "record": RecordConfig,
+        "camera": CameraConfig,
+        "build": BuildConfig,
+    }[name]
+    return [f.name for f in dataclasses.fields(cls) if not dataclasses.is_dataclass(f.default)]
+
+
+class _LazyFields(dict[str, list[str]]):
+    def __missing__(self, key: str) -> list[str]:
+        self[key] = _fields(key)
+        return self[key]
+
+
+_FIELDS = _LazyFields()
+
+
+def bag_bytes(valid: bytes) -> Any:
+    """Strategy: a valid bag truncated at a random offset, with random bytes flipped, or junk."""
+    from hypothesis import strategies as st
+
+    n = len(valid)
+    truncated = st.integers(0, n).map(lambda i: valid[:i])
+    flipped = st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, 255)), min_size=1, max_size=8).map(
+        lambda edits: bytes(_edit(valid, edits))
+    )
+    return st.one_of(truncated, flipped, st.binary(max_size=2000))
+
+
+def _edit(data: bytes, edits: list[tuple[int, int]]) -> bytearray:
+    b = bytearray(data)
+    for i, v in edits:
+        b[i] = v
+    return b
+
+
+def small_bag(folder: Path) -> bytes:
+    """The bytes of a short, valid simulated bag (64 x 48, 6 s)."""
+    from intentnav.sim.recorder import RecordConfig, record_bag
+    from intentnav.sim.renderer import CameraConfig
+    from intentnav.sim.world import WorldConfig
+
+    path = folder / "valid.bag"
+    world = WorldConfig(blocks_x=2, blocks_y=2, block_size=30.0, margin=10.0, seed=1)
+    record_bag(path, RecordConfig(minutes=0.1, world=world, camera=CameraConfig(width=64, height=48)), 0)
+    return path.read_bytes()
+
+
+def run_kind(kind: str, cases: int, folder: Path, seed: int = 0) -> dict[str, Any]:
+    """``cases`` generated inputs of one kind through its property; returns the counts."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import seed as hseed
+
+    target = Cases()
+    counts: Counter[str] = Counter()
+    strategy = bag_bytes(small_bag(folder)) if kind == "bag" else strategies()[kind]
+
+    @hseed(seed)
+    @settings(
+        max_examples=cases,
+        deadline=None,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+        derandomize=False,
+    )
+    @given(strategy)
+    def prop(args: Any) -> None:
+        if kind == "bag":
+            counts[target.bag(args, folder)] += 1
+        else:
+            counts[getattr(target, kind)(*args)] += 1
+
+    t0 = time.perf_counter()
+    prop()
+    return {"kind": kind, "cases": sum(counts.values()), **counts, "wall_s": time.perf_counter() - t0}
+
+
+KINDS = ("trajectory", "camera", "estimate", "image", "map", "segmenter_output", "config", "bag")
+
+
+def run(results: Path, runs: Path, cases: int = 10_000) -> dict[str, Any]:
+    """Every kind with ``cases`` inputs; any failure stops with hypothesis's minimal example."""
+    from intentnav.benchmarks.runner import update_reliability, write_table
+
+    folder = Path(runs) / "fuzz"
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {kind: run_kind(kind, cases, folder) for kind in KINDS}
+    lines = [
+        "# Fuzzing: every bad input gets the project's own one-line error",
+        "",
+        f"{cases} generated cases per input kind (hypothesis); each either worked with finite, in-range "
+        "outputs or was refused with an `IntentNavError` of one line. No other exception, hang, NaN or "
+        "out-of-range output occurred (one would have stopped the run). Generated by `intentnav benchmark fuzz`.",
+        "",
+        "| input kind | cases | worked | refused | wall (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for kind, r in out.items():
+        lines.append(f"| {kind} | {r['cases']} | {r.get('ok', 0)} | {r.get('refused', 0)} | {r['wall_s']:.0f} |")
+    write_table(results, "fuzz", out, "\n".join(lines) + "\n")
+    update_reliability(results)
+    print("\n".join(lines))
+    return out
