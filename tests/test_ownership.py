@@ -136,3 +136,37 @@ def _state(pid: int) -> str:
             return next(line for line in f if line.startswith("State:")).lower()
     except (OSError, StopIteration):
         return "zombie"
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1 MB tmpfs (root only; skipped where mounting is not allowed)."""
+    folder = tmp_path / "disk"
+    folder.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(folder)], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
+    yield folder
+    subprocess.run(["umount", str(folder)], check=False)
+
+
+def test_a_full_disk_fails_early_and_keeps_earlier_outputs(small_disk):
+    import numpy as np
+
+    from intentnav.data.windows import WindowSet
+    from intentnav.errors import OutputError
+    from intentnav.io import write_json
+    from intentnav.model.config import GanConfig
+    from intentnav.model.training import train_run
+
+    rng = np.random.default_rng(0)
+    w = np.cumsum(rng.normal(0, 1, (64, 16, 2)), axis=1)
+    ws = WindowSet(w[:, :8], w[:, 8:], np.arange(64), 0.5)
+    with pytest.raises(OutputError, match="MB free, training"):
+        train_run(GanConfig(batch_size=16, k=2, steps=2, hidden_dim=256, mlp_dim=512), ws, ws, small_disk / "run")
+    assert not (small_disk / "run" / "last.pt").exists()
+    write_json({"v": 1}, small_disk / "result.json")
+    with pytest.raises(OutputError, match="earlier outputs are intact"):
+        write_json({"v": "x" * 2_000_000}, small_disk / "result.json")  # does not fit
+    assert (small_disk / "result.json").read_text() == '{\n  "v": 1\n}\n'
+    assert sorted(p.name for p in small_disk.iterdir()) == ["result.json", "run"]  # no temporary left

@@ -166,3 +166,15 @@ def replace_block(path: str | Path, name: str, content: str) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     write_text(text, path)
+
+
+def require_free(folder: str | Path, need: int, what: str) -> None:
+    """Refuse (OutputError) before any work when ``folder``'s file system has less than
+    ``need`` bytes free."""
+    folder = Path(folder)
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free < need:
+        raise OutputError(f"{folder}: {free / 1e6:.1f} MB free, {what} needs about {need / 1e6:.1f} MB")

@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError, DataError, Interrupted
-from intentnav.io import atomic_path, claim_folder, write_json
+from intentnav.io import atomic_path, claim_folder, require_free, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
@@ -372,6 +372,9 @@ def train_run(
         for name in ("last.pt", "best.pt"):
             (out / name).unlink(missing_ok=True)
     trainer = Trainer(cfg, train, val, out, device=device)
+    params = sum(p.numel() for m in (trainer.gen, trainer.disc) for p in m.parameters())
+    # best.pt, last.pt and a temporary copy, each weights + two Adam moments in float32.
+    require_free(out, 3 * params * 4 * 3 + 1_000_000, "training (three checkpoints)")
     if mode == "resume" or (mode == "auto" and last.exists()):
         try:
             trainer.resume(last)
