@@ -25,6 +25,17 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     scope: dict[str, object] = {}
     exec(snippet.replace("runs/reproduce/", f"{out}/"), scope)  # noqa: S102 - the README's own code
     assert scope["out"].trajectories.shape == (20, 8, 2)  # type: ignore[attr-defined]
+    # The soak benchmark, two 1-second "minutes" at 30 Hz on the same outputs.
+    from intentnav.benchmarks import soak
+
+    s = soak.run(tmp_path / "res", out / "dataset" / "cache", out / "gan" / "seed0" / "best.pt", 2, minute_s=1.0)
+    assert (
+        s["minutes"] == 2
+        and s["repeated_inputs"] >= 1
+        and s["repeated_mismatches"] == 0
+        and all(m["calls"] > 0 for m in s["per_minute"])
+    )
+    assert (tmp_path / "res" / "soak.md").is_file()
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0

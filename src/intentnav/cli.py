@@ -287,7 +287,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, simulation
+    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, simulation, soak
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -299,6 +299,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         faults.run(args.results, args.runs)
     elif args.suite == "fuzz":
         fuzz.run(args.results, args.runs, args.cases)
+    elif args.suite == "soak":
+        soak.run(args.results, args.cache, args.gan, args.minutes)
     else:
         inference.run(args.results, args.data, args.checkpoint)
     return 0
@@ -640,6 +642,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument("--cases", type=ranged(int, 1), default=10_000, help="fuzz: cases per input kind (default 10000)")
+    p.add_argument("--minutes", type=ranged(int, 1, 1440), default=10, help="soak: minutes at 30 Hz (default 10)")
+    p.add_argument(
+        "--cache", type=Path, default=Path("runs/reproduce/dataset/cache"), help="soak: dataset cache (its test bag)"
+    )
+    p.add_argument(
+        "--gan", type=Path, default=Path("runs/reproduce/gan/seed0/best.pt"), help="soak: the generator checkpoint"
+    )
     p.add_argument(
         "--checkpoint",
         type=Path,
