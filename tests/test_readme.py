@@ -1,0 +1,57 @@
+"""Every `intentnav` command the README shows runs, with sizes cut down, so the README cannot
+rot. The heavy benchmarks (simulation, faults, fuzz, soak) are only parsed here: their small
+versions run in their own tests."""
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from intentnav.cli import build_parser, main
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+SMALL = {  # appended to a command (after the subcommand words) to cut it down
+    "train": ["--steps", "2", "--val-every", "1", "--batch-size", "16", "--k", "2", "--val-windows", "20"],
+    "segmenter train": ["--steps", "2", "--every", "4", "--val-images", "2"],
+    "segmenter evaluate": ["--limit", "4"],
+    "benchmark eth-ucy": ["--steps", "2"],
+}
+PARSED_ONLY = ("benchmark simulation", "benchmark faults", "benchmark fuzz", "benchmark soak")
+ETH_UCY = ("train", "evaluate", "predict", "quickstart", "benchmark")
+
+
+def readme_commands() -> list[str]:
+    """The `intentnav ...` lines of the README's bash blocks, in order, comments removed."""
+    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    lines = [line.split("#", 1)[0].strip() for block in blocks for line in block.splitlines()]
+    return [line for line in lines if line.startswith("intentnav ")]
+
+
+def _words(argv: list[str]) -> str:
+    return " ".join(a for a in argv[:2] if not a.startswith("-"))
+
+
+def test_every_command_line_parses():
+    parser = build_parser()
+    commands = readme_commands()
+    assert len(commands) >= 20
+    for line in commands:
+        parser.parse_args(shlex.split(line)[1:])  # exits (fails) on an unknown option
+
+
+@pytest.mark.slow
+def test_every_command_runs(tmp_path, monkeypatch, eth_ucy_root):
+    monkeypatch.chdir(tmp_path)
+    for line in readme_commands():
+        argv = shlex.split(line)[1:]
+        words = _words(argv)
+        if words in PARSED_ONLY:
+            continue
+        argv = argv + SMALL.get(words, [])
+        if argv[0] == "simulate":  # 18 s drives of 64 x 48 images
+            argv[argv.index("--minutes") + 1] = "0.3"
+            argv += ["--width", "64", "--height", "48"]
+        if argv[0] in ETH_UCY and "--dataset" not in argv and "--data" not in argv:
+            argv += ["--data", str(eth_ucy_root)]
+        assert main(argv) == 0, line
