@@ -90,3 +90,27 @@ def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_roo
     assert "rebuild" in _one_line_error(
         capsys, ["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "r")]
     )
+
+
+def test_a_library_message_over_many_lines_is_printed_as_one(capsys, monkeypatch):
+    from intentnav import cli
+    from intentnav.errors import DataError, one_line
+
+    assert one_line("Could not parse:\n'MSG: x'\n28\n") == "Could not parse: 'MSG: x' 28"
+
+    def broken(args):
+        raise DataError("bag.bag: cannot read the bag (AnyReaderError: Could not parse:\nMSG: tf2\n28)")
+
+    monkeypatch.setattr(cli, "cmd_dataset_build", broken)
+    parser = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), broken))
+    assert cli.main(["dataset", "build", "x.bag"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Could not parse: MSG: tf2 28" in err
+
+
+def _with_func(parser, func):
+    sub = next(a for a in parser._actions if a.dest == "command").choices["dataset"]
+    build = next(a for a in sub._actions if a.dest == "dataset_command").choices["build"]
+    build.set_defaults(func=func)
+    return parser

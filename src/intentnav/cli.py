@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from intentnav.checks import describe
-from intentnav.errors import IntentNavError, Interrupted
+from intentnav.errors import IntentNavError, Interrupted, one_line
 from intentnav.process import training_bar
 
 if TYPE_CHECKING:
@@ -665,7 +665,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except IntentNavError as exc:
-        print(f"intentnav: error: {exc}", file=sys.stderr)
+        print(f"intentnav: error: {one_line(str(exc), 2000)}", file=sys.stderr)
         return 2
     except Interrupted as exc:
         print(f"intentnav: interrupted: {exc}", file=sys.stderr)

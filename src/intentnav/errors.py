@@ -1,6 +1,12 @@
 """Domain exceptions. The CLI prints their message as one line and exits with status 2."""
 
 
+def one_line(text: str, limit: int = 300) -> str:
+    """``text`` (e.g. a library's message) on one line, at most ``limit`` characters."""
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
+
+
 class IntentNavError(Exception):
     """Base class of every error that intentnav reports to a user without a traceback."""
 

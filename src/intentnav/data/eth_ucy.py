@@ -35,7 +35,7 @@ def read_sgan_file(path: Path) -> np.ndarray:
     try:
         text = Path(path).read_text()
     except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
+        raise DataError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from exc
     rows: list[tuple[float, float, float, float]] = []
     lines: list[int] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -188,7 +188,7 @@ def load_scene_map(root: str | Path, scene: str) -> tuple[np.ndarray, Camera]:
         mask = np.asarray(Image.open(folder / "oracle.png"))
         h_pix2world = np.loadtxt(folder / "H_pix2world_sgan.txt")
     except (OSError, ValueError) as exc:
-        raise DataError(f"{folder}: cannot read the scene files ({exc})") from None
+        raise DataError(f"{folder}: cannot read the scene files ({exc})") from exc
     if mask.ndim != 2 or h_pix2world.shape != (3, 3):
         raise DataError(f"{folder}: expected a 2-D oracle.png and a 3 x 3 homography")
     camera = Camera.from_homography(np.linalg.inv(h_pix2world), mask.shape[1], mask.shape[0])

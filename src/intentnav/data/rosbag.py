@@ -43,7 +43,7 @@ from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
 from intentnav.data.statistics import difficulty
 from intentnav.data.tracks import Track, resample, sliding_windows
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
-from intentnav.errors import DataError
+from intentnav.errors import DataError, one_line
 from intentnav.geometry.camera import Camera
 from intentnav.io import MARKER, is_owned, refuse_inputs_inside, remove_owned, temporary_name, write_json
 
@@ -211,7 +211,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     except DataError:
         raise
     except Exception as exc:  # noqa: BLE001 - rosbags raises many classes for broken files
-        raise DataError(f"{path}: cannot read the bag ({exc.__class__.__name__}: {exc})") from None
+        raise DataError(f"{path}: cannot read the bag ({exc.__class__.__name__}: {one_line(str(exc))})") from exc
     if not odom:
         raise DataError(f"{path}: topic {topics.odometry} has no messages (empty bag?)")
     if not imgs:

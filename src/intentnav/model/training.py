@@ -68,7 +68,7 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from exc
     if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
     stored = ckpt.pop("sha256", None)  # checkpoints before the digest have none

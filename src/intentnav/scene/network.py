@@ -175,7 +175,7 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
         fmt = blob.get("format")
         cfg = SegNetConfig.from_dict(blob["config"]) if fmt == FORMAT else None
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
-        raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from None
+        raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from exc
     if cfg is None:
         raise ConfigError(
             f"{p}: segmenter weights of format {fmt!r}; this intentnav reads {FORMAT!r} "
@@ -187,7 +187,7 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
     try:
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()})
     except (RuntimeError, KeyError, AttributeError) as exc:
-        raise ConfigError(f"{p}: weights do not fit their own config ({exc.__class__.__name__})") from None
+        raise ConfigError(f"{p}: weights do not fit their own config ({exc.__class__.__name__})") from exc
     return model.eval(), blob.get("metrics", {})
 
 

@@ -137,7 +137,7 @@ class SegformerSegmenter:
         try:
             self.model = SegformerForSemanticSegmentation.from_pretrained(path, local_files_only=True).eval().to(device)
         except (OSError, ValueError) as exc:
-            raise ConfigError(f"{path}: cannot load SegFormer ({exc})") from None
+            raise ConfigError(f"{path}: cannot load SegFormer ({exc})") from exc
         try:
             self.processor = SegformerImageProcessorPil.from_pretrained(path, local_files_only=True)
         except OSError:  # no preprocessor_config.json: the library's defaults
@@ -187,7 +187,7 @@ class OnnxSegmenter:
         try:
             self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own classes
-            raise ConfigError(f"{path}: not a loadable ONNX model ({exc.__class__.__name__})") from None
+            raise ConfigError(f"{path}: not a loadable ONNX model ({exc.__class__.__name__})") from exc
         self.input = self.session.get_inputs()[0].name
         self.outputs_probabilities = self.session.get_outputs()[0].name == "probabilities"
         self.labels = tuple(labels)

@@ -201,7 +201,7 @@ def record_carla(  # pragma: no cover - needs a CARLA server
     try:
         world = client.load_world(cfg.town) if cfg.town else client.get_world()
     except RuntimeError as exc:
-        raise ConfigError(f"cannot reach a CARLA server at {cfg.host}:{cfg.port} ({exc})") from None
+        raise ConfigError(f"cannot reach a CARLA server at {cfg.host}:{cfg.port} ({exc})") from exc
     original = world.get_settings()
     settings = world.get_settings()
     settings.synchronous_mode = True
