@@ -119,23 +119,7 @@ class Cases:
         return _outcome(run)
 
     def config(self, name: str, kwargs: dict[str, Any]) -> Outcome:
-        from intentnav.data.rosbag import BuildConfig
-        from intentnav.fusion.rejection import FusionConfig
-        from intentnav.model.config import GanConfig
-        from intentnav.scene.training import SegTrainConfig
-        from intentnav.scene.traversability import TraversabilityConfig
-        from intentnav.sim.recorder import RecordConfig
-        from intentnav.sim.renderer import CameraConfig
-
-        cls = {
-            "gan": GanConfig,
-            "fusion": FusionConfig,
-            "traversability": TraversabilityConfig,
-            "segtrain": SegTrainConfig,
-            "record": RecordConfig,
-            "camera": CameraConfig,
-            "build": BuildConfig,
-        }[name]
+        cls = config_classes()[name]
 
         def run() -> None:
             try:
@@ -219,9 +203,8 @@ def strategies() -> dict[str, Any]:
     }
 
 
-def _fields(name: str) -> list[str]:
-    import dataclasses
-
+def config_classes() -> dict[str, type]:
+    """The configs a user builds, by short name."""
     from intentnav.data.rosbag import BuildConfig
     from intentnav.fusion.rejection import FusionConfig
     from intentnav.model.config import GanConfig
@@ -230,7 +213,7 @@ def _fields(name: str) -> list[str]:
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.renderer import CameraConfig
 
-    cls = {
+    return {
         "gan": GanConfig,
         "fusion": FusionConfig,
         "traversability": TraversabilityConfig,
@@ -238,8 +221,13 @@ def _fields(name: str) -> list[str]:
         "record": RecordConfig,
         "camera": CameraConfig,
         "build": BuildConfig,
-    }[name]
-    return [f.name for f in dataclasses.fields(cls) if not dataclasses.is_dataclass(f.default)]
+    }
+
+
+def _fields(name: str) -> list[str]:
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(config_classes()[name]) if not dataclasses.is_dataclass(f.default)]
 
 
 class _LazyFields(dict[str, list[str]]):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -101,20 +102,35 @@ def min_k_figure(curves: dict[str, dict[str, list[float]]], path: str | Path) ->
     return _save(fig, path, 110)
 
 
-def _draw_world(a: Axes, past: np.ndarray, truth: np.ndarray, accepted: np.ndarray, rejected: np.ndarray) -> None:
-    def line(traj: np.ndarray, **kw: Any) -> None:  # futures start at the current position
-        full = np.concatenate([past[-1:], traj])
-        a.plot(full[:, 0], full[:, 1], **kw)
+def _draw_futures(
+    a: Axes,
+    to_plot: Callable[[np.ndarray], np.ndarray],
+    past: np.ndarray,
+    truth: np.ndarray,
+    accepted: np.ndarray,
+    rejected: np.ndarray,
+    truth_colour: str,
+) -> None:
+    """Rejected and accepted samples, their means in bold, and the truth, each joined to the
+    current position; ``to_plot`` maps (n, 2) world points to the axes' (n, 2) coordinates."""
+
+    def line(traj: np.ndarray, **kw: Any) -> None:
+        xy = to_plot(np.concatenate([past[-1:], traj]))
+        a.plot(xy[:, 0], xy[:, 1], **kw)
 
     for r in rejected:
-        line(r, color="tab:blue", alpha=0.25, lw=0.8)
+        line(r, color="tab:blue", alpha=0.3, lw=0.8)
     for s in accepted:
-        line(s, color="tab:red", alpha=0.5, lw=0.8)
+        line(s, color="tab:red", alpha=0.55, lw=0.8)
     if len(rejected):
-        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5, label="rejected (mean bold)")
-    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5, label="accepted (mean bold)")
+        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5, label="rejected proposals (mean bold)")
+    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5, label="intentions (mean bold)")
+    line(truth, color=truth_colour, lw=2, label="ground truth")
+
+
+def _draw_world(a: Axes, past: np.ndarray, truth: np.ndarray, accepted: np.ndarray, rejected: np.ndarray) -> None:
     a.plot(past[:, 0], past[:, 1], "k.-", lw=2, label="observed past")
-    line(truth, color="tab:green", lw=2, label="ground truth")
+    _draw_futures(a, lambda xy: xy, past, truth, accepted, rejected, "tab:green")
 
 
 def _draw_image(
@@ -126,22 +142,12 @@ def _draw_image(
     accepted: np.ndarray,
     rejected: np.ndarray,
 ) -> None:
+    def to_pixels(xy: np.ndarray) -> np.ndarray:
+        pix, _, vis = camera.project(xy)
+        return np.where(vis[:, None], pix, np.nan)
+
     a.imshow(background)
-
-    def line(traj: np.ndarray, **kw: Any) -> None:
-        full = np.concatenate([past[-1:], traj])
-        pix, _, vis = camera.project(full)
-        pix = np.where(vis[:, None], pix, np.nan)
-        a.plot(pix[:, 0], pix[:, 1], **kw)
-
-    for r in rejected:
-        line(r, color="tab:blue", alpha=0.35, lw=0.8)
-    for s in accepted:
-        line(s, color="tab:red", alpha=0.6, lw=0.8)
-    if len(rejected):
-        line(np.mean(rejected, axis=0), color="tab:blue", lw=2.5, label="rejected proposals (mean bold)")
-    line(np.mean(accepted, axis=0), color="tab:red", lw=2.5, label="intentions (mean bold)")
-    line(truth, color="lime", lw=2, label="ground truth")
+    _draw_futures(a, to_pixels, past, truth, accepted, rejected, "lime")
     a.set_xlim(0, camera.width)
     a.set_ylim(camera.height, 0)
     a.set_axis_off()
