@@ -7,10 +7,11 @@ from intentnav.benchmarks.faults import kill_and_resume
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("model", ["gan", "segmenter"])
 @pytest.mark.parametrize("name", ["SIGINT", "SIGTERM", "SIGKILL"])
-def test_kill_and_resume_is_bit_identical(tmp_path_factory, name):
-    work = tmp_path_factory.getbasetemp() / "faults"  # one reference run for the three signals
-    result = kill_and_resume(work, name, points=1, seed=7)
+def test_kill_and_resume_is_bit_identical(tmp_path_factory, name, model):
+    work = tmp_path_factory.getbasetemp() / "faults"  # one reference run per model
+    result = kill_and_resume(work, name, points=1, seed=7, model=model)
     case = result["cases"][0]
     assert case["identical"], f"{name} after {case['delay_s']:.2f} s: {case['differ']} differ"
 

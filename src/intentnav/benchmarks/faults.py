@@ -1,10 +1,11 @@
 """``intentnav benchmark faults``: training interrupted by SIGINT, SIGTERM or SIGKILL at random
 moments and resumed must end bit-identical to an uninterrupted run with the same seed
-(weights, optimiser states, RNG stream, batch order, validation history). Writes
-``<results>/faults.{json,md}``; the tests run a small version of the same check.
+(weights, optimiser states, RNG stream, batch order, validation history), for the GAN and for
+the built-in segmenter. Writes ``<results>/faults.{json,md}``; the tests run a small version.
 
-The child run is ``python -m intentnav.benchmarks.faults <folder>``: a small GAN on synthetic
-random-walk windows, resumed from ``<folder>/last.pt`` when there is one.
+The child run is ``python -m intentnav.benchmarks.faults <folder> <gan|segmenter>``: a small
+GAN on synthetic random-walk windows, or a small segmenter on synthetic images, resumed from
+what an earlier run left in ``<folder>``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.benchmarks.runner import update_reliability, write_table
+from intentnav.io import MARKER
 
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
 
@@ -38,22 +40,35 @@ def _windows(n: int, seed: int) -> Any:
     return WindowSet(steps[:, :8], steps[:, 8:], np.arange(n), 0.5, f"walks{seed}")
 
 
-def child(folder: Path) -> None:
+MODELS = {"gan": "last.pt", "segmenter": "state.pt"}  # what each run's resume reads
+
+
+def child(folder: Path, model: str) -> None:
     """One (possibly resumed) training run into ``folder``."""
     import torch
 
-    from intentnav.model.training import train_run
-
     torch.set_num_threads(1)
-    train_run(_config(), _windows(400, 0), _windows(100, 1), folder, mode="auto")
+    if model == "gan":
+        from intentnav.model.training import train_run
+
+        train_run(_config(), _windows(400, 0), _windows(100, 1), folder, mode="auto")
+        return
+    from intentnav.scene.training import SegTrainConfig, train_segmenter
+
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (8, 32, 48, 3), dtype=np.uint8)
+    labels = rng.integers(0, 3, (8, 32, 48), dtype=np.uint8)
+    cfg = SegTrainConfig(steps=80, batch=2, crop=(32, 48), val_every=20, val_images=2)
+    resume = (folder / "state.pt").exists()
+    train_segmenter(cfg, (images, labels), (images[:2], labels[:2]), folder, resume=resume)
 
 
-def _run_child(folder: Path, kill_after: float | None, signum: int) -> tuple[int, float]:
+def _run_child(folder: Path, model: str, kill_after: float | None, signum: int) -> tuple[int, float]:
     """Start the child; with ``kill_after`` send ``signum`` that many seconds after the
     child reported it is training. Returns its exit code and when the signal went."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "intentnav.benchmarks.faults", str(folder)],
+        [sys.executable, "-m", "intentnav.benchmarks.faults", str(folder), model],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -61,7 +76,7 @@ def _run_child(folder: Path, kill_after: float | None, signum: int) -> tuple[int
     sent = float("nan")
     if kill_after is not None:
         t0 = time.perf_counter()
-        ready = folder / "config.json"  # written when training starts
+        ready = folder / MARKER  # written when the run claims its folder
         while not ready.exists() and proc.poll() is None and time.perf_counter() - t0 < 120:
             time.sleep(0.01)
         time.sleep(kill_after)
@@ -72,7 +87,8 @@ def _run_child(folder: Path, kill_after: float | None, signum: int) -> tuple[int
 
 
 def compare(a: Path, b: Path) -> list[str]:
-    """Names of the checkpoint entries that differ between two last.pt (empty: identical)."""
+    """Names of the checkpoint entries that differ between two checkpoints (empty: identical);
+    the wall time a run spent is not compared."""
     import torch
 
     x = torch.load(a, map_location="cpu", weights_only=False)
@@ -87,51 +103,64 @@ def compare(a: Path, b: Path) -> list[str]:
             return isinstance(v, list | tuple) and len(u) == len(v) and all(map(same, u, v))
         return bool(u == v)
 
-    return sorted(k for k in x if not same(x[k], y.get(k)))
+    return sorted(k for k in x if k != "train_wall_s" and not same(x[k], y.get(k)))
 
 
-def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0) -> dict[str, Any]:
+def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, model: str = "gan") -> dict[str, Any]:
     """``points`` runs of: start, ``signal_name`` after a random delay, resume to the end;
-    each compared with one uninterrupted reference run."""
-    rng = np.random.default_rng(seed)
-    ref = work / "reference"
-    if not (ref / "last.pt").exists():
-        _run_child(ref, None, 0)
-    cases = []
-    for i in range(points):
-        folder = work / f"{signal_name}_{i}"
-        delay = float(rng.uniform(0.0, 2.5))
-        code, sent = _run_child(folder, delay, SIGNALS[signal_name])
-        resumed_from = None
-        if (folder / "last.pt").exists():
-            import torch
+    each compared with one uninterrupted reference run (the final checkpoint and state)."""
+    import torch
 
-            resumed_from = int(torch.load(folder / "last.pt", weights_only=False)["step"])
-        code2, _ = _run_child(folder, None, 0)
-        diff = compare(ref / "last.pt", folder / "last.pt") if code2 == 0 else ["resume failed"]
+    rng = np.random.default_rng(seed)
+    state = MODELS[model]
+    ref = work / f"{model}_reference"
+    if not (ref / state).exists():
+        _run_child(ref, model, None, 0)
+    cases: list[dict[str, Any]] = []
+    for i in range(points):
+        folder = work / f"{model}_{signal_name}_{i}"
+        delay = float(rng.uniform(0.0, 2.5 if model == "gan" else 2.0))
+        code, sent = _run_child(folder, model, delay, SIGNALS[signal_name])
+        resumed_from = None
+        if (folder / state).exists():
+            resumed_from = int(torch.load(folder / state, weights_only=False)["step"])
+        code2, _ = _run_child(folder, model, None, 0)
+        diff = []
+        for name in (state, "best.pt", "last.pt"):
+            if code2 != 0 or not (folder / name).exists():
+                diff = ["resume failed"]
+                break
+            diff += [f"{name}:{k}" for k in compare(ref / name, folder / name)]
         cases.append(
             {"delay_s": delay, "exit": code, "resumed_from_step": resumed_from, "identical": not diff, "differ": diff}
         )
-    return {"signal": signal_name, "points": points, "identical": sum(c["identical"] for c in cases), "cases": cases}
+    identical = sum(c["identical"] for c in cases)
+    return {"model": model, "signal": signal_name, "points": points, "identical": identical, "cases": cases}
 
 
 def run(results: Path, runs: Path, points: int = 10) -> dict[str, Any]:
     """Kill-and-resume at ``points`` random moments per signal; writes faults.{json,md}."""
     work = Path(runs) / "faults"
-    out = {name: kill_and_resume(work, name, points, seed=i) for i, name in enumerate(SIGNALS)}
+    out = {
+        f"{model} {name}": kill_and_resume(work, name, points, seed=i, model=model)
+        for model in MODELS
+        for i, name in enumerate(SIGNALS)
+    }
     lines = [
         "# Faults: kill and resume",
         "",
-        f"A small GAN run (160 steps, checkpoint every 40) stopped by each signal at {points} random "
-        "moments, then resumed to the end, compared with one uninterrupted run of the same seed "
-        "(weights, optimiser states, RNG, batch order, history). Generated by `intentnav benchmark faults`.",
+        f"A small GAN run (160 steps, checkpoint every 40) and a small segmenter run (80 steps, state "
+        f"saved every 20) stopped by each signal at {points} random moments, then resumed to the end, "
+        "compared with one uninterrupted run of the same seed (weights, optimiser states, schedule, RNG, "
+        "batch order, history; the last and best checkpoints). None: stopped before anything was saved, "
+        "so the resume started afresh. Generated by `intentnav benchmark faults`.",
         "",
-        "| signal | bit-identical | resumed from steps |",
-        "|---|---|---|",
+        "| run | signal | bit-identical | resumed from steps |",
+        "|---|---|---|---|",
     ]
-    for name, r in out.items():
+    for r in out.values():
         steps = ", ".join(str(c["resumed_from_step"]) for c in r["cases"])
-        lines.append(f"| {name} | {r['identical']}/{r['points']} | {steps} |")
+        lines.append(f"| {r['model']} | {r['signal']} | {r['identical']}/{r['points']} | {steps} |")
     write_table(results, "faults", out, "\n".join(lines) + "\n")
     update_reliability(results)
     print("\n".join(lines))
@@ -139,4 +168,4 @@ def run(results: Path, runs: Path, points: int = 10) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    child(Path(sys.argv[1]))
+    child(Path(sys.argv[1]), sys.argv[2])

@@ -110,7 +110,7 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
     faults = results / "faults.json"
     if faults.is_file():
         f = json.loads(faults.read_text())
-        parts = ", ".join(f"{name} {r['identical']}/{r['points']}" for name, r in f.items())
+        parts = ", ".join(f"{name}: {r['identical']}/{r['points']}" for name, r in f.items())
         lines.append(
             f"- **Interrupted training resumes bit-identically**: a run killed at random moments and resumed "
             f"ended identical to an uninterrupted one (weights, optimiser states, RNG, history): {parts}."
