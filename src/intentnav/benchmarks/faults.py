@@ -97,8 +97,9 @@ def compare(a: Path, b: Path) -> list[str]:
     def same(u: Any, v: Any) -> bool:
         if isinstance(u, torch.Tensor):
             return isinstance(v, torch.Tensor) and u.shape == v.shape and bool(torch.equal(u, v))
-        if isinstance(u, dict):
-            return isinstance(v, dict) and u.keys() == v.keys() and all(same(u[k], v[k]) for k in u)
+        if isinstance(u, dict):  # the wall time a run spent is no part of its result
+            keys = set(u) - {"train_wall_s"}
+            return isinstance(v, dict) and keys == set(v) - {"train_wall_s"} and all(same(u[k], v[k]) for k in keys)
         if isinstance(u, list | tuple):
             return isinstance(v, list | tuple) and len(u) == len(v) and all(map(same, u, v))
         return bool(u == v)
