@@ -163,7 +163,8 @@ def run(results: Path, runs: Path, points: int = 10) -> dict[str, Any]:
         steps = ", ".join(str(c["resumed_from_step"]) for c in r["cases"])
         lines.append(f"| {r['model']} | {r['signal']} | {r['identical']}/{r['points']} | {steps} |")
     write_table(results, "faults", out, "\n".join(lines) + "\n")
-    update_reliability(results)
+    if Path(results).resolve() == Path("benchmarks/results").resolve():
+        update_reliability(results)
     print("\n".join(lines))
     return out
 

@@ -322,6 +322,7 @@ def run(results: Path, runs: Path, cases: int = 10_000) -> dict[str, Any]:
     for kind, r in out.items():
         lines.append(f"| {kind} | {r['cases']} | {r.get('ok', 0)} | {r.get('refused', 0)} | {r['wall_s']:.0f} |")
     write_table(results, "fuzz", out, "\n".join(lines) + "\n")
-    update_reliability(results)
+    if Path(results).resolve() == Path("benchmarks/results").resolve():
+        update_reliability(results)
     print("\n".join(lines))
     return out

@@ -106,7 +106,7 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
     from intentnav.io import replace_block
 
     results = Path(results)
-    lines = ["Measured by `intentnav benchmark faults` and `intentnav benchmark fuzz`; not typed."]
+    lines = ["Measured by `intentnav benchmark faults`, `fuzz` and `soak` (`benchmarks/results/`); not typed."]
     faults = results / "faults.json"
     if faults.is_file():
         f = json.loads(faults.read_text())
@@ -124,6 +124,17 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
             f"- **Bad input gets one clear line**: {total} generated inputs ({kinds}); every one either "
             "worked with finite, in-range outputs or was refused with intentnav's own one-line error; "
             "no other exception, hang or NaN."
+        )
+    soak = results / "soak.json"
+    if soak.is_file():
+        k = json.loads(soak.read_text())
+        first, last = k["per_minute"][0], k["per_minute"][-1]
+        lines.append(
+            f"- **Load held**: `estimate` on test-bag images (segmentation included) at {k['rate_hz']:g} Hz for "
+            f"{k['minutes']} minutes, one thread: p50 / p99 latency {first['p50_ms']:.1f} / {first['p99_ms']:.1f} ms "
+            f"in the first minute, {last['p50_ms']:.1f} / {last['p99_ms']:.1f} ms in the last (p99 drift "
+            f"{k['p99_drift_pct']:+.1f} %); resident memory {k['rss_growth_pct']:+.2f} % from the first minute "
+            f"to the last; {k['repeated_inputs']} repeated inputs gave {k['repeated_mismatches']} different outputs."
         )
     lines.append(
         "- **Nothing of yours is deleted**: a command replaces only folders it wrote (they hold a "

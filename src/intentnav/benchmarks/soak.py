@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.benchmarks.runner import one_thread, write_table
+from intentnav.benchmarks.runner import one_thread, update_reliability, write_table
 from intentnav.errors import ConfigError
 
 RATE_HZ = 30.0
@@ -120,5 +120,7 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
         "",
     ]
     write_table(results, "soak", out, "\n".join(lines))
+    if Path(results).resolve() == Path("benchmarks/results").resolve():
+        update_reliability(results)
     print("\n".join(lines))
     return out
