@@ -129,11 +129,14 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
     if soak.is_file():
         k = json.loads(soak.read_text())
         first, last = k["per_minute"][0], k["per_minute"][-1]
+        p99 = np.array([m["p99_ms"] for m in k["per_minute"]])
+        trend = 100 * np.polyfit(np.arange(len(p99)), p99, 1)[0] * (len(p99) - 1) / p99.mean()
         lines.append(
             f"- **Load held**: `estimate` on test-bag images (segmentation included) at {k['rate_hz']:g} Hz for "
             f"{k['minutes']} minutes, one thread: p50 / p99 latency {first['p50_ms']:.1f} / {first['p99_ms']:.1f} ms "
             f"in the first minute, {last['p50_ms']:.1f} / {last['p99_ms']:.1f} ms in the last (p99 drift "
-            f"{k['p99_drift_pct']:+.1f} %); resident memory {k['rss_growth_pct']:+.2f} % from the first minute "
+            f"{k['p99_drift_pct']:+.1f} %, least-squares trend over the run {trend:+.1f} %, per-minute p99 "
+            f"{p99.min():.0f}-{p99.max():.0f} ms); resident memory {k['rss_growth_pct']:+.2f} % from the first minute "
             f"to the last; {k['repeated_inputs']} repeated inputs gave {k['repeated_mismatches']} different outputs."
         )
     lines.append(
