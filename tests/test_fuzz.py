@@ -5,7 +5,7 @@ import pytest
 
 from intentnav.benchmarks.fuzz import KINDS, run_kind
 
-CASES = {"bag": 60, "estimate": 150, "image": 150}
+CASES = {"bag": 60, "estimate": 150, "image": 150, "cli": 100}
 
 
 @pytest.mark.parametrize("kind", KINDS)

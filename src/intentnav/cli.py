@@ -298,7 +298,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "faults":
         faults.run(args.results, args.runs)
     elif args.suite == "fuzz":
-        fuzz.run(args.results, args.runs, args.cases)
+        fuzz.run(args.results, args.runs, args.cases, tuple(args.kinds or fuzz.KINDS))
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.gan, args.minutes)
     else:
@@ -642,6 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument("--cases", type=ranged(int, 1), default=10_000, help="fuzz: cases per input kind (default 10000)")
+    p.add_argument("--kinds", nargs="+", default=None, help="fuzz: input kinds (default all)")
     p.add_argument("--minutes", type=ranged(int, 1, 1440), default=10, help="soak: minutes at 30 Hz (default 10)")
     p.add_argument(
         "--cache", type=Path, default=Path("runs/reproduce/dataset/cache"), help="soak: dataset cache (its test bag)"
@@ -666,6 +667,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except IntentNavError as exc:
         print(f"intentnav: error: {one_line(str(exc), 2000)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the file system refused a path the user gave (too long, no access, ...)
+        where = f"{one_line(str(exc.filename), 200)}: " if exc.filename else ""
+        print(f"intentnav: error: {where}{exc.strerror or one_line(str(exc))}", file=sys.stderr)
         return 2
     except Interrupted as exc:
         print(f"intentnav: interrupted: {exc}", file=sys.stderr)

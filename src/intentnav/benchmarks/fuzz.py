@@ -11,6 +11,7 @@ the benchmark runs ``cases`` (default 10 000) per input kind. Needs the ``[test]
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -129,6 +130,30 @@ class Cases:
 
         return _outcome(run)
 
+    def cli(self, argv: list[str], folder: Path) -> Outcome:
+        """A command line whose inputs do not exist (so no long work can start): it must end
+        with status 2 and one line ``intentnav: error: ...``, whatever its options."""
+        import contextlib
+        import io
+
+        from intentnav.cli import main
+
+        err = io.StringIO()
+        cwd = os.getcwd()
+        os.chdir(folder)
+        try:
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                try:
+                    code = main(argv)
+                except SystemExit as exc:  # argparse's own errors
+                    code = exc.code if isinstance(exc.code, int) else 2
+        finally:
+            os.chdir(cwd)
+        lines = [line for line in err.getvalue().splitlines() if line.strip() and "%|" not in line]
+        if code != 2 or not lines or not lines[-1].startswith("intentnav: error:") or "Traceback" in err.getvalue():
+            raise AssertionError(f"{argv}: exit {code}, stderr {err.getvalue()[-500:]!r}")
+        return "refused"
+
     def bag(self, data: bytes, folder: Path) -> Outcome:
         from intentnav.data.rosbag import read_bag
 
@@ -200,6 +225,7 @@ def strategies() -> dict[str, Any]:
             st.tuples(st.integers(0, 4), st.integers(0, 4)),
         ),
         "config": configs,
+        "cli": cli_arguments(),
     }
 
 
@@ -222,6 +248,72 @@ def config_classes() -> dict[str, type]:
         "camera": CameraConfig,
         "build": BuildConfig,
     }
+
+
+# Commands whose inputs never exist in the fuzz folder, so that none can start long work.
+MISSING = {
+    "train": ["--data", "missing", "--out", "run"],
+    "evaluate": ["--checkpoint", "missing.pt"],
+    "predict": ["--checkpoint", "missing.pt", "--out", "p.npz"],
+    "quickstart": ["--data", "missing"],
+    "segment": ["--data", "missing"],
+    "segmenter train": ["--data", "missing"],
+    "segmenter evaluate": ["--data", "missing"],
+    "dataset build": ["missing.bag"],
+    "benchmark inference": ["--checkpoint", "missing.pt"],
+    "benchmark soak": ["--gan", "missing.pt"],
+}
+
+
+def _options(words: str) -> list[tuple[str, bool]]:
+    """The options of a subcommand: (flag, takes a value)."""
+    import argparse
+
+    from intentnav.cli import build_parser
+
+    parser: Any = build_parser()
+    for w in words.split():
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        if sub is None:  # a positional argument (benchmark's suite), not a subcommand
+            break
+        parser = sub.choices[w]
+    out = []
+    for a in parser._actions:
+        if a.option_strings and a.dest not in ("help",):
+            out.append((a.option_strings[-1], a.nargs != 0))
+    return out
+
+
+def cli_arguments() -> Any:
+    """Strategy: (argv,) with a subcommand of ``MISSING``, its required missing inputs, and up
+    to four of its options with random values."""
+    from hypothesis import strategies as st
+
+    values = st.one_of(
+        st.integers(-(2**65), 2**65).map(str),
+        st.floats(allow_nan=True, allow_infinity=True).map(repr),
+        st.sampled_from(["", "0", "-1", "1e400", "nan", "cuda", "x" * 300, "../..", "/proc/x", "1 2"]),
+        st.text(max_size=8),
+    )
+
+    def build(words: str) -> Any:
+        opts = _options(words)
+        chosen = st.lists(st.sampled_from(opts), max_size=4)
+        return chosen.flatmap(
+            lambda picked: st.tuples(*[values if takes else st.just(None) for _, takes in picked]).map(
+                lambda vals: [
+                    *words.split(),
+                    *MISSING[words],
+                    *[
+                        x
+                        for (flag, _), v in zip(picked, vals, strict=True)
+                        for x in ((flag,) if v is None else (flag, v))
+                    ],
+                ]
+            )
+        )
+
+    return st.sampled_from(sorted(MISSING)).flatmap(build).map(lambda argv: (argv,))
 
 
 def _fields(name: str) -> list[str]:
@@ -291,6 +383,8 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0) -> dict[str, An
     def prop(args: Any) -> None:
         if kind == "bag":
             counts[target.bag(args, folder)] += 1
+        elif kind == "cli":
+            counts[target.cli(args[0], folder)] += 1
         else:
             counts[getattr(target, kind)(*args)] += 1
 
@@ -299,16 +393,22 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0) -> dict[str, An
     return {"kind": kind, "cases": sum(counts.values()), **counts, "wall_s": time.perf_counter() - t0}
 
 
-KINDS = ("trajectory", "camera", "estimate", "image", "map", "segmenter_output", "config", "bag")
+KINDS = ("trajectory", "camera", "estimate", "image", "map", "segmenter_output", "config", "cli", "bag")
 
 
-def run(results: Path, runs: Path, cases: int = 10_000) -> dict[str, Any]:
-    """Every kind with ``cases`` inputs; any failure stops with hypothesis's minimal example."""
+def run(results: Path, runs: Path, cases: int = 10_000, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
+    """``kinds`` with ``cases`` inputs each (merged with the other kinds' earlier results);
+    any failure stops with hypothesis's minimal example."""
+    import json
+
     from intentnav.benchmarks.runner import update_reliability, write_table
 
     folder = Path(runs) / "fuzz"
     folder.mkdir(parents=True, exist_ok=True)
-    out = {kind: run_kind(kind, cases, folder) for kind in KINDS}
+    earlier = Path(results) / "fuzz.json"
+    out = json.loads(earlier.read_text()) if earlier.is_file() and set(kinds) != set(KINDS) else {}
+    out.update({kind: run_kind(kind, cases, folder) for kind in kinds})
+    out = {kind: out[kind] for kind in KINDS if kind in out}
     lines = [
         "# Fuzzing: every bad input gets the project's own one-line error",
         "",
