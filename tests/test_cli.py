@@ -105,6 +105,9 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     result = json.loads(report.read_text())
     assert 0 <= result["miou"] <= 1 and result["split"] == "test"
     assert result["training"]["step"] == 2 and result["training"]["train_config"]["steps"] == 2
+    # An image index past the split is refused before any image is segmented.
+    assert main(["segment", "--data", str(cache), "--figure", "1000000", "--out", str(tmp_path / "s")]) == 2
+    assert "the test split has 36 images" in capsys.readouterr().err.splitlines()[-1] and not (tmp_path / "s").exists()
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
     assert main(["train", *data, "--out", str(tmp_path / "r2"), "--pred-len", "12"]) == 2
     assert "the cache has pred_len = 8" in capsys.readouterr().err
