@@ -10,6 +10,8 @@ CASES = {"bag": 60, "estimate": 150, "image": 150, "cli": 100}
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_fuzz(kind, tmp_path):
-    result = run_kind(kind, CASES.get(kind, 300), tmp_path, seed=1)
+    from intentnav.cli import build_parser, main
+
+    result = run_kind(kind, CASES.get(kind, 300), tmp_path, seed=1, cli=(main, build_parser))
     assert result["cases"] >= 0.9 * CASES.get(kind, 300)  # hypothesis may stop early on small spaces
     assert result.get("ok", 0) + result.get("refused", 0) == result["cases"]

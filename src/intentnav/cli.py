@@ -298,7 +298,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "faults":
         faults.run(args.results, args.runs)
     elif args.suite == "fuzz":
-        fuzz.run(args.results, args.runs, args.cases, tuple(args.kinds or fuzz.KINDS))
+        fuzz.run(args.results, args.runs, args.cases, tuple(args.kinds or fuzz.KINDS), cli=(main, build_parser))
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.gan, args.minutes)
     else:

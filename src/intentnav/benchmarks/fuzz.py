@@ -45,9 +45,12 @@ def _finite(a: Any, what: str, low: float = -math.inf, high: float = math.inf) -
 
 # -- the properties ------------------------------------------------------------------------
 class Cases:
-    """One method per input kind; each takes generated raw inputs and checks the contract."""
+    """One method per input kind; each takes generated raw inputs and checks the contract.
+    ``cli``: the command line's ``main`` (the CLI sits above the benchmarks, so it passes
+    itself in)."""
 
-    def __init__(self) -> None:
+    def __init__(self, cli: Callable[[list[str]], int] | None = None) -> None:
+        self.main = cli
         import torch
 
         from intentnav.estimator import IntentEstimator
@@ -136,8 +139,9 @@ class Cases:
         import contextlib
         import io
 
-        from intentnav.cli import main
-
+        if self.main is None:
+            raise ValueError("the cli kind needs the command line's main")
+        main = self.main
         err = io.StringIO()
         cwd = os.getcwd()
         os.chdir(folder)
@@ -163,8 +167,9 @@ class Cases:
 
 
 # -- strategies ----------------------------------------------------------------------------
-def strategies() -> dict[str, Any]:
-    """Hypothesis strategies per input kind: tuples of arguments for the ``Cases`` method."""
+def strategies(parser: Any = None) -> dict[str, Any]:
+    """Hypothesis strategies per input kind: tuples of arguments for the ``Cases`` method
+    (``parser``: the command line's parser, for the ``cli`` kind)."""
     from hypothesis import strategies as st
     from hypothesis.extra import numpy as hnp
 
@@ -225,7 +230,7 @@ def strategies() -> dict[str, Any]:
             st.tuples(st.integers(0, 4), st.integers(0, 4)),
         ),
         "config": configs,
-        "cli": cli_arguments(),
+        "cli": cli_arguments(parser) if parser is not None else st.nothing(),
     }
 
 
@@ -265,13 +270,10 @@ MISSING = {
 }
 
 
-def _options(words: str) -> list[tuple[str, bool]]:
-    """The options of a subcommand: (flag, takes a value)."""
+def _options(parser: Any, words: str) -> list[tuple[str, bool]]:
+    """The options of a subcommand of ``parser``: (flag, takes a value)."""
     import argparse
 
-    from intentnav.cli import build_parser
-
-    parser: Any = build_parser()
     for w in words.split():
         sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
         if sub is None:  # a positional argument (benchmark's suite), not a subcommand
@@ -284,9 +286,9 @@ def _options(words: str) -> list[tuple[str, bool]]:
     return out
 
 
-def cli_arguments() -> Any:
+def cli_arguments(parser: Any) -> Any:
     """Strategy: (argv,) with a subcommand of ``MISSING``, its required missing inputs, and up
-    to four of its options with random values."""
+    to four of its options (read from ``parser``) with random values."""
     from hypothesis import strategies as st
 
     values = st.one_of(
@@ -297,7 +299,7 @@ def cli_arguments() -> Any:
     )
 
     def build(words: str) -> Any:
-        opts = _options(words)
+        opts = _options(parser, words)
         chosen = st.lists(st.sampled_from(opts), max_size=4)
         return chosen.flatmap(
             lambda picked: st.tuples(*[values if takes else st.just(None) for _, takes in picked]).map(
@@ -362,14 +364,20 @@ def small_bag(folder: Path) -> bytes:
     return path.read_bytes()
 
 
-def run_kind(kind: str, cases: int, folder: Path, seed: int = 0) -> dict[str, Any]:
-    """``cases`` generated inputs of one kind through its property; returns the counts."""
+CommandLine = tuple[Callable[[list[str]], int], Callable[[], Any]]  # main, build_parser
+
+
+def run_kind(kind: str, cases: int, folder: Path, seed: int = 0, cli: CommandLine | None = None) -> dict[str, Any]:
+    """``cases`` generated inputs of one kind through its property; returns the counts.
+    ``cli``: the command line's (main, build_parser), for the ``cli`` kind."""
     from hypothesis import HealthCheck, given, settings
     from hypothesis import seed as hseed
 
-    target = Cases()
+    if kind == "cli" and cli is None:
+        raise ValueError("the cli kind needs the command line's main and parser")
+    target = Cases(cli[0] if cli else None)
     counts: Counter[str] = Counter()
-    strategy = bag_bytes(small_bag(folder)) if kind == "bag" else strategies()[kind]
+    strategy = bag_bytes(small_bag(folder)) if kind == "bag" else strategies(cli[1]() if cli else None)[kind]
 
     @hseed(seed)
     @settings(
@@ -396,9 +404,11 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0) -> dict[str, An
 KINDS = ("trajectory", "camera", "estimate", "image", "map", "segmenter_output", "config", "cli", "bag")
 
 
-def run(results: Path, runs: Path, cases: int = 10_000, kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
+def run(
+    results: Path, runs: Path, cases: int = 10_000, kinds: tuple[str, ...] = KINDS, cli: CommandLine | None = None
+) -> dict[str, Any]:
     """``kinds`` with ``cases`` inputs each (merged with the other kinds' earlier results);
-    any failure stops with hypothesis's minimal example."""
+    any failure stops with hypothesis's minimal example. ``cli``: (main, build_parser)."""
     import json
 
     from intentnav.benchmarks.runner import update_reliability, write_table
@@ -407,7 +417,7 @@ def run(results: Path, runs: Path, cases: int = 10_000, kinds: tuple[str, ...] =
     folder.mkdir(parents=True, exist_ok=True)
     earlier = Path(results) / "fuzz.json"
     out = json.loads(earlier.read_text()) if earlier.is_file() and set(kinds) != set(KINDS) else {}
-    out.update({kind: run_kind(kind, cases, folder) for kind in kinds})
+    out.update({kind: run_kind(kind, cases, folder, cli=cli) for kind in kinds})
     out = {kind: out[kind] for kind in KINDS if kind in out}
     lines = [
         "# Fuzzing: every bad input gets the project's own one-line error",
