@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.benchmarks.runner import update_reliability, write_table
+from intentnav.benchmarks.runner import write_table
 from intentnav.io import MARKER
 
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
@@ -162,9 +162,7 @@ def run(results: Path, runs: Path, points: int = 10) -> dict[str, Any]:
     for r in out.values():
         steps = ", ".join(str(c["resumed_from_step"]) for c in r["cases"])
         lines.append(f"| {r['model']} | {r['signal']} | {r['identical']}/{r['points']} | {steps} |")
-    write_table(results, "faults", out, "\n".join(lines) + "\n")
-    if Path(results).resolve() == Path("benchmarks/results").resolve():
-        update_reliability(results)
+    write_table(results, "faults", out, "\n".join(lines) + "\n", reliability=True)
     print("\n".join(lines))
     return out
 

@@ -411,7 +411,7 @@ def run(
     any failure stops with hypothesis's minimal example. ``cli``: (main, build_parser)."""
     import json
 
-    from intentnav.benchmarks.runner import update_reliability, write_table
+    from intentnav.benchmarks.runner import write_table
 
     folder = Path(runs) / "fuzz"
     folder.mkdir(parents=True, exist_ok=True)
@@ -431,8 +431,6 @@ def run(
     ]
     for kind, r in out.items():
         lines.append(f"| {kind} | {r['cases']} | {r.get('ok', 0)} | {r.get('refused', 0)} | {r['wall_s']:.0f} |")
-    write_table(results, "fuzz", out, "\n".join(lines) + "\n")
-    if Path(results).resolve() == Path("benchmarks/results").resolve():
-        update_reliability(results)
+    write_table(results, "fuzz", out, "\n".join(lines) + "\n", reliability=True)
     print("\n".join(lines))
     return out

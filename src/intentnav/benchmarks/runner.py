@@ -81,11 +81,17 @@ def fmt(stat: dict[str, float]) -> str:
     return f"{stat['mean']:.3f} ± {stat['std']:.3f}" if stat["n"] > 1 else f"{stat['mean']:.3f}"
 
 
-def write_table(results: Path, name: str, table: dict[str, Any], markdown: str | None = None) -> None:
-    """``<results>/<name>.json`` and, given, ``<results>/<name>.md``."""
+def write_table(
+    results: Path, name: str, table: dict[str, Any], markdown: str | None = None, reliability: bool = False
+) -> None:
+    """``<results>/<name>.json`` and, given, ``<results>/<name>.md``; with ``reliability`` (a
+    fault, fuzz or soak suite) also the README's Reliability block, when ``results`` is the
+    committed ``benchmarks/results`` (runs elsewhere, e.g. the tests', leave the README alone)."""
     write_json(table, Path(results) / f"{name}.json")
     if markdown is not None:
         write_text(markdown, Path(results) / f"{name}.md")
+    if reliability and Path(results).resolve() == Path("benchmarks/results").resolve():
+        update_reliability(results)
 
 
 def median_ms(fn: Callable[[], Any], repeats: int) -> float:

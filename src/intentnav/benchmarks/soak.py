@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.benchmarks.runner import one_thread, update_reliability, write_table
+from intentnav.benchmarks.runner import one_thread, write_table
 from intentnav.errors import ConfigError
 
 RATE_HZ = 30.0
@@ -119,8 +119,6 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
         f"{out['p99_drift_pct']:+.1f} %; {repeats} repeated inputs, {mismatches} with a different output.",
         "",
     ]
-    write_table(results, "soak", out, "\n".join(lines))
-    if Path(results).resolve() == Path("benchmarks/results").resolve():
-        update_reliability(results)
+    write_table(results, "soak", out, "\n".join(lines), reliability=True)
     print("\n".join(lines))
     return out
