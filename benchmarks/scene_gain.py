@@ -20,7 +20,7 @@ import torch
 from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset
 from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
 from intentnav.model.config import GanConfig
-from intentnav.model.training import load_generator, train_run
+from intentnav.model.training import load_model, train_run
 from intentnav.scene.segment import segment_split
 from intentnav.scene.segmenters import OracleSegmenter
 from intentnav.sim.recorder import RecordConfig
@@ -55,7 +55,7 @@ def main() -> None:
         segment_split(ds, "test", OracleSegmenter(), out / "oracle", oracle=True)
     test = ds.load("test")
     scene = ds.scene_inputs("test", test, out / "oracle")
-    est = scene_estimator(load_generator(gan / "best.pt"), scene, k=20, seed=a.seed)
+    est = scene_estimator(load_model(gan / "best.pt"), scene, k=20, seed=a.seed)
     report, _, _ = evaluate_with_scene(est, test, scene, seed=a.seed)
     summary = {
         "rider": a.rider,

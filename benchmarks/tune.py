@@ -15,8 +15,8 @@ import torch
 from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
 from intentnav.metrics import evaluate_samples
 from intentnav.model.config import GanConfig
-from intentnav.model.generator import sample_futures
-from intentnav.model.training import load_generator, train_run
+from intentnav.model.motion import sample_futures
+from intentnav.model.training import load_model, train_run
 
 
 def main() -> None:
@@ -35,9 +35,7 @@ def main() -> None:
     run = train_run(cfg, train, val, out, mode="overwrite")
     res = {}
     for which in ("best", "last"):
-        r = evaluate_samples(
-            sample_futures(load_generator(f"{out}/{which}.pt"), test.past, 20), test.future, test.group
-        )
+        r = evaluate_samples(sample_futures(load_model(f"{out}/{which}.pt"), test.past, 20), test.future, test.group)
         res[which] = {k: (round(v["ade"], 3), round(v["fde"], 3)) for k, v in r.items()}
     print(
         json.dumps(

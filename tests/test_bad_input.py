@@ -70,7 +70,7 @@ def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_roo
     ckpt = torch.load(checkpoint, weights_only=False)
     ckpt.pop("sha256")  # as a checkpoint from before the digest: the content checks still apply
     torch.save({k: v for k, v in ckpt.items() if k != "generator"}, bad)
-    assert "generator" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
+    assert "holds no model weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
     ckpt["config"] = {**ckpt["config"], "hidden_dim": 64}
     torch.save(ckpt, bad)
     assert "weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])

@@ -161,7 +161,9 @@ def test_dataset_build_takes_a_ros2_bag_folder(tmp_path, capsys):
 def test_benchmark_eth_ucy_piece_from_the_cli(tmp_path, eth_ucy_root, capsys):
     res, runs = tmp_path / "res", tmp_path / "runs"
     args = ["--data", str(eth_ucy_root), "--scenes", "eth", "--seeds", "0", "--results", str(res), "--runs", str(runs)]
+    args += ["--models", "gan"]
     assert main(["benchmark", "eth-ucy", *args, "--steps", "2"]) == 0
-    assert (res / "eth_ucy" / "runs" / "eth_s0.json").is_file() and "| eth | 1 |" in (res / "eth_ucy.md").read_text()
+    md = (res / "eth_ucy.md").read_text()
+    assert (res / "eth_ucy" / "runs" / "gan_eth_s0.json").is_file() and "| eth | GAN (paper) | 1 |" in md
     assert main(["benchmark", "eth-ucy-scene", *args]) == 0  # reuses the checkpoint
-    assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["windows"] == 181
+    assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["gan"]["windows"] == 181

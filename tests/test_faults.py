@@ -22,7 +22,7 @@ def test_non_finite_data_and_losses_stop_with_a_clear_error(tmp_path, monkeypatc
     from intentnav.data.windows import WindowSet
     from intentnav.errors import DataError
     from intentnav.model.config import GanConfig
-    from intentnav.model.training import Trainer, train_run
+    from intentnav.model.training import GanTrainer, train_run
 
     rng = np.random.default_rng(0)
     w = np.cumsum(rng.normal(0, 1, (64, 16, 2)), axis=1)
@@ -36,7 +36,7 @@ def test_non_finite_data_and_losses_stop_with_a_clear_error(tmp_path, monkeypatc
             ws,
             tmp_path / "a",
         )
-    real = Trainer._g_step
+    real = GanTrainer._g_step
     calls = []
 
     def diverging(self):
@@ -44,7 +44,7 @@ def test_non_finite_data_and_losses_stop_with_a_clear_error(tmp_path, monkeypatc
         adv, l2 = real(self)
         return (adv, float("nan")) if len(calls) >= 4 else (adv, l2)
 
-    monkeypatch.setattr(Trainer, "_g_step", diverging)
+    monkeypatch.setattr(GanTrainer, "_g_step", diverging)
     cfg = GanConfig(batch_size=16, k=2, steps=10, val_every=2)
     with pytest.raises(DataError, match=r"diverged at step 4: loss g_l2 is nan; .*last.pt holds step 2"):
         train_run(cfg, ws, ws, tmp_path / "b")

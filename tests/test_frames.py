@@ -10,7 +10,8 @@ from intentnav.estimator import IntentEstimator
 from intentnav.fusion.rejection import FusionConfig
 from intentnav.geometry.camera import Camera, look_at
 from intentnav.model.config import GanConfig
-from intentnav.model.generator import Generator, sample_futures
+from intentnav.model.generator import Generator
+from intentnav.model.motion import sample_futures
 
 OFFSETS = [np.array(o) for o in ([3e3, -2e3], [5e5, 6e6], [-1e6, 1e6], [1e7 - 100, 100 - 1e7])]  # positions <= 10^7 m
 K = np.array([[160.0, 0, 160], [0, 160, 120], [0, 0, 1]])

@@ -1,7 +1,15 @@
 import numpy as np
 import pytest
 
-from intentnav.metrics import evaluate_samples, joint_min, min_k_curve, sample_errors
+from intentnav.metrics import (
+    KDE_LOG_PDF_FLOOR,
+    evaluate_samples,
+    joint_min,
+    kde_nll,
+    min_k_curve,
+    sample_errors,
+    share_backwards,
+)
 
 
 def _case():
@@ -59,3 +67,24 @@ def test_shape_checks():
         sample_errors(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)))
     with pytest.raises(ValueError, match="truth"):
         sample_errors(np.zeros((2, 3, 4, 2)), np.zeros((2, 5, 2)))
+
+
+def test_kde_nll_of_a_gaussian():
+    """Samples of N(0, I): the NLL at the mean approaches log(2 pi) (the KDE widens it a bit)."""
+    rng = np.random.default_rng(0)
+    samples = rng.normal(size=(40, 2000, 3, 2))
+    nll = kde_nll(samples, np.zeros((40, 3, 2)))
+    assert np.log(2 * np.pi) < nll < np.log(2 * np.pi) + 0.2
+    # far from every sample the density is floored
+    assert kde_nll(samples, np.full((40, 3, 2), 100.0)) == pytest.approx(-KDE_LOG_PDF_FLOOR)
+    # a sharper model that is right scores better
+    assert kde_nll(0.5 * samples, np.zeros((40, 3, 2))) < nll
+
+
+def test_share_backwards():
+    past = np.array([[[0.0, 0.0], [1.0, 0.0]]])  # heading +x
+    ends = np.array([[2.0, 0.0], [0.0, 0.0], [1.0, 3.0], [-1.0, 0.5], [1.0, 0.01]])
+    samples = np.repeat(ends[None, :, None], 2, axis=2)  # (1, 5, 2, 2)
+    # counted: +x (ahead), -x (behind), +y (90 deg: not more), (-2, 0.5) behind; the last stays put
+    assert share_backwards(samples, past) == pytest.approx(2 / 4)
+    assert np.isnan(share_backwards(samples, np.zeros((1, 2, 2))))

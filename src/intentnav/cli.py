@@ -27,7 +27,7 @@ from intentnav.process import training_bar
 
 if TYPE_CHECKING:
     from intentnav.data.windows import TrajectoryAdapter, WindowSet
-    from intentnav.model.generator import Generator
+    from intentnav.model.motion import MotionModel
 
 
 # -- options from dataclass fields -------------------------------------------------------
@@ -170,11 +170,10 @@ def _adapter(args: argparse.Namespace, obs_len: int | None = None, pred_len: int
 
 
 def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = None) -> int:
-    from intentnav.model.config import GanConfig
     from intentnav.model.training import train_run
 
     device = _device(args.device)
-    cfg = config_from(args, GanConfig)  # options checked before any data is read
+    cfg = model_config(args)  # options checked before any data is read
     adapter = _adapter(args)
     cfg = cfg.replace(obs_len=adapter.obs_len, pred_len=adapter.pred_len)
     if steps is not None and args.steps is None:
@@ -202,17 +201,17 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
     return 0
 
 
-def _model_and_windows(args: argparse.Namespace, checkpoint: Path, split: str) -> tuple[WindowSet, Generator]:
+def _model_and_windows(args: argparse.Namespace, checkpoint: Path, split: str) -> tuple[WindowSet, MotionModel]:
     """The checkpoint's generator and the split's windows, with matching lengths."""
     from intentnav.errors import ConfigError
-    from intentnav.model.training import load_generator
+    from intentnav.model.training import load_model
 
-    model = load_generator(checkpoint)
-    adapter = _adapter(args, model.cfg.obs_len, model.cfg.pred_len)
+    model = load_model(checkpoint)
+    adapter = _adapter(args, model.obs_len, model.pred_len)
     windows = adapter.load(split)
-    if (windows.obs_len, windows.pred_len) != (model.cfg.obs_len, model.cfg.pred_len):
+    if (windows.obs_len, windows.pred_len) != (model.obs_len, model.pred_len):
         raise ConfigError(
-            f"{checkpoint} predicts {model.cfg.obs_len} -> {model.cfg.pred_len} steps but "
+            f"{checkpoint} predicts {model.obs_len} -> {model.pred_len} steps but "
             f"{windows.name} has {windows.obs_len} -> {windows.pred_len}"
         )
     return windows, model
@@ -220,7 +219,8 @@ def _model_and_windows(args: argparse.Namespace, checkpoint: Path, split: str) -
 
 def _evaluate(args: argparse.Namespace, checkpoint: Path, split: str, k: int, seed: int, json_out: Path | None) -> int:
     from intentnav.evaluation.experiments import (
-        evaluate_generator,
+        evaluate_baselines,
+        evaluate_model,
         evaluate_with_scene,
         format_scene_table,
         format_table,
@@ -229,15 +229,25 @@ def _evaluate(args: argparse.Namespace, checkpoint: Path, split: str, k: int, se
     from intentnav.io import write_json
 
     windows, model = _model_and_windows(args, checkpoint, split)
+    adapter = _adapter(args, model.obs_len, model.pred_len)
+    # The baselines' noise is fitted on the validation split (on itself when that is evaluated).
+    baselines = evaluate_baselines(windows, adapter.load("val"), k, seed)
     if args.with_scene:
-        scene = _adapter(args, model.cfg.obs_len, model.cfg.pred_len).scene_inputs(split, windows, args.segmentation)
+        scene = adapter.scene_inputs(split, windows, args.segmentation)
         est = scene_estimator(model, scene, k, seed, args.foot_radius, args.max_proposals)
         result, _, _ = evaluate_with_scene(est, windows, scene, seed)
         print(format_scene_table(result, f"{windows.name}, without and with scene information"))
+        print(format_table(baselines["noisy_cv"], "baselines, no scene information", {"cv (k = 1)": baselines["cv"]}))
     else:
-        result, _ = evaluate_generator(model, windows, k, seed)
-        print(format_table(result, f"{windows.name}, no scene information, k = {k}"))
-    result.update(checkpoint=str(checkpoint), split=windows.name, seed=seed)
+        result, _ = evaluate_model(model, windows, k, seed)
+        title = f"{windows.name}, no scene information, k = {k}; model: {model.kind}"
+        print(format_table(result, title, {"noisy cv": baselines["noisy_cv"], "cv (k = 1)": baselines["cv"]}))
+    ncv = baselines["noisy_cv"]["fitted"]
+    print(
+        f"noisy cv: heading noise {ncv['angle_std_deg']:g} deg, log-speed noise {ncv['log_speed_std']:g} "
+        f"(fitted on {baselines['noisy_cv']['fitted_on']})"
+    )
+    result.update(checkpoint=str(checkpoint), split=windows.name, seed=seed, model=model.kind, baselines=baselines)
     if json_out:
         write_json(result, json_out)
         print(f"wrote {json_out}")
@@ -257,16 +267,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_predict(args: argparse.Namespace) -> int:
     from intentnav.evaluation.experiments import export_predictions, fuse, scene_estimator
-    from intentnav.model.generator import sample_futures
+    from intentnav.model.motion import sample_futures
 
     _threads(args)
     windows, model = _model_and_windows(args, args.checkpoint, args.split)
     samples = sample_futures(model, windows.past, args.k, seed=args.seed)
     fused = None
     if args.with_scene:
-        scene = _adapter(args, model.cfg.obs_len, model.cfg.pred_len).scene_inputs(
-            args.split, windows, args.segmentation
-        )
+        scene = _adapter(args, model.obs_len, model.pred_len).scene_inputs(args.split, windows, args.segmentation)
         est = scene_estimator(model, scene, args.k, args.seed, args.foot_radius, args.max_proposals)
         fused = fuse(est, windows, scene, args.seed)
     export_predictions(args.out, windows, samples, fused)
@@ -292,7 +300,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
         suite = eth_ucy if args.suite == "eth-ucy" else eth_ucy_scene
-        suite.run(config_from(args, eth_ucy.Pieces, scenes=tuple(args.scenes), seeds=tuple(args.seeds)))
+        suite.run(
+            config_from(
+                args, eth_ucy.Pieces, scenes=tuple(args.scenes), seeds=tuple(args.seeds), models=tuple(args.models)
+            )
+        )
     elif args.suite == "simulation":
         simulation.run(args.results, args.runs, jobs=args.jobs)
     elif args.suite == "faults":
@@ -475,12 +487,46 @@ def _data_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pred-len", type=ranged(int, 1, 100), default=None, help="predicted steps (ETH/UCY: 12; 1 to 100)")
 
 
-def _gan_options(p: argparse.ArgumentParser, steps: int | None = None) -> None:
-    from intentnav.model.config import GanConfig
+MODELS = ("gan", "flow")
 
-    group = p.add_argument_group("model and training (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
-    add_fields(group, GanConfig, skip=("obs_len", "pred_len"), defaults={"steps": steps} if steps else None)
+
+def _model_options(p: argparse.ArgumentParser, steps: int | None = None) -> None:
+    from intentnav.model.config import GanConfig
+    from intentnav.model.flow import FlowConfig
+
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default="gan",
+        help="gan: the paper's conditional GAN; flow: intentnav's flow-matching model (default gan)",
+    )
+    gan = p.add_argument_group("GAN (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
+    add_fields(gan, GanConfig, skip=("obs_len", "pred_len"), defaults={"steps": steps} if steps else None)
+    shared = tuple(
+        f.name for f in dataclasses.fields(FlowConfig) if f.name in {g.name for g in dataclasses.fields(GanConfig)}
+    )
+    add_fields(p.add_argument_group("flow (--model flow)"), FlowConfig, skip=shared)
+    for action in p._actions:  # the options both models have: say the flow's default too
+        if action.dest in shared and action.dest not in ("obs_len", "pred_len"):
+            default = steps if action.dest == "steps" and steps else getattr(FlowConfig, action.dest)
+            action.help = f"{action.help}; flow: default {default}"
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+
+
+def model_config(args: argparse.Namespace, **fixed: Any) -> Any:
+    """The GanConfig or FlowConfig of ``--model``; an option of the other model is refused."""
+    from intentnav.errors import ConfigError
+    from intentnav.model.config import GanConfig
+    from intentnav.model.flow import FlowConfig
+
+    cls, other = (FlowConfig, GanConfig) if args.model == "flow" else (GanConfig, FlowConfig)
+    mine = {f.name for f in dataclasses.fields(cls)}
+    for f in dataclasses.fields(other):
+        if f.name not in mine and getattr(args, f.name, None) is not None:
+            raise ConfigError(
+                f"{_flag(f.name, None)} is an option of --model {'flow' if other is FlowConfig else 'gan'}"
+            )
+    return config_from(args, cls, **fixed)
 
 
 def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
@@ -504,9 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"intentnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("train", help="train the conditional GAN")
+    p = sub.add_parser("train", help="train a motion model (the GAN or the flow)")
     _data_options(p)
-    _gan_options(p)
+    _model_options(p)
     _common(p)
     p.add_argument("--out", type=Path, required=True, help="run folder for checkpoints")
     p.add_argument("--resume", action="store_true", help="continue the run in --out (Ctrl-C and SIGTERM save it)")
@@ -552,7 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("quickstart", help=f"train {QUICKSTART_STEPS} steps on one ETH/UCY scene, then evaluate")
     _data_options(p)
-    _gan_options(p, steps=QUICKSTART_STEPS)
+    _model_options(p, steps=QUICKSTART_STEPS)
     _common(p)
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="run folder (replaced)")
     p.set_defaults(func=cmd_quickstart, with_scene=False)
@@ -640,7 +686,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables are written")
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
     p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
+    p.add_argument(
+        "--models", nargs="+", choices=MODELS, default=["flow"], help="ETH/UCY: motion models (default flow)"
+    )
     p.add_argument("--force", action="store_true", help="redo runs that have results")
+    p.add_argument(
+        "--rescore", action="store_true", help="ETH/UCY: re-evaluate recorded runs from their checkpoints, no training"
+    )
     p.add_argument("--cases", type=ranged(int, 1), default=10_000, help="fuzz: cases per input kind (default 10000)")
     p.add_argument("--kinds", nargs="+", default=None, help="fuzz: input kinds (default all)")
     p.add_argument("--minutes", type=ranged(int, 1, 1440), default=10, help="soak: minutes at 30 Hz (default 10)")
@@ -648,13 +700,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--cache", type=Path, default=Path("runs/reproduce/dataset/cache"), help="soak: dataset cache (its test bag)"
     )
     p.add_argument(
-        "--gan", type=Path, default=Path("runs/reproduce/gan/seed0/best.pt"), help="soak: the generator checkpoint"
+        "--gan", type=Path, default=Path("runs/reproduce/gan/seed0/best.pt"), help="soak: the motion model checkpoint"
     )
     p.add_argument(
         "--checkpoint",
         type=Path,
-        default=Path("runs/benchmark/zara1_s0/best.pt"),
-        help="inference: the generator timed inside estimate",
+        default=Path("runs/benchmark/flow/zara1_s0/best.pt"),
+        help="inference: the motion model timed inside estimate",
     )
     _common(p)
     p.set_defaults(func=cmd_benchmark)

@@ -1,11 +1,11 @@
 """The public API a shared-control loop calls: ``IntentEstimator.estimate``.
 
-    est = IntentEstimator(load_generator("runs/x/best.pt"), segmenter)
+    est = IntentEstimator(load_model("runs/x/best.pt"), segmenter)
     out = est.estimate(past, image, camera)   # past (M, 2) metres, world frame
     out.trajectories                          # (k, N, 2) metres, world frame
 
 Frames: ``past`` and the returned trajectories are ground-plane positions in the world frame
-in which ``camera`` is posed; one step is the generator's training period.
+in which ``camera`` is posed; one step is the motion model's training period.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from intentnav import checks
 from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
-from intentnav.model.generator import Generator, sample_futures, sample_offsets
+from intentnav.model.motion import MotionModel, sample_futures, sample_offsets
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
@@ -38,9 +38,9 @@ class Estimate:
 
     trajectories: (k, N, 2) metres, world frame: k equally probable, scene-compliant futures.
     likelihood: (k,) their scene likelihood P(X~ | I) (up to scale).
-    proposals: proposals drawn from the GAN; accepted: genuinely accepted (k unless capped).
+    proposals: proposals drawn from the motion model; accepted: genuinely accepted (k unless capped).
     acceptance_rate: acceptances / proposals over every proposal drawn (the last round of 32
-        may accept more than the k kept), an unbiased estimate of E[P(X~ | I)] under the GAN.
+        may accept more than the k kept), an unbiased estimate of E[P(X~ | I)] under the motion model.
     capped: the proposal cap was hit (fallback used).
     rejected: (R, N, 2) metres, the rejected proposals, for plotting.
     traversability: (H, W) float32 P(traversable) of the image.
@@ -57,19 +57,22 @@ class Estimate:
 
 
 class IntentEstimator:
-    """A trained generator, a segmenter and the traversability and fusion settings.
+    """A motion model (the GAN, the flow or a baseline), a segmenter and the traversability
+    and fusion settings.
 
     ``segmenter`` may be None when traversability maps are always given precomputed.
     """
 
     def __init__(
         self,
-        generator: Generator,
+        motion: MotionModel,
         segmenter: Segmenter | None,
         traversability: TraversabilityConfig = TraversabilityConfig(),
         fusion: FusionConfig = FusionConfig(),
     ) -> None:
-        self.generator = generator.eval()
+        if not isinstance(motion, MotionModel):
+            raise DataError(f"the motion model must be an intentnav MotionModel, got {type(motion).__name__}")
+        self.motion = motion
         self.segmenter = segmenter
         self.trav_cfg = traversability
         self.fusion = fusion
@@ -91,7 +94,7 @@ class IntentEstimator:
 
     def propose(self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0) -> np.ndarray:
         """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres."""
-        return sample_futures(self.generator, past, k, seed)
+        return sample_futures(self.motion, past, k, seed)
 
     def estimate(
         self,
@@ -107,7 +110,7 @@ class IntentEstimator:
         image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
             ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread).
         """
-        past = checks.positions(past, (self.generator.cfg.obs_len, 2))
+        past = checks.positions(past, (self.motion.obs_len, 2))
         if not isinstance(camera, Camera):
             raise DataError(f"camera must be an intentnav Camera, got {type(camera).__name__}")
         camera.require_ground()
@@ -150,7 +153,7 @@ class IntentEstimator:
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
-        past = checks.positions(past, (None, self.generator.cfg.obs_len, 2))
+        past = checks.positions(past, (None, self.motion.obs_len, 2))
         maps = checks.traversability(maps, "traversability maps")
         if maps.ndim != 3:
             raise DataError(f"traversability maps must be (T, H, W), got {maps.shape}")
@@ -161,7 +164,7 @@ class IntentEstimator:
         idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
 
         def propose(active: np.ndarray, n: int) -> np.ndarray:
-            return sample_offsets(self.generator, past[active], n, gen)
+            return sample_offsets(self.motion, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
             return trajectory_likelihood(waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg))

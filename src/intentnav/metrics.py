@@ -75,3 +75,54 @@ def min_k_curve(samples: np.ndarray, truth: np.ndarray, group: np.ndarray | None
         "ade_joint_window": [joint_min(ade[:, :k], group) for k in ks],
         "fde_joint_window": [joint_min(fde[:, :k], group) for k in ks],
     }
+
+
+# Calibration: how well the samples' spread matches where the truth lies.
+KDE_LOG_PDF_FLOOR = -20.0  # Trajectron++'s lower bound on a waypoint's log density
+KDE_MIN_STD = 0.01  # metres: isotropic floor on the kernel's spread, for samples that coincide
+
+
+def kde_nll(samples: np.ndarray, truth: np.ndarray) -> float:
+    """Trajectron++'s KDE negative log-likelihood of the ground truth (nats per waypoint).
+
+    At every window and future step a Gaussian kernel density is fitted to the K samples'
+    positions (bandwidth by Scott's rule, kernel covariance = sample covariance x K^(-1/3),
+    plus ``KDE_MIN_STD``^2 I so coinciding samples still give a density) and evaluated at
+    the true position; log densities are floored at ``KDE_LOG_PDF_FLOOR`` and averaged over
+    windows and steps. Needs K >= 2 (Trajectron++ uses 2000 samples; use >= 1000).
+    samples (W, K, N, 2) and truth (W, N, 2) in metres. Lower is better.
+    """
+    _check(samples, truth)
+    w, k, n, _ = samples.shape
+    if k < 2:
+        raise ValueError("the KDE NLL needs at least 2 samples per window")
+    s = np.moveaxis(samples, 1, 2)  # (W, N, K, 2)
+    d = s - s.mean(axis=2, keepdims=True)
+    cov = np.einsum("wnki,wnkj->wnij", d, d) / (k - 1)
+    cov = cov * k ** (-1.0 / 3.0) + KDE_MIN_STD**2 * np.eye(2)
+    inv = np.linalg.inv(cov)
+    _, logdet = np.linalg.slogdet(cov)
+    r = truth[:, :, None, :] - s  # (W, N, K, 2)
+    maha = np.einsum("wnki,wnij,wnkj->wnk", r, inv, r)
+    top = (-0.5 * maha).max(axis=2)
+    lse = top + np.log(np.exp(-0.5 * maha - top[..., None]).sum(axis=2))
+    log_pdf = lse - np.log(k) - np.log(2 * np.pi) - 0.5 * logdet
+    return float(-np.maximum(log_pdf, KDE_LOG_PDF_FLOOR).mean())
+
+
+def share_backwards(samples: np.ndarray, past: np.ndarray, min_step: float = 0.05) -> float:
+    """Share of samples heading more than 90 degrees away from the last observed heading.
+
+    A sample's heading is the direction from the current position ``past[:, -1]`` to its
+    last waypoint; the observed heading is the last displacement ``past[:, -1] - past[:, -2]``.
+    Only windows moving at least ``min_step`` metres per step, and samples ending at least
+    that far away, count. samples (W, K, N, 2), past (W, M, 2), metres. NaN when none count.
+    """
+    if samples.ndim != 4 or past.ndim != 3 or past.shape[0] != samples.shape[0]:
+        raise ValueError(f"samples (W, K, N, 2) and past (W, M, 2) expected, got {samples.shape}, {past.shape}")
+    h = past[:, -1] - past[:, -2]
+    v = samples[:, :, -1] - past[:, -1, None]
+    ok = (np.linalg.norm(h, axis=-1) >= min_step)[:, None] & (np.linalg.norm(v, axis=-1) >= min_step)
+    if not ok.any():
+        return float("nan")
+    return float(((v * h[:, None]).sum(-1) < 0)[ok].mean())

@@ -104,12 +104,12 @@ def _pick_examples(ds: BagDataset, out: Path, seed: int, k: int, n: int) -> list
     mean closer to the ground truth."""
     from intentnav.evaluation.experiments import fuse, scene_estimator
     from intentnav.labels import CITYSCAPES_PALETTE
-    from intentnav.model.training import load_generator
+    from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter
 
     test = ds.load("test")
     scene = ds.scene_inputs("test", test, out / "segment" / "builtin")
-    est = scene_estimator(load_generator(out / "gan" / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
+    est = scene_estimator(load_model(out / "gan" / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
     res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
     plain = est.propose(test.past, k, seed)

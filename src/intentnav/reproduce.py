@@ -344,6 +344,7 @@ def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     torch.set_num_threads(1)
     cache, out, cfg_d = job
     ds = BagDataset(cache)
+
     def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
         report_progress(first_step)  # a resumed run has done these already
         return lambda step, values: report_progress(1)
@@ -358,14 +359,14 @@ def evaluate_seeds(ds: BagDataset, out: Path, cfgs: dict[int, GanConfig], k: int
     from tqdm import tqdm
 
     from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
-    from intentnav.model.training import load_generator
+    from intentnav.model.training import load_model
 
     test = ds.load("test")
     scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
     per_seed: dict[str, Any] = {}
     with tqdm(total=len(cfgs) * len(scenes), desc="fuse and evaluate", unit="run") as bar:
         for seed in cfgs:
-            model = load_generator(out / "gan" / f"seed{seed}" / "best.pt")
+            model = load_model(out / "gan" / f"seed{seed}" / "best.pt")
             entry = {}
             for source, scene in scenes.items():
                 est = scene_estimator(model, scene, k=k, seed=seed)
@@ -391,4 +392,3 @@ def _versions() -> dict[str, str]:
 
 def _fmt_s(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
-

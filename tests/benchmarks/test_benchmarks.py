@@ -1,12 +1,14 @@
 import json
 
 from intentnav.benchmarks import eth_ucy, eth_ucy_scene
+from intentnav.evaluation import experiments
 
 
 def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     """One tiny (scene, seed) piece of each suite, run in-process, merged into the tables."""
     job = {
         "data": str(eth_ucy_root),
+        "model": "gan",
         "scene": "eth",
         "seed": 0,
         "results": str(tmp_path / "res"),
@@ -14,22 +16,34 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
         "steps": 3,
     }
     monkeypatch.setattr(eth_ucy, "PROTOCOL", {**eth_ucy.PROTOCOL, "k": 3})
+    monkeypatch.setattr(experiments, "CALIBRATION_SAMPLES", 50)
+    monkeypatch.setattr(experiments, "CALIBRATION_WINDOWS", 20)
     rec = eth_ucy.run_one(job)
     assert rec["test"]["windows"] == 181 and rec["peak_rss_mb"] > 0
-    job2 = {**job, "seed": 1}
-    eth_ucy.run_one(job2)
+    assert rec["test"]["calibration"]["samples"] == 50 and rec["test"]["calibration"]["windows"] == 20
+    assert rec["baselines"]["cv"]["calibration"]["kde_nll"] is None  # one deterministic trajectory
+    assert rec["baselines"]["noisy_cv"]["fitted_on"] == "eth_ucy/eth/val"
+    eth_ucy.run_one({**job, "seed": 1})
+    flow = eth_ucy.run_one({**job, "model": "flow"})
+    assert flow["config"]["hidden_dim"] == 256 and flow["test"]["calibration"]["kde_nll"] > 0
+    # rescoring reads the recorded training and scores the checkpoint again: the same numbers
+    again = eth_ucy.run_one({**job, "model": "flow", "rescore": True})
+    assert again["test"] == flow["test"] and again["train_cpu_s"] == flow["train_cpu_s"]
     table = eth_ucy.merge(tmp_path / "res")
     eth = table["scenes"]["eth"]
-    runs = [json.loads((tmp_path / "res/eth_ucy/runs" / f"eth_s{s}.json").read_text()) for s in (0, 1)]
+    runs = [json.loads((tmp_path / "res/eth_ucy/runs" / f"gan_eth_s{s}.json").read_text()) for s in (0, 1)]
     ade = [r["test"]["metrics"]["min_k_joint_window"]["ade"] for r in runs]
-    assert eth["min_k_joint_window"]["ade"]["mean"] == sum(ade) / 2
-    assert eth["seeds"] == [0, 1] and table["average"] == {}  # average needs every scene
+    assert eth["gan"]["min_k_joint_window"]["ade"]["mean"] == sum(ade) / 2
+    assert eth["gan"]["seeds"] == [0, 1] and eth["flow"]["seeds"] == [0] and eth["cv"]["seeds"] == [0, 1]
+    assert table["average"] == {}  # average needs every scene
     md = (tmp_path / "res" / "eth_ucy.md").read_text()
-    assert "| eth | 2 |" in md and "0.71/1.29" in md
+    for row in ("| eth | GAN (paper) | 2 |", "| flow (intentnav) | 1 |", "| noisy CV | 2 |", "| CV (k = 1) | 2 |"):
+        assert row in md
+    assert "0.71 / 1.29" in md
 
     scene = eth_ucy_scene.scene_one(job)
     assert scene["with_scene"]["windows"] == 181
     assert 0 < scene["fusion"]["acceptance_rate_mean"] <= 1
     stable = eth_ucy_scene.merge(tmp_path / "res")
-    assert stable["scenes"]["eth"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
-    assert "| eth | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    assert stable["scenes"]["eth"]["gan"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
+    assert "| eth | GAN (paper) | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()

@@ -103,4 +103,3 @@ def test_project_ground_broadcasts_per_window_homographies():
         p, _, v = c.project(pts[i])
         np.testing.assert_allclose(np.nan_to_num(pix[i]), np.nan_to_num(p), atol=1e-9)
         np.testing.assert_array_equal(vis[i], v)
-

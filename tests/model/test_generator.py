@@ -5,7 +5,8 @@ import torch
 from intentnav.errors import CheckpointError, ConfigError, DataError
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.generator import Generator, displacements, sample_futures
+from intentnav.model.generator import Generator, displacements
+from intentnav.model.motion import sample_futures
 
 
 def test_shapes_and_relative_output():

@@ -5,7 +5,7 @@ import torch
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError
 from intentnav.model.config import GanConfig
-from intentnav.model.training import Trainer, load_checkpoint, load_generator
+from intentnav.model.training import load_checkpoint, load_model, make_trainer
 
 
 def _windows(n: int, seed: int, name: str) -> WindowSet:
@@ -25,11 +25,11 @@ def _weights(model: torch.nn.Module) -> list[torch.Tensor]:
 
 def test_same_seed_same_weights(tmp_path):
     train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
-    a = Trainer(CFG, train, val, tmp_path / "a")
+    a = make_trainer(CFG, train, val, tmp_path / "a")
     a.train()
-    b = Trainer(CFG, train, val, tmp_path / "b")
+    b = make_trainer(CFG, train, val, tmp_path / "b")
     b.train()
-    for x, y in zip(_weights(a.gen), _weights(b.gen), strict=True):
+    for x, y in zip(_weights(a.model), _weights(b.model), strict=True):
         assert torch.equal(x, y)
     assert (tmp_path / "a" / "best.pt").exists() and (tmp_path / "a" / "config.json").exists()
     assert [h["step"] for h in a.state.history] == [3, 6]
@@ -37,15 +37,15 @@ def test_same_seed_same_weights(tmp_path):
 
 def test_resume_equals_uninterrupted(tmp_path):
     train, val = _windows(40, 0, "train"), _windows(16, 1, "val")  # 40/16: epochs wrap
-    straight = Trainer(CFG, train, val, tmp_path / "straight")
+    straight = make_trainer(CFG, train, val, tmp_path / "straight")
     straight.train()
-    first = Trainer(CFG.replace(steps=3), train, val, tmp_path / "resumed")
+    first = make_trainer(CFG.replace(steps=3), train, val, tmp_path / "resumed")
     first.train()
-    second = Trainer(CFG, train, val, tmp_path / "resumed")
+    second = make_trainer(CFG, train, val, tmp_path / "resumed")
     second.resume(tmp_path / "resumed" / "last.pt")
     assert second.state.step == 3
     second.train()
-    for x, y in zip(_weights(straight.gen), _weights(second.gen), strict=True):
+    for x, y in zip(_weights(straight.model), _weights(second.model), strict=True):
         assert torch.equal(x, y)
     for x, y in zip(_weights(straight.disc), _weights(second.disc), strict=True):
         assert torch.equal(x, y)
@@ -54,7 +54,7 @@ def test_resume_equals_uninterrupted(tmp_path):
 def test_training_reduces_the_variety_loss(tmp_path):
     train, val = _windows(256, 0, "train"), _windows(64, 1, "val")
     cfg = CFG.replace(steps=150, val_every=150, g_lr=1e-3)
-    t = Trainer(cfg, train, val, tmp_path)
+    t = make_trainer(cfg, train, val, tmp_path)
     before = t.validate()["val_ade"]
     t.train()
     assert t.state.history[-1]["val_ade"] < 0.5 * before
@@ -62,11 +62,11 @@ def test_training_reduces_the_variety_loss(tmp_path):
 
 def test_checkpoint_errors(tmp_path):
     train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
-    Trainer(CFG, train, val, tmp_path).train()
+    make_trainer(CFG, train, val, tmp_path).train()
     with pytest.raises(CheckpointError, match="incompatible config: hidden_dim: 32 != 64"):
-        load_generator(tmp_path / "last.pt", expect=CFG.replace(hidden_dim=64))
+        load_model(tmp_path / "last.pt", expect=CFG.replace(hidden_dim=64))
     with pytest.raises(CheckpointError, match="cannot resume with a different config: k: 4 != 8"):
-        Trainer(CFG.replace(k=8), train, val, tmp_path).resume(tmp_path / "last.pt")
+        make_trainer(CFG.replace(k=8), train, val, tmp_path).resume(tmp_path / "last.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         load_checkpoint(tmp_path / "junk.pt")

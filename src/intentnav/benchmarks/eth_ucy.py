@@ -49,34 +49,48 @@ SGAN_STEPS = 10_000
 PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
 
+MODELS = ("gan", "flow")
+
+
 @dataclass(frozen=True)
 class Pieces:
-    """Which (scene, seed) pieces to run and where: the options of both ETH/UCY suites."""
+    """Which (model, scene, seed) pieces to run and where: the options of both ETH/UCY suites."""
 
     data: Path  # ETH/UCY root
     scenes: tuple[str, ...]  # held-out scenes
     seeds: tuple[int, ...]  # training seeds
     results: Path  # tables and piece records
     runs: Path  # checkpoints
-    steps: int | None = None  # training steps per run (None: GanConfig's)
+    models: tuple[str, ...] = ("flow",)  # motion models to train and score
+    steps: int | None = None  # training steps per run (None: the model's default)
     jobs: int = 1  # pieces in parallel, one thread each
     force: bool = False  # redo pieces that have a record
+    rescore: bool = False  # re-evaluate recorded pieces from their checkpoints (no training)
 
     def todo(self, suite: str) -> list[Job]:
-        """The pieces of ``suite`` that still lack a result file (all if forced)."""
+        """The pieces of ``suite`` that still lack a result file (all if forced or rescored)."""
         return [
             {
                 "data": str(self.data),
+                "model": model,
                 "scene": scene,
                 "seed": seed,
                 "results": str(self.results),
                 "runs": str(self.runs),
                 "steps": self.steps,
+                "rescore": self.rescore,
             }
+            for model in self.models
             for scene in self.scenes
             for seed in self.seeds
-            if self.force or not piece_path(self.results, suite, f"{scene}_s{seed}").exists()
+            if self.force
+            or self.rescore
+            or not piece_path(self.results, suite, piece_name(model, scene, seed)).exists()
         ]
+
+
+def piece_name(model: str, scene: str, seed: int) -> str:
+    return f"{model}_{scene}_s{seed}"
 
 
 def run_suite(
@@ -85,54 +99,76 @@ def run_suite(
     """Run the missing pieces of ``suite`` in ``pieces.jobs`` processes, then merge every
     piece on disk into the suite's table (and print it)."""
     todo = pieces.todo(suite)
-    run_pieces(worker, todo, pieces.jobs, f"{suite} runs", lambda r: f"{r['scene']} seed {r['seed']}")
+    run_pieces(worker, todo, pieces.jobs, f"{suite} runs", lambda r: f"{r['model']} {r['scene']} seed {r['seed']}")
     table = merge(pieces.results)
     print((Path(pieces.results) / f"{suite}.md").read_text())
     return table
 
 
 def checkpoint_path(job: Job) -> Path:
-    return Path(job["runs"]) / f"{job['scene']}_s{job['seed']}" / "best.pt"
+    return Path(job["runs"]) / job["model"] / f"{job['scene']}_s{job['seed']}" / "best.pt"
 
 
-def run_one(job: Job) -> dict[str, Any]:
-    """Train and evaluate one (scene, seed); runs in its own process."""
-    import torch
-
-    from intentnav.data.eth_ucy import EthUcy
-    from intentnav.evaluation.experiments import evaluate_generator
-    from intentnav.io import write_json
+def model_config(job: Job) -> Any:
+    """The GanConfig or FlowConfig of a piece: the model's defaults at the ETH/UCY protocol."""
     from intentnav.model.config import GanConfig
-    from intentnav.model.training import load_generator, train_run
+    from intentnav.model.flow import FlowConfig
 
-    one_thread()
-    adapter = EthUcy(job["data"], job["scene"], PROTOCOL["obs_len"], PROTOCOL["pred_len"])
-    train, val, test = adapter.load("train"), adapter.load("val"), adapter.load("test")
-    cfg = GanConfig(
+    cls = FlowConfig if job["model"] == "flow" else GanConfig
+    return cls(
         obs_len=PROTOCOL["obs_len"],
         pred_len=PROTOCOL["pred_len"],
         k=PROTOCOL["k"],
         seed=job["seed"],
         **({"steps": job["steps"]} if job["steps"] else {}),
     )
-    run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="overwrite")
-    result, _ = evaluate_generator(load_generator(checkpoint_path(job)), test, PROTOCOL["k"], seed=0)
+
+
+def run_one(job: Job) -> dict[str, Any]:
+    """Train (unless rescoring a recorded piece) and evaluate one (model, scene, seed), with
+    the baselines on the same test windows; runs in its own process."""
+    import json
+
+    import torch
+
+    from intentnav.data.eth_ucy import EthUcy
+    from intentnav.evaluation.experiments import evaluate_baselines, evaluate_model
+    from intentnav.io import write_json
+    from intentnav.model.training import load_model, train_run
+
+    one_thread()
+    adapter = EthUcy(job["data"], job["scene"], PROTOCOL["obs_len"], PROTOCOL["pred_len"])
+    train, val, test = adapter.load("train"), adapter.load("val"), adapter.load("test")
+    cfg = model_config(job)
+    path = piece_path(job["results"], SUITE, piece_name(job["model"], job["scene"], job["seed"]))
+    if job.get("rescore") and path.exists() and checkpoint_path(job).exists():
+        record = json.loads(path.read_text())  # training as recorded; only the scores are redone
+    else:
+        run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="overwrite")
+        record = {
+            "model": job["model"],
+            "scene": job["scene"],
+            "seed": job["seed"],
+            "config": cfg.to_dict(),
+            "train_windows": len(train),
+            "best_step": run.best_step,
+            "train_wall_s": run.wall_s,
+            "train_cpu_s": run.cpu_s,
+            "seconds_per_step": run.wall_s / cfg.steps,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "torch": torch.__version__,
+            "machine": platform.machine(),
+        }
+    model = load_model(checkpoint_path(job))
+    result, _ = evaluate_model(model, test, PROTOCOL["k"], seed=job["seed"])
     result.pop("curve")
-    record = {
-        "scene": job["scene"],
-        "seed": job["seed"],
-        "config": cfg.to_dict(),
-        "train_windows": len(train),
-        "best_step": run.best_step,
-        "train_wall_s": run.wall_s,
-        "train_cpu_s": run.cpu_s,
-        "seconds_per_step": run.wall_s / cfg.steps,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "test": result,
-        "torch": torch.__version__,
-        "machine": platform.machine(),
-    }
-    write_json(record, piece_path(job["results"], SUITE, f"{job['scene']}_s{job['seed']}"))
+    record["test"] = result
+    # Noise of the baseline drawn with the piece's seed: its spread over seeds is sampling noise.
+    baselines = evaluate_baselines(test, val, PROTOCOL["k"], seed=job["seed"])
+    for b in baselines.values():
+        b.pop("curve")
+    record["baselines"] = baselines
+    write_json(record, path)
     return record
 
 
@@ -141,24 +177,56 @@ def run(pieces: Pieces) -> dict[str, Any]:
     return run_suite(SUITE, run_one, merge, pieces)
 
 
+COLUMNS = ("min_k_joint_window", "min_k_per_agent", "random", "mean")  # the table's order
+
+
+def _scores(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and spread over seeds of every protocol and the calibration of some results."""
+    out: dict[str, Any] = {
+        proto: {m: stats([r["metrics"][proto][m] for r in results]) for m in ("ade", "fde")} for proto in PROTOCOLS
+    }
+    nll = [r["calibration"]["kde_nll"] for r in results]
+    out["kde_nll"] = stats(nll) if None not in nll else None
+    out["backwards_share"] = stats([r["calibration"]["backwards_share"] for r in results])
+    return out
+
+
 def merge(results: Path) -> dict[str, Any]:
-    """Aggregate every piece into eth_ucy.json and eth_ucy.md (mean and spread over seeds)."""
+    """Aggregate every piece into eth_ucy.json and eth_ucy.md (mean and spread over seeds):
+    per scene, each model trained, the two baselines and SGAN-20V-20's released numbers."""
+    records = load_pieces(Path(results) / SUITE / "runs")
     per_scene: dict[str, Any] = {}
-    for scene, rs in by_scene(load_pieces(Path(results) / SUITE / "runs"), SCENES).items():
-        entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
-        for proto in PROTOCOLS:
-            entry[proto] = {m: stats([r["test"]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
-        for key in ("train_wall_s", "train_cpu_s", "seconds_per_step", "peak_rss_mb"):
-            entry[key] = stats([r[key] for r in rs])
-        entry["steps"] = sorted({r["config"]["steps"] for r in rs})
+    for scene, rs in by_scene(records, SCENES).items():
+        entry: dict[str, Any] = {}
+        for model in MODELS:
+            mine = [r for r in rs if r.get("model", "gan") == model]
+            if not mine:
+                continue
+            entry[model] = {"seeds": sorted(r["seed"] for r in mine), **_scores([r["test"] for r in mine])}
+            for key in ("train_wall_s", "train_cpu_s", "seconds_per_step", "peak_rss_mb"):
+                entry[model][key] = stats([r[key] for r in mine])
+            entry[model]["steps"] = sorted({r["config"]["steps"] for r in mine})
+        with_baselines = [r for r in rs if "baselines" in r]
+        for name in ("noisy_cv", "cv"):
+            if with_baselines:
+                entry[name] = {
+                    "seeds": sorted({r["seed"] for r in with_baselines}),
+                    **_scores([r["baselines"][name] for r in with_baselines]),
+                }
+        if with_baselines:
+            entry["noisy_cv"]["fitted"] = with_baselines[0]["baselines"]["noisy_cv"]["fitted"]
         entry["sgan_20v_20"] = dict(zip(("ade", "fde"), SGAN_20V_20[scene], strict=True))
         per_scene[scene] = entry
     average: dict[str, Any] = {}
-    if len(per_scene) == len(SCENES):
-        for proto in PROTOCOLS:
-            average[proto] = {
-                m: float(np.mean([per_scene[s][proto][m]["mean"] for s in SCENES])) for m in ("ade", "fde")
+    for name in (*MODELS, "noisy_cv", "cv"):
+        if len(per_scene) == len(SCENES) and all(name in e for e in per_scene.values()):
+            average[name] = {
+                proto: {
+                    m: float(np.mean([e[name][proto][m]["mean"] for e in per_scene.values()])) for m in ("ade", "fde")
+                }
+                for proto in PROTOCOLS
             }
+    if len(per_scene) == len(SCENES):
         average["sgan_20v_20"] = {
             m: float(np.mean([SGAN_20V_20[s][i] for s in SCENES])) for i, m in enumerate(("ade", "fde"))
         }
@@ -176,47 +244,61 @@ def merge(results: Path) -> dict[str, Any]:
     return table
 
 
+LABELS = {"gan": "GAN (paper)", "flow": "flow (intentnav)", "noisy_cv": "noisy CV", "cv": "CV (k = 1)"}
+
+
+def _pair(e: dict[str, Any], proto: str) -> str:
+    return f"{fmt(e[proto]['ade'])} / {fmt(e[proto]['fde'])}"
+
+
 def markdown(table: dict[str, Any]) -> str:
     ref = table["sgan_cost_reference"]
     lines = [
         "# ETH/UCY leave-one-out benchmark",
         "",
-        "8 observed → 12 predicted steps at 0.4 s, k = 20, ADE/FDE in metres, mean ± std over "
-        "seeds. Generated by `intentnav benchmark eth-ucy`; do not edit by hand.",
+        "8 observed → 12 predicted steps at 0.4 s, k = 20, ADE / FDE in metres, mean ± std over "
+        "seeds (baselines: over the pieces' sampling seeds). Generated by `intentnav benchmark "
+        "eth-ucy`; do not edit by hand.",
         "",
-        "| scene | seeds | joint min_20 ADE | joint min_20 FDE | SGAN-20V-20 (released) "
-        "| per-agent min_20 ADE/FDE | random ADE/FDE | mean ADE/FDE | train wall (s) "
-        "| train CPU (s) | CPU vs sgan | peak RSS (MB) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scene | model | seeds | joint min_20 (SGAN's protocol) | per-agent min_20 | random sample "
+        "| mean of samples | KDE NLL (nats) | samples > 90° off heading | train CPU (s) | CPU vs sgan |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for scene, e in table["scenes"].items():
-        j, a = e["min_k_joint_window"], e["min_k_per_agent"]
-        lines.append(
-            f"| {scene} | {len(e['seeds'])} | {fmt(j['ade'])} | {fmt(j['fde'])} "
-            f"| {e['sgan_20v_20']['ade']:.2f}/{e['sgan_20v_20']['fde']:.2f} "
-            f"| {a['ade']['mean']:.3f}/{a['fde']['mean']:.3f} "
-            f"| {e['random']['ade']['mean']:.3f}/{e['random']['fde']['mean']:.3f} "
-            f"| {e['mean']['ade']['mean']:.3f}/{e['mean']['fde']['mean']:.3f} "
-            f"| {e['train_wall_s']['mean']:.0f} | {e['train_cpu_s']['mean']:.0f} "
-            f"| {e['train_cpu_s']['mean'] / ref['cpu_s']:.3f} | {e['peak_rss_mb']['max']:.0f} |"
-        )
+    for scene, entry in table["scenes"].items():
+        first = True
+        for name in (*MODELS, "noisy_cv", "cv"):
+            if name not in entry:
+                continue
+            e = entry[name]
+            nll = "–" if e["kde_nll"] is None else fmt(e["kde_nll"])
+            cpu = f"{e['train_cpu_s']['mean']:.0f}" if "train_cpu_s" in e else ""
+            ratio = f"{e['train_cpu_s']['mean'] / ref['cpu_s']:.3f}" if "train_cpu_s" in e else ""
+            lines.append(
+                f"| {scene if first else ''} | {LABELS[name]} | {len(e['seeds'])} "
+                f"| {_pair(e, 'min_k_joint_window')} | {_pair(e, 'min_k_per_agent')} | {_pair(e, 'random')} "
+                f"| {_pair(e, 'mean')} | {nll} | {100 * e['backwards_share']['mean']:.1f} % | {cpu} | {ratio} |"
+            )
+            first = False
+        s = entry["sgan_20v_20"]
+        lines.append(f"| | SGAN-20V-20 (released) | | {s['ade']:.2f} / {s['fde']:.2f} | | | | | | | |")
     av = table["average"]
-    if av:
-        j, a = av["min_k_joint_window"], av["min_k_per_agent"]
-        lines.append(
-            f"| **average** | | {j['ade']:.3f} | {j['fde']:.3f} "
-            f"| {av['sgan_20v_20']['ade']:.2f}/{av['sgan_20v_20']['fde']:.2f} "
-            f"| {a['ade']:.3f}/{a['fde']:.3f} "
-            f"| {av['random']['ade']:.3f}/{av['random']['fde']:.3f} "
-            f"| {av['mean']['ade']:.3f}/{av['mean']['fde']:.3f} | | | | |"
-        )
+    for name, e in av.items():
+        if name == "sgan_20v_20":
+            lines.append(f"| **average** | SGAN-20V-20 (released) | | {e['ade']:.2f} / {e['fde']:.2f} | | | | | | | |")
+            continue
+        cells = " | ".join(f"{e[p]['ade']:.3f} / {e[p]['fde']:.3f}" for p in COLUMNS)
+        lines.append(f"| **average** | {LABELS[name]} | | {cells} | | | | |")
     lines += [
         "",
-        f"CPU vs sgan: our training CPU time over sgan's {ref['steps']} steps × "
-        f"{ref['seconds_per_step']} s/step = {ref['cpu_s']:.0f} s (sgan's official code measured "
-        "on this machine). Joint min_20 is Social-GAN's protocol (errors summed over a window's "
-        "agents per sample, best sample per window); per-agent min_20 picks the best sample per "
-        "agent.",
+        "Joint min_20 is Social-GAN's protocol (errors summed over a window's agents per sample, best "
+        "sample per window); per-agent min_20 picks the best sample per agent. CV predicts one "
+        "trajectory, so all its columns are that one. Noisy CV: the last displacement rotated by "
+        "N(0, σ_θ) and scaled by exp(N(0, σ_s)), σ fitted on the validation split (per-agent min_20 "
+        "ADE + FDE). KDE NLL: Trajectron++'s, from 1000 samples on 300 test windows (lower is better); "
+        "the share of samples heading more than 90° from the last observed heading shows "
+        "over-dispersion. "
+        f"CPU vs sgan: training CPU time over sgan's {ref['steps']} steps × {ref['seconds_per_step']} s/step "
+        f"= {ref['cpu_s']:.0f} s (sgan's official code measured on this machine).",
         "",
     ]
     return "\n".join(lines)

@@ -68,7 +68,7 @@ class Cases:
         self.cam = Camera.from_matrices(K, *look_at([0.0, 0.0, 1.2], 0.0, 0.3), 64, 48)
 
     def trajectory(self, past: np.ndarray, seed: Any, k: Any) -> Outcome:
-        from intentnav.model.generator import sample_futures
+        from intentnav.model.motion import sample_futures
 
         def run() -> None:
             out = sample_futures(self.generator, past, k, seed=seed)

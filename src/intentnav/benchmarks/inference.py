@@ -1,5 +1,6 @@
 """``intentnav benchmark inference``: median latencies on one thread, written to
-``<results>/inference.json``: k = 20 samples for 1 and 64 windows, one ``estimate`` call
+``<results>/inference.json``: k = 20 samples for 1 and 64 windows (the GAN, the checkpoint's
+model, noisy constant velocity), one ``estimate`` call
 (segmentation excluded: a precomputed map), the traversability lookup of 10^6 waypoints, and
 the shipped segmenter at 320 x 240 (torch and ONNX)."""
 
@@ -25,9 +26,11 @@ def run(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict
     from intentnav.data.eth_ucy import EthUcy
     from intentnav.evaluation.experiments import scene_estimator
     from intentnav.geometry.camera import Camera, look_at
+    from intentnav.model.baselines import NoisyConstantVelocity
     from intentnav.model.config import GanConfig
-    from intentnav.model.generator import Generator, sample_futures
-    from intentnav.model.training import load_generator
+    from intentnav.model.generator import Generator
+    from intentnav.model.motion import MotionModel, sample_futures
+    from intentnav.model.training import load_model
     from intentnav.scene.traversability import waypoint_likelihood
 
     if not Path(checkpoint).exists():
@@ -37,18 +40,26 @@ def run(results: Path, data: Path, checkpoint: Path, repeats: int = 300) -> dict
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {"threads": 1, "k": 20, "repeats": repeats, "torch": torch.__version__}
-    model = Generator(GanConfig(obs_len=8, pred_len=12)).eval()
-    for w in (1, 64):
-        past = np.cumsum(rng.normal(0, 0.3, (w, 8, 2)), axis=1)
-        out[f"sample_median_ms_{w}_windows"] = median_ms(
-            functools.partial(sample_futures, model, past, 20, seed=0), repeats
-        )
+    # k = 20 for 1 and 64 windows: the paper's GAN (untrained weights: the same cost), the
+    # checkpoint's model and noisy constant velocity.
+    models: dict[str, MotionModel] = {
+        "gan": Generator(GanConfig(obs_len=8, pred_len=12)).eval(),
+        "checkpoint": load_model(checkpoint),
+        "noisy_cv": NoisyConstantVelocity(8, 12),
+    }
+    out["checkpoint_model"] = models["checkpoint"].kind
+    for name, model in models.items():
+        for w in (1, 64):
+            past = np.cumsum(rng.normal(0, 0.3, (w, 8, 2)), axis=1)
+            out[f"sample_median_ms_{name}_{w}_windows"] = median_ms(
+                functools.partial(sample_futures, model, past, 20, seed=0), repeats
+            )
     # One estimate per call: the zara1 model of the eth-ucy benchmark on zara1's test windows
     # with its walkable mask and homography.
     adapter = EthUcy(data, "zara1")
     test = adapter.load("test")
     scene = adapter.scene_inputs("test", test)
-    est = scene_estimator(load_generator(checkpoint), scene, k=20)
+    est = scene_estimator(load_model(checkpoint), scene, k=20)
     pick = rng.choice(len(test), repeats, replace=False)
     times, proposals = [], []
     for i in pick:

@@ -31,7 +31,7 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
     """``minutes`` windows of ``minute_s`` seconds each (60: real minutes; the tests use less)."""
     from intentnav.data.rosbag import BagDataset
     from intentnav.estimator import IntentEstimator
-    from intentnav.model.training import load_generator
+    from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter
 
     if not Path(checkpoint).is_file():
@@ -39,7 +39,7 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
     one_thread()
     ds = BagDataset(data)
     test = ds.load("test")
-    est = IntentEstimator(load_generator(checkpoint), NetworkSegmenter())
+    est = IntentEstimator(load_model(checkpoint), NetworkSegmenter())
     inputs = [ds.estimator_inputs("test", i) for i in range(len(test))]
     ref_in = inputs[len(inputs) // 2]
     reference = est.estimate(*ref_in, seed=0).trajectories

@@ -161,7 +161,6 @@ class EthUcy:
             )
         )
 
-
     def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
         """The held-out scene's walkable mask as an oracle segmentation and its homography as
         every window's camera (only the test split lies in that scene)."""

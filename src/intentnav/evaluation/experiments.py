@@ -1,4 +1,4 @@
-"""Evaluation runs: sample a trained generator on a window set, score it, export it."""
+"""Evaluation runs: sample a trained motion model on a window set, score it, export it."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ from intentnav.data.windows import SceneInputs, WindowSet
 from intentnav.estimator import IntentEstimator
 from intentnav.fusion.rejection import FusionConfig, FusionResult
 from intentnav.io import atomic_path
-from intentnav.metrics import PROTOCOLS, evaluate_samples, min_k_curve
-from intentnav.model.generator import Generator, sample_futures
+from intentnav.metrics import PROTOCOLS, evaluate_samples, kde_nll, min_k_curve, share_backwards
+from intentnav.model.baselines import ConstantVelocity, fit_noisy_cv
+from intentnav.model.motion import MotionModel, sample_futures
 from intentnav.scene.traversability import TraversabilityConfig
 
 PREDICTION_KEYS = {
@@ -44,23 +45,78 @@ def evaluate(samples: np.ndarray, windows: WindowSet) -> dict[str, Any]:
     }
 
 
-def evaluate_generator(
-    model: Generator, windows: WindowSet, k: int = 20, seed: int = 0
+def evaluate_model(
+    model: MotionModel, windows: WindowSet, k: int = 20, seed: int = 0, calibrate: bool = True
 ) -> tuple[dict[str, Any], np.ndarray]:
-    """Sample ``k`` futures per window without scene information and score them."""
+    """Sample ``k`` futures per window without scene information and score them (with the
+    calibration measures unless ``calibrate`` is False)."""
     samples = sample_futures(model, windows.past, k, seed=seed)
-    return evaluate(samples, windows), samples
+    result = evaluate(samples, windows)
+    if calibrate:
+        result["calibration"] = calibration(model, windows, seed)
+    return result, samples
 
 
-def format_table(result: dict[str, Any], title: str = "") -> str:
-    """A plain-text table of ADE/FDE (metres) per protocol."""
+CALIBRATION_SAMPLES = 1000  # draws per window for the KDE (Trajectron++ uses 2000)
+CALIBRATION_WINDOWS = 300  # a fixed random subset of windows: 1000 draws of every window cost too much
+
+
+def calibration(
+    model: MotionModel,
+    windows: WindowSet,
+    seed: int = 0,
+    samples: int | None = None,
+    max_windows: int | None = None,
+) -> dict[str, Any]:
+    """How well the model's spread fits: Trajectron++'s KDE NLL of the truth (nats per
+    waypoint; None for a deterministic model, which has no density) and the share of samples
+    heading more than 90 degrees away from the last observed heading, both from ``samples``
+    draws on at most ``max_windows`` windows (chosen with ``seed``); defaults
+    CALIBRATION_SAMPLES and CALIBRATION_WINDOWS."""
+    samples = CALIBRATION_SAMPLES if samples is None else samples
+    max_windows = CALIBRATION_WINDOWS if max_windows is None else max_windows
+    pick = np.arange(len(windows))
+    if len(windows) > max_windows:
+        pick = np.sort(np.random.default_rng(seed).choice(len(windows), max_windows, replace=False))
+    sub = windows.subset(pick)
+    draws = sample_futures(model, sub.past, 1 if model.deterministic else samples, seed=seed + 1)
+    return {
+        "kde_nll": None if model.deterministic else kde_nll(draws, sub.future),
+        "backwards_share": share_backwards(draws, sub.past),
+        "windows": len(sub),
+        "samples": int(draws.shape[1]),
+    }
+
+
+def evaluate_baselines(windows: WindowSet, val: WindowSet, k: int = 20, seed: int = 0) -> dict[str, Any]:
+    """Constant velocity (k = 1) and noisy constant velocity (k samples, its noise scales
+    fitted on ``val``) scored on ``windows`` like a model."""
+    cv = ConstantVelocity(windows.obs_len, windows.pred_len)
+    ncv = fit_noisy_cv(val, k, seed)
+    ncv_result, _ = evaluate_model(ncv, windows, k, seed)
+    cv_result, _ = evaluate_model(cv, windows, 1, seed)
+    return {"cv": cv_result, "noisy_cv": {**ncv_result, "fitted": ncv.to_dict(), "fitted_on": val.name}}
+
+
+def format_table(result: dict[str, Any], title: str = "", baselines: dict[str, Any] | None = None) -> str:
+    """A plain-text table of ADE/FDE (metres) per protocol, with the calibration and, when
+    given, the baselines' columns beside the model's."""
     k = result["k"]
+    cols = [("model", result)] + [(name, r) for name, r in (baselines or {}).items()]
     lines = [title] if title else []
-    lines.append(f"{'selection':<24}{'ADE (m)':>10}{'FDE (m)':>10}")
+    lines.append(f"{'selection':<24}" + "".join(f"{name + ' ADE/FDE (m)':>24}" for name, _ in cols))
     for proto in PROTOCOLS:
-        m = result["metrics"][proto]
         label = proto.replace("min_k", f"min_{k}")
-        lines.append(f"{label:<24}{m['ade']:>10.3f}{m['fde']:>10.3f}")
+        cells = []
+        for _, r in cols:
+            m = r["metrics"][proto]
+            cells.append(f"{m['ade']:>13.3f} /{m['fde']:>6.3f}   ")
+        lines.append(f"{label:<24}" + "".join(f"{c:>24}" for c in cells))
+    if all("calibration" in r for _, r in cols):
+        nll = [r["calibration"]["kde_nll"] for _, r in cols]
+        back = [r["calibration"]["backwards_share"] for _, r in cols]
+        lines.append(f"{'KDE NLL (nats)':<24}" + "".join(f"{'-' if v is None else f'{v:.2f}':>21}   " for v in nll))
+        lines.append(f"{'samples >90 deg off':<24}" + "".join(f"{100 * v:>20.1f}%   " for v in back))
     lines.append(
         f"({result['windows']} windows in {result['groups']} groups, "
         f"{result['obs_len']} -> {result['pred_len']} steps of {result['dt']} s)"
@@ -94,17 +150,17 @@ def export_predictions(
 
 
 def scene_estimator(
-    generator: Generator,
+    motion: MotionModel,
     scene: SceneInputs,
     k: int = 20,
     seed: int = 0,
     foot_radius: float = 0.5,
     max_proposals: int = 2000,
 ) -> IntentEstimator:
-    """The estimator that fuses ``generator`` with a source's precomputed scene inputs
+    """The estimator that fuses the motion model with a source's precomputed scene inputs
     (no segmenter: the maps are given); ``foot_radius`` in metres."""
     return IntentEstimator(
-        generator,
+        motion,
         None,
         TraversabilityConfig(foot_radius=foot_radius, blind_zone=scene.blind_zone),
         FusionConfig(k=k, max_proposals=max_proposals, seed=seed),
@@ -117,7 +173,7 @@ def evaluate_with_scene(
     scene: SceneInputs,
     seed: int = 0,
 ) -> tuple[dict[str, Any], np.ndarray, FusionResult]:
-    """The paper's Table 1: the same generator without scene information, P(X~ | X), and
+    """The paper's Table 1: the same motion model without scene information, P(X~ | X), and
     with it, P(X~ | X, I) by rejection sampling; k = the estimator's ``fusion.k``.
 
     Returns the report, the scene-free samples and the fusion result.
@@ -169,7 +225,6 @@ def format_scene_table(report: dict[str, Any], title: str = "") -> str:
         f"{f['proposals_mean']:.1f} proposals per window, {f['capped_windows']} windows capped"
     )
     return "\n".join(lines)
-
 
 
 def fuse(

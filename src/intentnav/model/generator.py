@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import torch
 from torch import nn
 
-from intentnav import checks
-from intentnav.errors import ConfigError
 from intentnav.model.config import GanConfig
 
 
@@ -27,6 +23,9 @@ class Generator(nn.Module):
     an N(0, I) noise vector of ``noise_dim`` joins it to form the decoder's initial hidden
     state. The decoder emits one displacement per step and feeds its embedding back in.
     """
+
+    kind = "gan"
+    deterministic = False
 
     def __init__(self, cfg: GanConfig) -> None:
         super().__init__()
@@ -94,55 +93,21 @@ class Generator(nn.Module):
         )
         return out
 
+    @property
+    def obs_len(self) -> int:
+        return self.cfg.obs_len
 
-def sample_futures(
-    model: Generator,
-    past: np.ndarray,
-    k: int,
-    seed: int | torch.Generator | None = 0,
-    batch_size: int = 4096,
-) -> np.ndarray:
-    """k future trajectories for every window: the proposal distribution P(X~ | X).
+    @property
+    def pred_len(self) -> int:
+        return self.cfg.pred_len
 
-    past: (W, M, 2) float64, metres, world frame.
-    Returns (W, k, N, 2) float64, metres, world frame: displacements accumulated from
-    ``past[:, -1]``. Repeatable for a given seed; a ``torch.Generator`` continues its stream.
-    """
-    past = checks.positions(past, (None, model.cfg.obs_len, 2))
-    return sample_offsets(model, past, k, seed, batch_size) + past[:, -1][:, None, None, :]
-
-
-def sample_offsets(
-    model: Generator,
-    past: np.ndarray,
-    k: int,
-    seed: int | torch.Generator | None = 0,
-    batch_size: int = 4096,
-) -> np.ndarray:
-    """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
-    (W, k, N, 2) float64 metres. The model sees displacements taken in float64, so samples do
-    not depend on where the world frame's origin lies."""
-    past = checks.positions(past, (None, model.cfg.obs_len, 2))
-    k = checks.whole(k, "k")
-    need = 4 * past.shape[0] * k * model.cfg.pred_len * 2 * 8  # bytes: the output and torch's copies
-    if need > memory_bytes() / 2:
-        raise ConfigError(
-            f"k = {k} for {past.shape[0]} windows needs about {need / 2**30:.1f} GiB, more than half of this "
-            f"machine's {memory_bytes() / 2**30:.1f} GiB; use a smaller k or fewer windows"
-        )
-    gen = seed if isinstance(seed, torch.Generator) else torch.Generator().manual_seed(checks.seed(seed or 0))
-    out = np.empty((past.shape[0], k, model.cfg.pred_len, 2))
-    rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
-    was_training = model.training
-    model.eval()
-    with torch.inference_mode():
-        for a in range(0, past.shape[0], batch_size):
-            rel = model(rel_past[a : a + batch_size], k, generator=gen)
-            out[a : a + batch_size] = torch.cumsum(rel, dim=2).double().numpy()
-    model.train(was_training)
-    return out
-
-
-def memory_bytes() -> int:
-    """This machine's physical memory in bytes."""
-    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
+        """MotionModel: (B, M, 2) float64 metres -> (B, k, N, 2) float64 offsets from the
+        current position; the network sees displacements taken in float64."""
+        was_training = self.training
+        self.eval()
+        try:
+            rel = self(torch.as_tensor(displacements(past), dtype=torch.float32), k, generator=generator)
+        finally:
+            self.train(was_training)
+        return torch.cumsum(rel, dim=2).double().numpy()

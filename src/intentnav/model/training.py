@@ -1,4 +1,5 @@
-"""Adversarial training with the variety loss, atomic checkpoints and exact resume.
+"""Training of every motion model: the GAN (adversarial + variety loss) and the flow, with
+atomic checkpoints and exact resume.
 
 One training step = ``d_steps`` discriminator updates and ``g_steps`` generator updates, each
 on a fresh batch of windows (as sgan's train.py). Every random draw (batch order, rotations,
@@ -26,7 +27,9 @@ from intentnav.io import atomic_path, claim_folder, require_free, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.generator import Generator, displacements, sample_futures
+from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation, to_canonical
+from intentnav.model.generator import Generator, displacements
+from intentnav.model.motion import sample_futures
 from intentnav.process import deferred_interrupts
 
 CHECKPOINT_VERSION = 1
@@ -60,8 +63,18 @@ def content_digest(obj: Any) -> str:
     return h.hexdigest()
 
 
-def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[str, Any]:
-    """Read a checkpoint; with ``expect``, fail naming every architecture field that differs."""
+ModelConfig = GanConfig | FlowConfig
+CONFIGS: dict[str, type[GanConfig] | type[FlowConfig]] = {"gan": GanConfig, "flow": FlowConfig}
+
+
+def kind_of(cfg: ModelConfig) -> str:
+    """The model kind a config trains: ``gan`` or ``flow``."""
+    return "flow" if isinstance(cfg, FlowConfig) else "gan"
+
+
+def load_checkpoint(path: str | Path, expect: ModelConfig | None = None) -> dict[str, Any]:
+    """Read a checkpoint; with ``expect``, fail naming every architecture field that differs.
+    ``kind`` says which model it holds (checkpoints before the flow have none: the GAN)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
@@ -74,29 +87,38 @@ def load_checkpoint(path: str | Path, expect: GanConfig | None = None) -> dict[s
     stored = ckpt.pop("sha256", None)  # checkpoints before the digest have none
     if stored is not None and stored != content_digest(ckpt):
         raise CheckpointError(f"{path}: corrupt (its content does not match the digest stored in it)")
+    kind = ckpt.setdefault("kind", "gan")
+    if kind not in CONFIGS:
+        raise CheckpointError(f"{path}: holds an unknown model kind {kind!r} (known: {', '.join(CONFIGS)})")
     try:
-        ckpt["config"] = GanConfig.from_dict(dict(ckpt["config"]))
+        ckpt["config"] = CONFIGS[kind].from_dict(dict(ckpt["config"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: the checkpoint's config is unreadable ({exc})") from exc
     if expect is not None:
+        if kind_of(expect) != kind:
+            raise CheckpointError(f"{path}: holds a {kind} model, not a {kind_of(expect)}")
         diff = ckpt["config"].mismatches(expect)
         if diff:
             raise CheckpointError(f"{path}: incompatible config: {'; '.join(diff)}")
     return ckpt
 
 
-def load_generator(path: str | Path, expect: GanConfig | None = None) -> Generator:
-    """The trained generator of a checkpoint, in eval mode on the CPU."""
+def build_model(cfg: ModelConfig) -> Generator | FlowNet:
+    """An untrained sampler of the config's kind."""
+    return FlowNet(cfg) if isinstance(cfg, FlowConfig) else Generator(cfg)
+
+
+def load_model(path: str | Path, expect: ModelConfig | None = None) -> Generator | FlowNet:
+    """The trained motion model of a checkpoint (the GAN's generator or the flow), in eval
+    mode on the CPU."""
     ckpt = load_checkpoint(path, expect)
     if "generator" not in ckpt:
-        raise CheckpointError(f"{path}: holds no generator weights")
-    model = Generator(ckpt["config"])
+        raise CheckpointError(f"{path}: holds no model weights")
+    model = build_model(ckpt["config"])
     try:
         model.load_state_dict(ckpt["generator"])
     except (RuntimeError, TypeError, AttributeError) as exc:
-        raise CheckpointError(
-            f"{path}: the generator weights do not fit its config ({str(exc).splitlines()[0]})"
-        ) from exc
+        raise CheckpointError(f"{path}: the model weights do not fit its config ({str(exc).splitlines()[0]})") from exc
     return model.eval()
 
 
@@ -116,11 +138,15 @@ def _tensors(windows: WindowSet) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 class Trainer:
-    """Trains a Generator and Discriminator on a train WindowSet, validating on another."""
+    """The loop every model shares: steps, validation, atomic checkpoints, exact resume.
+
+    A subclass builds ``self.model`` (the sampler that is validated and saved as
+    ``generator``) and its optimisers, and implements ``step`` and the two state hooks.
+    """
 
     def __init__(
         self,
-        cfg: GanConfig,
+        cfg: ModelConfig,
         train: WindowSet,
         val: WindowSet,
         out_dir: str | Path,
@@ -140,8 +166,129 @@ class Trainer:
         self.cfg = cfg
         self.device = torch.device(device)
         self.out_dir = Path(out_dir)
+        self.state = TrainState()
+        keep = np.ones(len(val), dtype=bool)
+        if 0 < cfg.val_windows < len(val):  # a fixed random subset of whole windows
+            groups, counts = np.unique(val.group, return_counts=True)
+            order = np.random.default_rng(0).permutation(len(groups))
+            n = int(np.searchsorted(np.cumsum(counts[order]), cfg.val_windows)) + 1
+            keep = np.isin(val.group, groups[order[:n]])
+        self.val = val.subset(keep)
+        self.model: Generator | FlowNet
+
+    # Config fields a resumed run may change (the GAN: more steps; the flow's learning-rate
+    # schedule spans its steps, so it must resume with the same).
+    may_change: tuple[str, ...] = ("steps",)
+
+    def step(self) -> dict[str, float]:
+        """One training step; returns its losses."""
+        raise NotImplementedError
+
+    def parameters(self) -> list[torch.nn.Parameter]:
+        """Every trained parameter (for the checkpoints' size)."""
+        return list(self.model.parameters())
+
+    def extra_state(self) -> dict[str, Any]:
+        """Everything but the sampler's weights that an exact resume needs."""
+        raise NotImplementedError
+
+    def load_extra_state(self, ckpt: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    # -- validation and checkpoints ------------------------------------------------------
+    def validate(self) -> dict[str, float]:
+        """Joint per-window min_k ADE/FDE on the validation subset, with fixed noise (per
+        agent when every window holds one agent)."""
+        samples = sample_futures(self.model, self.val.past, self.cfg.k, seed=12345)
+        ade, fde = sample_errors(samples, self.val.future)
+        return {
+            "val_ade": joint_min(ade, self.val.group),
+            "val_fde": joint_min(fde, self.val.group),
+        }
+
+    def _checkpoint(self) -> dict[str, Any]:
+        ckpt: dict[str, Any] = {"version": CHECKPOINT_VERSION, "config": self.cfg.to_dict()}
+        if isinstance(self.cfg, FlowConfig):  # GAN checkpoints keep their earlier layout
+            ckpt["kind"] = "flow"
+        ckpt["generator"] = self.model.state_dict()
+        ckpt.update(self.extra_state())
+        ckpt.update(step=self.state.step, best_val_ade=self.state.best_val_ade, history=self.state.history)
+        return ckpt
+
+    def save(self, name: str) -> Path:
+        path = self.out_dir / name
+        ckpt = self._checkpoint()
+        ckpt["sha256"] = content_digest(ckpt)
+        with atomic_path(path) as tmp:
+            torch.save(ckpt, tmp)
+        return path
+
+    def resume(self, path: str | Path) -> None:
+        """Continue from a ``last.pt``; the config must match in every field but ``may_change``."""
+        ckpt = load_checkpoint(path)
+        if ckpt["kind"] != kind_of(self.cfg):
+            raise CheckpointError(f"{path}: holds a {ckpt['kind']} model, cannot resume it as a {kind_of(self.cfg)}")
+        old = ckpt["config"].replace(**{n: getattr(self.cfg, n) for n in self.may_change})
+        if old != self.cfg:
+            diff = [
+                f"{k}: {v} != {getattr(self.cfg, k)}" for k, v in old.to_dict().items() if v != getattr(self.cfg, k)
+            ]
+            raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
+        self.model.load_state_dict(ckpt["generator"])
+        self.load_extra_state(ckpt)
+        self.state = TrainState(ckpt["step"], ckpt["best_val_ade"], ckpt["history"])
+
+    def train(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> TrainState:
+        """Run until ``cfg.steps``; writes last.pt (and best.pt on a better validation).
+
+        ``progress(step, losses)`` is called after every step. SIGINT or SIGTERM lets the
+        current step finish, saves it to last.pt and raises ``Interrupted``: resuming from that
+        file continues exactly as if nothing had happened. A second signal, or SIGKILL, stops
+        at once; last.pt then holds the last validation step (also an exact resume point). A
+        non-finite loss stops training with a DataError.
+        """
+        cfg = self.cfg
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        write_json(cfg.to_dict(), self.out_dir / "config.json")
+        with deferred_interrupts() as stop:
+            while self.state.step < cfg.steps and not stop:
+                losses = self.step()
+                bad = [k for k, v in losses.items() if not math.isfinite(v)]
+                if bad:
+                    last = self.out_dir / "last.pt"
+                    kept = f"{last} holds step {load_checkpoint(last)['step']}" if last.exists() else "nothing saved"
+                    raise DataError(
+                        f"training diverged at step {self.state.step + 1}: loss {bad[0]} is {losses[bad[0]]}; "
+                        f"{kept} (try a lower learning rate)"
+                    )
+                self.state.step += 1
+                if self.state.step % cfg.val_every == 0 or self.state.step == cfg.steps:
+                    val = self.validate()
+                    self.state.history.append({"step": self.state.step, **losses, **val})
+                    if val["val_ade"] < self.state.best_val_ade:
+                        self.state.best_val_ade = val["val_ade"]
+                        self.save("best.pt")
+                    self.save("last.pt")
+                    losses.update(val)
+                if progress is not None:
+                    progress(self.state.step, losses)
+            if stop.signum is not None:
+                path = self.save("last.pt")
+                raise Interrupted(stop.signum, f"stopped after step {self.state.step}; saved {path}")
+        return self.state
+
+
+class GanTrainer(Trainer):
+    """Adversarial training of a Generator and Discriminator with the variety loss."""
+
+    def __init__(
+        self, cfg: GanConfig, train: WindowSet, val: WindowSet, out_dir: str | Path, device: str = "cpu"
+    ) -> None:
+        super().__init__(cfg, train, val, out_dir, device)
+        self.gcfg = cfg
         torch.manual_seed(cfg.seed)  # parameter initialisation
         self.gen = Generator(cfg).to(self.device)
+        self.model = self.gen
         self.disc = Discriminator(cfg).to(self.device)
         self.opt_g = torch.optim.Adam(self.gen.parameters(), lr=cfg.g_lr)
         self.opt_d = torch.optim.Adam(self.disc.parameters(), lr=cfg.d_lr)
@@ -153,14 +300,6 @@ class Trainer:
         self.members = [torch.as_tensor(order[a : a + n]) for a, n in zip(starts, counts, strict=True)]
         self.perm = torch.randperm(len(self.members), generator=self.rng)
         self.cursor = 0
-        self.state = TrainState()
-        keep = np.ones(len(val), dtype=bool)
-        if 0 < cfg.val_windows < len(val):  # a fixed random subset of whole windows
-            groups, counts = np.unique(val.group, return_counts=True)
-            order = np.random.default_rng(0).permutation(len(groups))
-            n = int(np.searchsorted(np.cumsum(counts[order]), cfg.val_windows)) + 1
-            keep = np.isin(val.group, groups[order[:n]])
-        self.val = val.subset(keep)
 
     # -- batches -------------------------------------------------------------------------
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -168,7 +307,7 @@ class Trainer:
         displacements and each agent's window number within the batch (A,)."""
         picked: list[torch.Tensor] = []
         agents = 0
-        while agents < self.cfg.batch_size:
+        while agents < self.gcfg.batch_size:
             if self.cursor == self.perm.numel():
                 self.perm = torch.randperm(self.perm.numel(), generator=self.rng)
                 self.cursor = 0
@@ -179,14 +318,14 @@ class Trainer:
         seg = torch.repeat_interleave(torch.arange(len(picked)), torch.tensor([p.numel() for p in picked]))
         b = idx.numel()
         past, fut = self.past_rel[idx], self.fut_rel[idx]
-        if self.cfg.augment_rotation:
+        if self.gcfg.augment_rotation:
             theta = torch.rand(b, generator=self.rng) * (2 * math.pi)
             c, s = torch.cos(theta), torch.sin(theta)
             rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
             past = past @ rot.transpose(1, 2)
             fut = fut @ rot.transpose(1, 2)
-        if self.cfg.augment_scale > 0:
-            a = self.cfg.augment_scale
+        if self.gcfg.augment_scale > 0:
+            a = self.gcfg.augment_scale
             scale = torch.exp(a * (2 * torch.rand(b, 1, 1, generator=self.rng) - 1)).to(past.device)
             past, fut = past * scale, fut * scale
         return past.to(self.device), fut.to(self.device), seg.to(self.device)
@@ -211,7 +350,7 @@ class Trainer:
         return float(loss.detach())
 
     def _g_step(self) -> tuple[float, float]:
-        cfg = self.cfg
+        cfg = self.gcfg
         past, fut, seg = self._batch()
         fake = self.gen(past, cfg.k, generator=self.rng)  # (A, k, N, 2)
         b = past.shape[0]
@@ -231,100 +370,94 @@ class Trainer:
         self.opt_g.step()
         return float(adv.detach()), float(l2.detach())
 
-    # -- validation and checkpoints ------------------------------------------------------
-    def validate(self) -> dict[str, float]:
-        """Joint per-window min_k ADE/FDE on the validation subset, with fixed noise (per
-        agent when every window holds one agent)."""
-        samples = sample_futures(self.gen, self.val.past, self.cfg.k, seed=12345)
-        ade, fde = sample_errors(samples, self.val.future)
-        return {
-            "val_ade": joint_min(ade, self.val.group),
-            "val_fde": joint_min(fde, self.val.group),
-        }
+    def parameters(self) -> list[torch.nn.Parameter]:
+        return [*self.gen.parameters(), *self.disc.parameters()]
 
-    def _checkpoint(self) -> dict[str, Any]:
+    def step(self) -> dict[str, float]:
+        d = [self._d_step() for _ in range(self.gcfg.d_steps)]
+        for _ in range(self.gcfg.g_steps):
+            adv, l2 = self._g_step()
+        return {"d": float(np.mean(d)), "g_adv": adv, "g_l2": l2}
+
+    def extra_state(self) -> dict[str, Any]:
         return {
-            "version": CHECKPOINT_VERSION,
-            "config": self.cfg.to_dict(),
-            "generator": self.gen.state_dict(),
             "discriminator": self.disc.state_dict(),
             "opt_g": self.opt_g.state_dict(),
             "opt_d": self.opt_d.state_dict(),
             "rng": self.rng.get_state(),
             "perm": self.perm,
             "cursor": self.cursor,
-            "step": self.state.step,
-            "best_val_ade": self.state.best_val_ade,
-            "history": self.state.history,
         }
 
-    def save(self, name: str) -> Path:
-        path = self.out_dir / name
-        ckpt = self._checkpoint()
-        ckpt["sha256"] = content_digest(ckpt)
-        with atomic_path(path) as tmp:
-            torch.save(ckpt, tmp)
-        return path
-
-    def resume(self, path: str | Path) -> None:
-        """Continue from a ``last.pt``; the config must match in every field but ``steps``."""
-        ckpt = load_checkpoint(path)
-        old = ckpt["config"].replace(steps=self.cfg.steps)
-        if old != self.cfg:
-            diff = [
-                f"{k}: {v} != {getattr(self.cfg, k)}" for k, v in old.to_dict().items() if v != getattr(self.cfg, k)
-            ]
-            raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
-        self.gen.load_state_dict(ckpt["generator"])
+    def load_extra_state(self, ckpt: dict[str, Any]) -> None:
         self.disc.load_state_dict(ckpt["discriminator"])
         self.opt_g.load_state_dict(ckpt["opt_g"])
         self.opt_d.load_state_dict(ckpt["opt_d"])
         self.rng.set_state(ckpt["rng"])
         self.perm = ckpt["perm"]
         self.cursor = ckpt["cursor"]
-        self.state = TrainState(ckpt["step"], ckpt["best_val_ade"], ckpt["history"])
 
-    def train(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> TrainState:
-        """Run until ``cfg.steps``; writes last.pt (and best.pt on a better validation).
 
-        ``progress(step, losses)`` is called after every step. SIGINT or SIGTERM lets the
-        current step finish, saves it to last.pt and raises ``Interrupted``: resuming from that
-        file continues exactly as if nothing had happened. A second signal, or SIGKILL, stops
-        at once; last.pt then holds the last validation step (also an exact resume point). A
-        non-finite loss stops training with a DataError.
-        """
-        cfg = self.cfg
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        write_json(cfg.to_dict(), self.out_dir / "config.json")
-        with deferred_interrupts() as stop:
-            while self.state.step < cfg.steps and not stop:
-                d = [self._d_step() for _ in range(cfg.d_steps)]
-                for _ in range(cfg.g_steps):
-                    adv, l2 = self._g_step()
-                losses = {"d": float(np.mean(d)), "g_adv": adv, "g_l2": l2}
-                bad = [k for k, v in losses.items() if not math.isfinite(v)]
-                if bad:
-                    last = self.out_dir / "last.pt"
-                    kept = f"{last} holds step {load_checkpoint(last)['step']}" if last.exists() else "nothing saved"
-                    raise DataError(
-                        f"training diverged at step {self.state.step + 1}: loss {bad[0]} is {losses[bad[0]]}; "
-                        f"{kept} (try a lower --g-lr or --clip)"
-                    )
-                self.state.step += 1
-                if self.state.step % cfg.val_every == 0 or self.state.step == cfg.steps:
-                    val = self.validate()
-                    self.state.history.append({"step": self.state.step, **losses, **val})
-                    if val["val_ade"] < self.state.best_val_ade:
-                        self.state.best_val_ade = val["val_ade"]
-                        self.save("best.pt")
-                    self.save("last.pt")
-                    losses.update(val)
-                if progress is not None:
-                    progress(self.state.step, losses)
-            if stop.signum is not None:
-                path = self.save("last.pt")
-                raise Interrupted(stop.signum, f"stopped after step {self.state.step}; saved {path}")
-        return self.state
+class FlowTrainer(Trainer):
+    """Flow matching of a FlowNet in the canonical frame, one-cycle learning rate."""
+
+    may_change = ()
+
+    def __init__(
+        self, cfg: FlowConfig, train: WindowSet, val: WindowSet, out_dir: str | Path, device: str = "cpu"
+    ) -> None:
+        super().__init__(cfg, train, val, out_dir, device)
+        self.fcfg = cfg
+        torch.manual_seed(cfg.seed)  # parameter initialisation
+        self.net = FlowNet(cfg).to(self.device)
+        self.model = self.net
+        full = np.concatenate([train.past, train.future], axis=1)
+        if cfg.reverse:
+            full = np.concatenate([full, full[:, ::-1]])
+        past, fut = full[:, : cfg.obs_len], full[:, cfg.obs_len :]
+        rot = canonical_rotation(past)
+        self.past_c = torch.as_tensor(to_canonical(past, past[:, -1], rot), dtype=torch.float32)
+        self.fut_c = torch.as_tensor(to_canonical(fut, past[:, -1], rot), dtype=torch.float32)
+        # The network's unit: the RMS of the canonical future coordinates (metres).
+        self.net.scale.fill_(max(float(self.fut_c.pow(2).mean().sqrt()), 1e-3))
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.sched = torch.optim.lr_scheduler.OneCycleLR(self.opt, cfg.lr, total_steps=cfg.steps)
+        self.rng = torch.Generator().manual_seed(cfg.seed)
+
+    def step(self) -> dict[str, float]:
+        idx = torch.randint(self.past_c.shape[0], (self.fcfg.batch_size,), generator=self.rng)
+        past, fut = self.past_c[idx], self.fut_c[idx]
+        if self.fcfg.flip:  # mirror a random half across the heading (canonical y -> -y)
+            sign = torch.where(torch.rand(idx.numel(), generator=self.rng) < 0.5, -1.0, 1.0)
+            flip = torch.stack([torch.ones_like(sign), sign], -1)[:, None]
+            past, fut = past * flip, fut * flip
+        loss = self.net.loss(past.to(self.device), fut.to(self.device), self.rng)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.sched.step()
+        return {"flow": float(loss.detach())}
+
+    def extra_state(self) -> dict[str, Any]:
+        return {
+            "opt": self.opt.state_dict(),
+            "sched": self.sched.state_dict(),
+            "rng": self.rng.get_state(),
+        }
+
+    def load_extra_state(self, ckpt: dict[str, Any]) -> None:
+        self.opt.load_state_dict(ckpt["opt"])
+        self.sched.load_state_dict(ckpt["sched"])
+        self.rng.set_state(ckpt["rng"])
+
+
+def make_trainer(
+    cfg: ModelConfig, train: WindowSet, val: WindowSet, out_dir: str | Path, device: str = "cpu"
+) -> Trainer:
+    """The trainer of the config's model kind."""
+    if isinstance(cfg, FlowConfig):
+        return FlowTrainer(cfg, train, val, out_dir, device)
+    return GanTrainer(cfg, train, val, out_dir, device)
 
 
 @dataclass
@@ -343,7 +476,7 @@ class RunResult:
 
 
 def train_run(
-    cfg: GanConfig,
+    cfg: ModelConfig,
     train: WindowSet,
     val: WindowSet,
     out: str | Path,
@@ -351,11 +484,12 @@ def train_run(
     progress: Callable[[int], Callable[[int, dict[str, float]], None]] | None = None,
     device: str = "cpu",
 ) -> RunResult:
-    """Train one GAN into ``out`` (config.json, best.pt, last.pt).
+    """Train one model of the config's kind (GAN or flow) into ``out`` (config.json, best.pt,
+    last.pt).
 
     ``out`` must be new, empty or a run folder of intentnav's. mode: ``new`` refuses a folder
     that holds a last.pt; ``resume`` continues it (the config
-    must match in every field but ``steps``); ``auto`` resumes when it can and starts afresh
+    must match in every field but ``steps``, the flow's in every field); ``auto`` resumes when it can and starts afresh
     otherwise; ``overwrite`` starts afresh, replacing earlier checkpoints.
     ``progress(first_step)``, called once before training (the step it resumes at), returns
     the per-step callback of ``Trainer.train``. ``Interrupted`` (SIGINT, SIGTERM) propagates
@@ -371,8 +505,8 @@ def train_run(
     if mode == "overwrite":
         for name in ("last.pt", "best.pt"):
             (out / name).unlink(missing_ok=True)
-    trainer = Trainer(cfg, train, val, out, device=device)
-    params = sum(p.numel() for m in (trainer.gen, trainer.disc) for p in m.parameters())
+    trainer = make_trainer(cfg, train, val, out, device=device)
+    params = sum(p.numel() for p in trainer.parameters())
     # best.pt, last.pt and a temporary copy, each weights + two Adam moments in float32.
     require_free(out, 3 * params * 4 * 3 + 1_000_000, "training (three checkpoints)")
     if mode == "resume" or (mode == "auto" and last.exists()):
@@ -381,7 +515,7 @@ def train_run(
         except CheckpointError:
             if mode == "resume":
                 raise
-            trainer = Trainer(cfg, train, val, out, device=device)
+            trainer = make_trainer(cfg, train, val, out, device=device)
     step_callback = progress(trainer.state.step) if progress is not None else None
     w0, c0 = time.perf_counter(), time.process_time()
     state = trainer.train(step_callback)

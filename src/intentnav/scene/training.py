@@ -78,7 +78,6 @@ def load_split(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Decoded images (n, H, W, 3) uint8 and label ids (n, H, W) uint8 of a cache split."""
     if not ds.has_labels(split):
-
         raise DataError(f"{ds.cache}/{split}: the bags have no semantic images to train on")
     idx = np.arange(0, ds.num_images(split), every)
     if limit is not None and len(idx) > limit:

@@ -1,0 +1,178 @@
+"""intentnav's own motion model: conditional flow matching in the agent's canonical frame.
+
+The future is a point x in R^(2N) (waypoints relative to the current position, rotated so
+the observed heading is +x, divided by a data scale). A velocity field v(x, t | past) is
+learned by flow matching on straight paths from N(0, I) noise to the data (Lipman et al.
+2023; MoFlow's setting without its distillation), and a sample is the noise integrated by
+the midpoint rule from t = 0 to 1. Every sample is an independent draw of the learned
+P(X~ | X): nothing selects or spreads a set, so rejection sampling on them stays exact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from intentnav.checks import in_ranges
+from intentnav.errors import CheckpointError
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    """Every hyperparameter of the flow model and its training (chosen on ETH/UCY
+    validation splits: DEVELOPERS.md). Lengths in steps, the learning rate per Adam step."""
+
+    obs_len: int = 8  # observed steps M
+    pred_len: int = 8  # predicted steps N
+    hidden_dim: int = 256  # width of the residual MLP
+    layers: int = 4  # residual blocks
+    ode_steps: int = 10  # midpoint steps from noise to a sample (two network calls each)
+    k: int = 20  # samples per window in the validation min_k
+    batch_size: int = 256  # windows per step
+    lr: float = 1e-3  # peak Adam learning rate (one-cycle schedule)
+    flip: bool = True  # mirror training windows across the heading (left-right symmetry)
+    reverse: bool = True  # add every training window played backwards (time reversal)
+    steps: int = 15000  # training steps
+    val_every: int = 1000  # validate and checkpoint every n steps
+    val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
+    seed: int = 0  # seed of the initialisation, batches, augmentation and noise
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "obs_len": (2, 100),
+        "pred_len": (1, 100),
+        "hidden_dim": (1, 4096),
+        "layers": (1, 64),
+        "ode_steps": (1, 1000),
+        "k": (1, 1000),
+        "batch_size": (1, 100_000),
+        "lr": (1e-9, 1.0),
+        "steps": (1, 10_000_000),
+        "val_every": (1, 10_000_000),
+        "val_windows": (0, math.inf),
+        "seed": (0, 2**63 - 1),
+    }
+    # Fields that change the network's shape or the meaning of its inputs and outputs.
+    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers")
+
+    def __post_init__(self) -> None:
+        in_ranges(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FlowConfig:
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise CheckpointError(f"config has unknown fields: {', '.join(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> FlowConfig:
+        return dataclasses.replace(self, **changes)
+
+    def mismatches(self, other: FlowConfig) -> list[str]:
+        return [
+            f"{n}: {getattr(self, n)} != {getattr(other, n)}"
+            for n in self.ARCHITECTURE
+            if getattr(self, n) != getattr(other, n)
+        ]
+
+
+HEADING_MIN_STEP = 1e-3  # metres: below this the agent stands and the world's axes are kept
+
+
+def canonical_rotation(past: np.ndarray) -> np.ndarray:
+    """(B, M, 2) metres -> (B, 2, 2) rotations taking world axes to the canonical frame
+    (+x along the heading ``past[:, -1] - past[:, -3]``, the last two steps; identity for an
+    agent that stands). float64."""
+    d = past[:, -1] - past[:, max(-3, -past.shape[1])]
+    ang = np.where(np.linalg.norm(d, axis=1) > HEADING_MIN_STEP, np.arctan2(d[:, 1], d[:, 0]), 0.0)
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], -2)
+
+
+def to_canonical(points: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(B, T, 2) world metres -> canonical metres (origin (B, 2), rot (B, 2, 2)); float64."""
+    return np.einsum("bij,btj->bti", rot, points - origin[:, None])
+
+
+class FlowNet(nn.Module):
+    """The velocity field v(x, t | past): a residual MLP; the past enters every block's input
+    through one embedding, t through sinusoidal features."""
+
+    kind = "flow"
+    deterministic = False
+    TIME_FEATURES = 8
+    scale: torch.Tensor
+    freq: torch.Tensor
+
+    def __init__(self, cfg: FlowConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        h, d = cfg.hidden_dim, 2 * cfg.pred_len
+        self.context = nn.Sequential(nn.Linear(2 * cfg.obs_len, h), nn.SiLU(), nn.Linear(h, h))
+        self.inp = nn.Linear(d + 2 * self.TIME_FEATURES, h)
+        self.blocks = nn.ModuleList(nn.Sequential(nn.SiLU(), nn.Linear(h, h)) for _ in range(cfg.layers))
+        self.out = nn.Sequential(nn.SiLU(), nn.Linear(h, d))
+        self.register_buffer("freq", math.pi * 2.0 ** torch.arange(self.TIME_FEATURES, dtype=torch.float32))
+        # metres per unit of the network's coordinates, set from the training data
+        self.register_buffer("scale", torch.ones(()))
+
+    @property
+    def obs_len(self) -> int:
+        return self.cfg.obs_len
+
+    @property
+    def pred_len(self) -> int:
+        return self.cfg.pred_len
+
+    def encode(self, past_c: torch.Tensor) -> torch.Tensor:
+        """(B, M, 2) canonical past, metres -> (B, H) context."""
+        return self.context((past_c / self.scale).reshape(past_c.shape[0], -1))
+
+    def velocity(self, x: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
+        """x (B, 2N) scaled canonical future, t (B,) in [0, 1], ctx (B, H) -> (B, 2N)."""
+        a = t[:, None] * self.freq
+        h = self.inp(torch.cat([x, torch.sin(a), torch.cos(a)], 1)) + ctx
+        for block in self.blocks:
+            h = h + block(h)
+        return self.out(h)
+
+    def loss(self, past_c: torch.Tensor, fut_c: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres."""
+        x1 = (fut_c / self.scale).reshape(fut_c.shape[0], -1)
+        x0 = torch.randn(x1.shape, generator=generator)
+        t = torch.rand(x1.shape[0], generator=generator)
+        xt = x0 + t[:, None] * (x1 - x0)
+        return (self.velocity(xt, t, self.encode(past_c)) - (x1 - x0)).pow(2).mean()
+
+    def sample_canonical(self, past_c: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:
+        """k draws per window: (B, M, 2) canonical past -> (B, k, N, 2) canonical metres."""
+        b, n = past_c.shape[0], self.cfg.ode_steps
+        ctx = self.encode(past_c).repeat_interleave(k, 0)
+        x = torch.randn(b * k, 2 * self.cfg.pred_len, generator=generator)
+        dt = 1.0 / n
+        for i in range(n):
+            t = torch.full((b * k,), i * dt)
+            mid = x + 0.5 * dt * self.velocity(x, t, ctx)
+            x = x + dt * self.velocity(mid, t + 0.5 * dt, ctx)
+        return (x * self.scale).reshape(b, k, self.cfg.pred_len, 2)
+
+    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
+        """MotionModel: (B, M, 2) float64 metres -> (B, k, N, 2) float64 offsets from the
+        current position, world axes (the frame change in float64)."""
+        rot = canonical_rotation(past)
+        past_c = to_canonical(past, past[:, -1], rot)
+        was_training = self.training
+        self.eval()
+        try:
+            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), k, generator)
+        finally:
+            self.train(was_training)
+        return np.einsum("bji,bktj->bkti", rot, fut_c.double().numpy())

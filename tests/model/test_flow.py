@@ -1,0 +1,86 @@
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from intentnav.data.windows import WindowSet
+from intentnav.errors import CheckpointError, Interrupted
+from intentnav.model.config import GanConfig
+from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation
+from intentnav.model.motion import sample_futures
+from intentnav.model.training import load_model, make_trainer, train_run
+
+CFG = FlowConfig(obs_len=4, pred_len=4, hidden_dim=32, layers=2, ode_steps=4, batch_size=16, k=4, steps=6, val_every=3)
+
+
+def _windows(n: int, seed: int, name: str) -> WindowSet:
+    """Agents walking straight at 1 m/s (0.4 s steps) in random directions."""
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(0, 2 * np.pi, n)
+    v = np.stack([np.cos(heading), np.sin(heading)], 1)[:, None] * 0.4
+    traj = np.cumsum(np.repeat(v, 8, axis=1) + rng.normal(0, 0.01, (n, 8, 2)), axis=1) + rng.normal(0, 50, (n, 1, 2))
+    return WindowSet(traj[:, :4], traj[:, 4:], np.arange(n), 0.4, name)
+
+
+def test_canonical_rotation_turns_the_heading_to_x():
+    past = np.array([[[0.0, 0.0], [0.0, 1.0], [0.0, 2.0]], [[5.0, 5.0], [5.0, 5.0], [5.0, 5.0]]])
+    rot = canonical_rotation(past)
+    np.testing.assert_allclose(rot[0] @ np.array([0.0, 1.0]), [1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rot[1], np.eye(2))  # standing: world axes kept
+
+
+def test_samples_move_with_the_world_frame():
+    """Rotating and translating the world rotates and translates the samples (same noise)."""
+    torch.manual_seed(0)
+    model = FlowNet(CFG).eval()
+    past = np.cumsum(np.random.default_rng(0).normal(0.3, 0.1, (5, 4, 2)), axis=1)
+    a = 0.7
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    shift = np.array([1e5, -3e4])
+    moved = sample_futures(model, past @ rot.T + shift, 6, seed=1)
+    np.testing.assert_allclose(moved, sample_futures(model, past, 6, seed=1) @ rot.T + shift, atol=1e-4)
+
+
+def test_flow_learns_straight_walking(tmp_path):
+    train, val = _windows(512, 0, "train"), _windows(64, 1, "val")
+    cfg = CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64)
+    run = train_run(cfg, train, val, tmp_path / "run")
+    model = load_model(tmp_path / "run" / "best.pt")
+    assert isinstance(model, FlowNet) and model.kind == "flow"
+    samples = sample_futures(model, val.past, 50, seed=0)
+    # every sample is an independent draw: spread around the straight continuation
+    err = np.linalg.norm(samples.mean(axis=1) - val.future, axis=-1).mean()
+    assert err < 0.15, err
+    assert run.state.history[-1]["val_ade"] < 0.2
+
+
+def test_flow_resume_equals_uninterrupted(tmp_path):
+    train, val = _windows(40, 0, "train"), _windows(16, 1, "val")
+    straight = make_trainer(CFG, train, val, tmp_path / "straight")
+    straight.train()
+
+    def stop_at_4(step: int, losses: dict) -> None:
+        if step == 4:
+            os.kill(os.getpid(), signal.SIGINT)  # a user's Ctrl-C: step 4 is saved
+
+    with pytest.raises(Interrupted):
+        make_trainer(CFG, train, val, tmp_path / "resumed").train(stop_at_4)
+    with pytest.raises(CheckpointError, match="different config: steps: 6 != 9"):
+        make_trainer(CFG.replace(steps=9), train, val, tmp_path / "resumed").resume(tmp_path / "resumed" / "last.pt")
+    second = make_trainer(CFG, train, val, tmp_path / "resumed")
+    second.resume(tmp_path / "resumed" / "last.pt")
+    second.train()
+    for x, y in zip(straight.model.parameters(), second.model.parameters(), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_a_gan_checkpoint_is_not_resumed_as_a_flow(tmp_path):
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    gan = GanConfig(obs_len=4, pred_len=4, batch_size=16, k=4, steps=3, val_every=3)
+    make_trainer(gan, train, val, tmp_path).train()
+    with pytest.raises(CheckpointError, match="holds a gan model"):
+        make_trainer(CFG, train, val, tmp_path).resume(tmp_path / "last.pt")
+    with pytest.raises(CheckpointError, match="holds a gan model, not a flow"):
+        load_model(tmp_path / "last.pt", expect=CFG)
