@@ -14,26 +14,28 @@ def _results():
             "fusion": {"acceptance_rate_mean": 0.5, "proposals_mean": 40.0, "capped_windows": 0},
         }
 
-    return {
-        "k": 20,
-        "seeds": {
-            "0": {"builtin": rep(1.0, 0.9), "oracle": rep(1.0, 0.8)},
-            "1": {"builtin": rep(1.2, 1.2), "oracle": rep(1.2, 1.0)},
-        },
+    seeds = {
+        "0": {"builtin": rep(1.0, 0.9), "oracle": rep(1.0, 0.8)},
+        "1": {"builtin": rep(1.2, 1.2), "oracle": rep(1.2, 1.0)},
     }
+    return {"k": 20, "models": {"gan": {"seeds": seeds}, "flow": {"seeds": seeds}}}
 
 
 def test_summary_means_and_changes():
-    s = summarise(_results())
+    s = summarise(_results()["models"]["gan"])
     ade = s["table"]["random"]["ade"]
-    assert np.allclose(ade["no_scene"], [1.1, 0.1]) and np.allclose(ade["scene"], [1.05, 0.15])
-    assert np.allclose(ade["change_pct"], [-5.0, 5.0])
+    # 95 % prediction interval of another 2-seed mean: t(1) x s x sqrt(2/2), s with ddof 1
+    half = 12.706 * np.std([1.0, 1.2], ddof=1)
+    assert np.allclose(ade["no_scene"], [1.1, half]) and np.allclose(ade["scene"][0], 1.05)
+    assert np.allclose(ade["change_pct"], [-5.0, 12.706 * np.std([-10.0, 0.0], ddof=1)])
     assert s["acceptance_rate"] == 0.5 and s["seeds"] == 2
 
 
 def test_table_html_and_readme_block(tmp_path):
     md = table1_markdown(_results())  # oracle: (-20% - 16.7%) / 2
-    assert "| ADE (m) | random | 1.100 ± 0.100 | 1.050 ± 0.150 | -5.0% ± 5.0% | -18.3% | 1.884 | 1.609 | -14.6% |" in md
+    assert (
+        "| ADE (m) | random | 1.100 ± 1.797 | 1.050 ± 2.695 | -5.0% ± 89.8% | -18.3% | 1.884 | 1.609 | -14.6% |" in md
+    )
     page = markdown_to_html("# T\n\n" + md + "\n\n![f](fig.png)\n")
     assert "<h1>T</h1>" in page and page.count("<tr>") == 7 and "<img alt='f' src='fig.png'>" in page
     readme = tmp_path / "README.md"
@@ -41,3 +43,4 @@ def test_table_html_and_readme_block(tmp_path):
     update_readme(readme, _results(), "benchmarks/results/reproduce/report.md")
     text = readme.read_text()
     assert "old" not in text and "| FDE (m) |" in text and text.startswith("intro") and text.endswith("rest\n")
+    assert "| the paper's GAN | 2 | no |" in text and "| intentnav's flow | 2 | no |" in text

@@ -16,9 +16,15 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
         assert part in text
     for fig in ("fig1_first_person.png", "fig3_scene.png", "fig4_min_k.png", "fig5_examples.png"):
         assert (out / "report" / fig).stat().st_size > 10_000
-    assert (out / "report" / "report.html").read_text().count("<img") == 4
+    for fig in ("fig4_min_k_flow.png", "fig5_examples_flow.png"):
+        assert (out / "report" / fig).stat().st_size > 10_000
+    assert (out / "report" / "report.html").read_text().count("<img") == 6
     results = json.loads((out / "evaluate" / "results.json").read_text())
-    assert set(results["seeds"]) == {"0", "1", "2"}
+    for name in ("gan", "flow", "noisy_cv"):
+        assert set(results["models"][name]["seeds"]) == {"0", "1", "2"}
+    assert set(results["models"]["cv"]["seeds"]) == {"0"}
+    for part in ("intentnav's flow", "noisy constant velocity", "constant velocity (k = 1)", "KDE NLL"):
+        assert part in text
     # The README's control-loop snippet runs as written on this run's outputs.
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     snippet = readme.split("## In a control loop", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
@@ -39,13 +45,13 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
-    assert capsys.readouterr().out.count("unchanged, reused") == 7
+    assert capsys.readouterr().out.count("unchanged, reused") == 8
     # A corrupt cache is detected and that stage (and what depends on it) is redone.
     (out / "dataset" / "cache" / "test.npz").write_bytes(b"corrupt")
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     log = capsys.readouterr().out
-    assert "[2/7] dataset: inputs changed or cache invalid, redoing" in log
-    assert "[1/7] simulate: unchanged, reused" in log
+    assert "[2/8] dataset: inputs changed or cache invalid, redoing" in log
+    assert "[1/8] simulate: unchanged, reused" in log
 
 
 def test_unwritable_output_is_a_clear_error(tmp_path, capsys):

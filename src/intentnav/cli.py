@@ -428,7 +428,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from intentnav.reproduce import Pipeline, ReproduceConfig
 
     _threads(args)
-    kw = {"seeds": tuple(args.seeds), "jobs": args.jobs, "train_segmenter": args.train_segmenter}
+    kw: dict[str, Any] = {"jobs": args.jobs, "train_segmenter": args.train_segmenter}
+    if args.seeds is not None:
+        kw["seeds"] = tuple(args.seeds)
     if args.quick:
         cfg = ReproduceConfig.quick_run(args.out or Path("runs/reproduce-quick"), **kw)
     else:
@@ -629,7 +631,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short bags and few steps (tests, CI)")
     p.add_argument("--force", action="store_true", help="redo every stage")
     p.add_argument("--train-segmenter", action="store_true", help="train the segmenter instead of the shipped one")
-    p.add_argument("--seeds", nargs="+", type=SEED, default=[0, 1, 2], help="GAN seeds (default 0 1 2)")
+    p.add_argument(
+        "--seeds", nargs="+", type=SEED, default=None, help="seeds of each model (default 0 1 2 3 4; quick: 0 1 2)"
+    )
     p.add_argument(
         "--jobs", type=ranged(int, 1, 256), default=2, help="processes for simulation and GAN training (1 to 256)"
     )

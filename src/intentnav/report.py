@@ -15,7 +15,6 @@ from intentnav.io import MARKER, remove_owned, replace_block, write_text
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset
-    from intentnav.model.config import GanConfig
 
 # The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
 PAPER_TABLE = {
@@ -28,43 +27,76 @@ README_BLOCK = "reproduce-results"
 README_START, README_END = f"<!-- {README_BLOCK}:start -->", f"<!-- {README_BLOCK}:end -->"
 
 
-def summarise(results: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
-    """Mean and spread over seeds of Table 1 (per-agent protocols) for one scene source."""
-    seeds = list(results["seeds"].values())
+# Two-sided 95 % Student t quantiles by degrees of freedom (1.96 beyond the table).
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+
+
+def interval(values: np.ndarray) -> list[float]:
+    """[mean, half-width] of the 95 % prediction interval for the mean of as many seeds
+    rerun elsewhere: t(n-1) x s x sqrt(2/n). Runs are bit-identical only on one machine; on
+    another, training drifts like a fresh draw of seeds, so a rerun's mean is a new sample of
+    the same distribution (one seed: no interval, half-width NaN)."""
+    n = len(values)
+    if n < 2:
+        return [float(np.mean(values)), float("nan")]
+    half = T95.get(n - 1, 1.96) * float(np.std(values, ddof=1)) * float(np.sqrt(2.0 / n))
+    return [float(np.mean(values)), half]
+
+
+def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
+    """Mean and 95 % interval (``interval``) over seeds of Table 1 (per-agent protocols) for
+    one model's results (``results["models"][name]``) and one scene source."""
+    seeds = list(model["seeds"].values())
     table: dict[str, Any] = {}
     for name, proto in SELECTIONS:
         row: dict[str, Any] = {}
         for m in ("ade", "fde"):
             a = np.array([s[source]["no_scene"]["metrics"][proto][m] for s in seeds])
             b = np.array([s[source]["with_scene"]["metrics"][proto][m] for s in seeds])
-            ch = 100 * (b / a - 1)
             row[m] = {
-                "no_scene": [float(a.mean()), float(a.std())],
-                "scene": [float(b.mean()), float(b.std())],
-                "change_pct": [float(ch.mean()), float(ch.std())],
+                "no_scene": interval(a),
+                "scene": interval(b),
+                "change_pct": interval(100 * (b / a - 1)),
             }
         table[name] = row
     acc = [s[source]["fusion"]["acceptance_rate_mean"] for s in seeds]
     props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
     capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
+    calib = [s["calibration"] for s in seeds if "calibration" in s]
+    nll = [c["kde_nll"] for c in calib if c["kde_nll"] is not None]
     return {
         "table": table,
         "acceptance_rate": float(np.mean(acc)),
         "proposals": float(np.mean(props)),
         "capped_windows": float(np.mean(capped)),
         "seeds": len(seeds),
+        "kde_nll": interval(np.array(nll)) if nll else None,
+        "backwards_share": interval(np.array([c["backwards_share"] for c in calib])) if calib else None,
     }
 
 
 def _pm(v: list[float], pct: bool = False) -> str:
     unit = "%" if pct else ""
     sign = "+" if pct else ""
-    return f"{v[0]:{sign}.{1 if pct else 3}f}{unit} ± {v[1]:.{1 if pct else 3}f}{unit}"
+    digits = 1 if pct else 3
+    if not np.isfinite(v[1]):
+        return f"{v[0]:{sign}.{digits}f}{unit}"
+    return f"{v[0]:{sign}.{digits}f}{unit} ± {v[1]:.{digits}f}{unit}"
 
 
-def table1_markdown(results: dict[str, Any]) -> str:
-    """Table 1: ours (built-in segmenter), the oracle ablation and the paper's numbers."""
-    ours, oracle = summarise(results, "builtin"), summarise(results, "oracle")
+NAMES = {
+    "gan": "the paper's GAN",
+    "flow": "intentnav's flow",
+    "noisy_cv": "noisy constant velocity",
+    "cv": "constant velocity (k = 1)",
+}
+
+
+def table1_markdown(results: dict[str, Any], model: str = "gan") -> str:
+    """Table 1 for one proposal: ours (built-in segmenter), the oracle ablation and the
+    paper's numbers."""
+    m_res = results["models"][model]
+    ours, oracle = summarise(m_res, "builtin"), summarise(m_res, "oracle")
     lines = [
         "| | selection | no scene P(X̃\\|X) | scene P(X̃\\|X,I) | improvement | oracle-segmentation "
         "improvement | paper: no scene | paper: scene | paper: improvement |",
@@ -83,8 +115,34 @@ def table1_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _mean_curves(results: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
-    seeds = list(results["seeds"].values())
+def headline_markdown(results: dict[str, Any]) -> str:
+    """Every proposal side by side on the test bag (built-in segmenter): ADE / FDE per
+    selection without and with scene information, and the calibration of the proposals."""
+    lines = [
+        f"| proposal | seeds | scene | random ADE / FDE (m) | mean ADE / FDE (m) | min_{results['k']} ADE / FDE (m) "
+        "| KDE NLL (nats) | samples > 90° off heading |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in NAMES:
+        if name not in results["models"]:
+            continue
+        s = summarise(results["models"][name], "builtin")
+        for part, label in (("no_scene", "no"), ("scene", "yes")):
+            cells = " | ".join(
+                f"{_pm(s['table'][sel]['ade'][part])} / {_pm(s['table'][sel]['fde'][part])}" for sel, _ in SELECTIONS
+            )
+            nll = "–" if s["kde_nll"] is None else _pm(s["kde_nll"])
+            back = "" if s["backwards_share"] is None else f"{100 * s['backwards_share'][0]:.1f} %"
+            first = part == "no_scene"
+            lines.append(
+                f"| {NAMES[name] if first else ''} | {s['seeds'] if first else ''} | {label} | {cells} "
+                f"| {nll if first else ''} | {back if first else ''} |"
+            )
+    return "\n".join(lines)
+
+
+def _mean_curves(results: dict[str, Any], model: str = "gan") -> dict[str, dict[str, list[float]]]:
+    seeds = list(results["models"][model]["seeds"].values())
     out = {}
     for name, source, part in (
         ("no scene", "builtin", "no_scene"),
@@ -99,7 +157,7 @@ def _mean_curves(results: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
     return out
 
 
-def _pick_examples(ds: BagDataset, out: Path, seed: int, k: int, n: int) -> list[dict[str, Any]]:
+def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
     from intentnav.evaluation.experiments import fuse, scene_estimator
@@ -109,7 +167,7 @@ def _pick_examples(ds: BagDataset, out: Path, seed: int, k: int, n: int) -> list
 
     test = ds.load("test")
     scene = ds.scene_inputs("test", test, out / "segment" / "builtin")
-    est = scene_estimator(load_model(out / "gan" / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
+    est = scene_estimator(load_model(out / model / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
     res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
     plain = est.propose(test.past, k, seed)
@@ -153,7 +211,6 @@ def write_report(
     folder: Path,
     ds: BagDataset,
     out: Path,
-    cfgs: dict[int, GanConfig],
     results: dict[str, Any],
     info: dict[str, Any],
     examples: int,
@@ -169,9 +226,13 @@ def write_report(
 
     folder.mkdir(parents=True, exist_ok=True)
     k = results["k"]
-    seed0 = next(iter(cfgs))
-    min_k_figure(_mean_curves(results), folder / "fig4_min_k.png")
-    ex = _pick_examples(ds, out, seed0, k, examples)
+    seed0 = int(next(iter(results["models"]["gan"]["seeds"])))
+    min_k_figure(_mean_curves(results, "gan"), folder / "fig4_min_k.png")
+    min_k_figure(_mean_curves(results, "flow"), folder / "fig4_min_k_flow.png")
+    ex = _pick_examples(ds, out, "gan", seed0, k, examples)
+    ex_flow = _pick_examples(ds, out, "flow", seed0, k, examples)
+    if ex_flow:
+        examples_figure(ex_flow, folder / "fig5_examples_flow.png")
     if ex:
         examples_figure(ex, folder / "fig5_examples.png")
         e = ex[0]
@@ -190,8 +251,10 @@ def write_report(
     trav = traversability_map(probs, traversable_indices(tuple(seg.labels), ("road", "sidewalk")))
     scene_figure(image, probs, tuple(seg.labels), trav, folder / "fig3_scene.png")
 
-    ours = summarise(results, "builtin")
-    oracle = summarise(results, "oracle")
+    ours = summarise(results["models"]["gan"], "builtin")
+    oracle = summarise(results["models"]["gan"], "oracle")
+    flow = summarise(results["models"]["flow"], "builtin")
+    ncv = results["models"]["noisy_cv"]["fitted"]
     d = info["dataset"]
     s = info["segment"]
     paper = {"train": 5252, "val": 1308, "test": 1261}
@@ -202,22 +265,44 @@ def write_report(
         "",
         "Generated by `intentnav reproduce`; every number below is computed by this run.",
         "",
-        "## Table 1: prediction errors against the ground truth (test bag)",
+        "## Every proposal on the test bag",
         "",
-        f"{ours['seeds']} seeds (mean ± std), k = {k}, one agent per window (min_k is per agent), 8 → 8 steps "
-        f"at 0.5 s. *Scene* uses the built-in segmentation network on the RGB image; the oracle column "
-        f"uses the simulator's ground-truth labels instead. The paper's numbers are on its own CARLA data: a "
-        f"different dataset, shown for scale only.",
+        f"k = {k}, one agent per window (min_k is per agent), 8 → 8 steps at 0.5 s, built-in segmentation. "
+        f"Mean over {ours['seeds']} seeds ± the half-width of the 95 % prediction interval for the mean of "
+        f"{ours['seeds']} seeds rerun on another machine (t × s × √(2/n)): runs are bit-identical on one "
+        "machine only, and elsewhere training drifts like a fresh draw of seeds. Noisy constant velocity: "
+        f"heading noise {ncv['angle_std_deg']:g}°, log-speed noise {ncv['log_speed_std']:g}, fitted on "
+        f"{ncv['on']} (per-agent min_{k}); its spread is its sampling noise. KDE NLL: Trajectron++'s, from "
+        "1000 scene-free samples on up to 300 test windows.",
         "",
-        table1_markdown(results),
+        headline_markdown(results),
+        "",
+        "## Table 1 with the paper's GAN as the proposal (the reproduction)",
+        "",
+        "*Scene* uses the built-in segmentation network on the RGB image; the oracle column uses the "
+        "simulator's ground-truth labels instead. The paper's numbers are on its own CARLA data: a "
+        "different dataset, shown for scale only.",
+        "",
+        table1_markdown(results, "gan"),
         "",
         f"Rejection sampling: acceptance rate {ours['acceptance_rate']:.3f} (mean over windows), "
         f"{ours['proposals']:.1f} proposals per window, {ours['capped_windows']:.1f} windows per seed hit the "
         f"proposal cap (oracle: acceptance {oracle['acceptance_rate']:.3f}).",
         "",
+        "## Table 1 with intentnav's flow as the proposal",
+        "",
+        table1_markdown(results, "flow"),
+        "",
+        f"Rejection sampling: acceptance rate {flow['acceptance_rate']:.3f}, {flow['proposals']:.1f} proposals "
+        f"per window, {flow['capped_windows']:.1f} windows per seed capped.",
+        "",
         "## Fig. 4: min_k against k",
         "",
+        "The paper's GAN, then intentnav's flow.",
+        "",
         "![min_k](fig4_min_k.png)",
+        "",
+        "![min_k, flow](fig4_min_k_flow.png)",
         "",
     ]
     if ex:
@@ -225,9 +310,12 @@ def write_report(
             "## Fig. 5: examples",
             "",
             "Left: world frame, past (black), ground truth (green), accepted (red) and rejected (blue) samples, "
-            "means in bold. Middle: projected onto the segmentation. Right: onto the camera image.",
+            "means in bold. Middle: projected onto the segmentation. Right: onto the camera image. The paper's "
+            "GAN first, then intentnav's flow (each on the windows where its scene fusion helps most).",
             "",
             "![examples](fig5_examples.png)",
+            "",
+            "![examples, flow](fig5_examples_flow.png)",
             "",
             "## Fig. 1: first-person view",
             "",
@@ -314,8 +402,10 @@ def markdown_to_html(md: str) -> str:
 def update_readme(readme: Path, results: dict[str, Any], report_link: str) -> None:
     """Replace the README's results block with Table 1 generated from ``results``."""
     content = (
-        f"{table1_markdown(results)}\n\nFull report: [{report_link}]({report_link}) "
-        "(generated by `intentnav reproduce --publish`)."
+        f"{headline_markdown(results)}\n\nTable 1 with the paper's GAN as the proposal (the reproduction):\n\n"
+        f"{table1_markdown(results, 'gan')}\n\nThe same with intentnav's flow:\n\n{table1_markdown(results, 'flow')}"
+        f"\n\nFull report: [{report_link}]({report_link}) (generated by `intentnav reproduce --publish`; "
+        "± is the 95 % interval for a rerun's mean on another machine)."
     )
     replace_block(readme, README_BLOCK, content)
 

@@ -6,11 +6,13 @@ stopped in, GAN training from its last checkpoint):
 
 1. simulate   six bags of the wheelchair driving the embedded city
 2. dataset    split 4/1/1 by bag, 0.5 s, M = N = 8
-3. gan        the conditional GAN, one run per seed
-4. segmenter  the shipped weights (or trained with ``--train-segmenter``)
-5. segment    P(traversable) of the test images: built-in network and the oracle labels
-6. evaluate   Table 1 and the min_k curves, with and without scene information, per seed
-7. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5)
+3. gan        the paper's conditional GAN, one run per seed
+4. flow       intentnav's flow-matching motion model, one run per seed
+5. segmenter  the shipped weights (or trained with ``--train-segmenter``)
+6. segment    P(traversable) of the test images: built-in network and the oracle labels
+7. evaluate   Table 1 and the min_k curves, with and without scene information, per model
+              and seed, and the two baselines (constant velocity, noisy constant velocity)
+8. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5)
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ from intentnav.io import claim_folder, write_json
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset, BuildConfig
-    from intentnav.model.config import GanConfig
+    from intentnav.model.training import ModelConfig
     from intentnav.sim.recorder import RecordConfig
+
+MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
 
 
 @dataclass(frozen=True)
@@ -40,9 +44,11 @@ class ReproduceConfig:
     out: Path = Path("runs/reproduce")
     bags: int = 6
     minutes: float = 10.0
-    seeds: tuple[int, ...] = (0, 1, 2)
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     gan_steps: int = 4000
+    flow_steps: int | None = None  # None: FlowConfig's default
     k: int = 20
+    calibration_windows: int = 300  # test windows with 1000 samples each for the KDE NLL
     train_segmenter: bool = False
     segmenter_steps: int = 4500
     jobs: int = 2
@@ -52,7 +58,18 @@ class ReproduceConfig:
     @classmethod
     def quick_run(cls, out: Path, **kw: Any) -> ReproduceConfig:
         """A small version for tests and CI: short bags, few steps."""
-        return cls(out=out, minutes=0.5, gan_steps=150, segmenter_steps=60, examples=2, quick=True, **kw)
+        kw.setdefault("seeds", (0, 1, 2))
+        return cls(
+            out=out,
+            minutes=0.5,
+            gan_steps=150,
+            flow_steps=150,
+            segmenter_steps=60,
+            examples=2,
+            calibration_windows=20,
+            quick=True,
+            **kw,
+        )
 
 
 def _fingerprint(obj: Any) -> str:
@@ -77,7 +94,7 @@ class Pipeline:
         self.cfg, self.force, self.log = cfg, force, log
         self.out = Path(cfg.out)
         self.stages: list[Stage] = []
-        self.total = 7
+        self.total = 8
 
     # -- bookkeeping ---------------------------------------------------------------------
     def _preflight(self) -> None:
@@ -133,6 +150,7 @@ class Pipeline:
     def run(self) -> dict[str, Any]:
         from intentnav.data.rosbag import BagDataset, BuildConfig
         from intentnav.model.config import GanConfig
+        from intentnav.model.flow import FlowConfig
         from intentnav.sim.recorder import RecordConfig
 
         cfg = self.cfg
@@ -154,19 +172,27 @@ class Pipeline:
             valid=lambda p: _cache_ok(p / "cache"),
         )
         ds = BagDataset(self.out / "dataset" / "cache")
-        gan_cfgs = {
-            s: GanConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, steps=cfg.gan_steps, seed=s)
-            for s in cfg.seeds
-        }
-        gan = self._run(
-            "gan",
-            {
-                "data": _fingerprint(data.inputs),
-                "configs": {s: c.to_dict() for s, c in gan_cfgs.items()},
+        cfgs: dict[str, dict[int, ModelConfig]] = {
+            "gan": {
+                s: GanConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, steps=cfg.gan_steps, seed=s)
+                for s in cfg.seeds
             },
-            self._gan(gan_cfgs),
-            valid=lambda p: all((p / f"seed{s}" / "best.pt").exists() for s in cfg.seeds),
-        )
+            "flow": {
+                s: FlowConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, seed=s).replace(
+                    **({"steps": cfg.flow_steps} if cfg.flow_steps else {})
+                )
+                for s in cfg.seeds
+            },
+        }
+        trained = {
+            kind: self._run(
+                kind,
+                {"data": _fingerprint(data.inputs), "configs": {s: c.to_dict() for s, c in cfgs[kind].items()}},
+                self._train(kind, cfgs[kind]),
+                valid=lambda p: all((p / f"seed{s}" / "best.pt").exists() for s in cfg.seeds),
+            )
+            for kind in MODELS
+        }
         seg = self._segmenter_stage(data)
         segd = self._run(
             "segment",
@@ -176,14 +202,19 @@ class Pipeline:
         )
         ev = self._run(
             "evaluate",
-            {"gan": _fingerprint(gan.inputs), "segment": _fingerprint(segd.inputs), "k": cfg.k},
-            self._evaluate(ds, gan_cfgs),
+            {
+                **{kind: _fingerprint(stage.inputs) for kind, stage in trained.items()},
+                "segment": _fingerprint(segd.inputs),
+                "k": cfg.k,
+                "calibration_windows": cfg.calibration_windows,
+            },
+            self._evaluate(ds, cfg.seeds),
             valid=lambda p: (p / "results.json").exists(),
         )
         rep = self._run(
             "report",
             {"evaluate": _fingerprint(ev.inputs), "version": __version__, "examples": cfg.examples},
-            self._report(ds, gan_cfgs, seg),
+            self._report(ds, seg),
         )
         return {"report": rep.outputs["report"], "results": ev.outputs["results"]}
 
@@ -209,15 +240,17 @@ class Pipeline:
 
         return fn
 
-    def _gan(self, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
+    def _train(self, kind: str, cfgs: dict[int, ModelConfig]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.process import map_with_progress
 
             jobs = [
-                (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), c.to_dict()) for s, c in cfgs.items()
+                (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), kind, c.to_dict())
+                for s, c in cfgs.items()
             ]
             total = sum(c.steps for c in cfgs.values())
-            results = map_with_progress(_train_gan, jobs, self.cfg.jobs, total, f"train {len(jobs)} GANs", "step")
+            label = {"gan": "GANs", "flow": "flow models"}[kind]
+            results = map_with_progress(_train_model, jobs, self.cfg.jobs, total, f"train {len(jobs)} {label}", "step")
             return {str(s): r for s, r in zip(cfgs, results, strict=True)}
 
         return fn
@@ -292,15 +325,15 @@ class Pipeline:
 
         return fn
 
-    def _evaluate(self, ds: BagDataset, cfgs: dict[int, GanConfig]) -> Callable[[Path], dict[str, Any]]:
+    def _evaluate(self, ds: BagDataset, seeds: tuple[int, ...]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            results = evaluate_seeds(ds, self.out, cfgs, self.cfg.k)
+            results = evaluate_seeds(ds, self.out, seeds, self.cfg.k, self.cfg.calibration_windows)
             write_json(results, folder / "results.json")
             return {"results": str(folder / "results.json")}
 
         return fn
 
-    def _report(self, ds: BagDataset, cfgs: dict[int, GanConfig], seg: Stage) -> Callable[[Path], dict[str, Any]]:
+    def _report(self, ds: BagDataset, seg: Stage) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.report import write_report
 
@@ -314,7 +347,7 @@ class Pipeline:
                 "segment": json.loads((self.out / "segment" / "stage.json").read_text())["outputs"],
                 "segmenter": seg.outputs,
             }
-            path = write_report(folder, ds, self.out, cfgs, results, info, self.cfg.examples)
+            path = write_report(folder, ds, self.out, results, info, self.cfg.examples)
             return {"report": str(path)}
 
         return fn
@@ -332,49 +365,63 @@ def _cache_ok(cache: Path) -> bool:
         return False
 
 
-def _train_gan(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
-    """One GAN run in its own process; resumes from last.pt when the config matches."""
+def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
+    """One training run (``kind`` gan or flow) in its own process; resumes from last.pt when
+    the config matches."""
     import torch
 
     from intentnav.data.rosbag import BagDataset
-    from intentnav.model.config import GanConfig
-    from intentnav.model.training import train_run
+    from intentnav.model.training import CONFIGS, train_run
     from intentnav.process import report_progress
 
     torch.set_num_threads(1)
-    cache, out, cfg_d = job
+    cache, out, kind, cfg_d = job
     ds = BagDataset(cache)
 
     def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
         report_progress(first_step)  # a resumed run has done these already
         return lambda step, values: report_progress(1)
 
-    run = train_run(GanConfig.from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
+    run = train_run(CONFIGS[kind].from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
-def evaluate_seeds(ds: BagDataset, out: Path, cfgs: dict[int, GanConfig], k: int) -> dict[str, Any]:
-    """Per seed: Table 1 and min_k curves, without scene, with the built-in segmenter and
-    with the oracle labels."""
+def evaluate_seeds(
+    ds: BagDataset, out: Path, seeds: tuple[int, ...], k: int, calibration_windows: int = 300
+) -> dict[str, Any]:
+    """Table 1 and min_k curves, without scene, with the built-in segmenter and with the
+    oracle labels: per model and seed, and for the two baselines (noisy constant velocity
+    fitted on the validation bag, its noise drawn with each seed; constant velocity once).
+    Each also gets the calibration measures of its scene-free proposals."""
     from tqdm import tqdm
 
-    from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
+    from intentnav.evaluation.experiments import calibration, evaluate_with_scene, scene_estimator
+    from intentnav.model.baselines import ConstantVelocity, fit_noisy_cv
+    from intentnav.model.motion import MotionModel
     from intentnav.model.training import load_model
 
-    test = ds.load("test")
+    test, val = ds.load("test"), ds.load("val")
     scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
-    per_seed: dict[str, Any] = {}
-    with tqdm(total=len(cfgs) * len(scenes), desc="fuse and evaluate", unit="run") as bar:
-        for seed in cfgs:
-            model = load_model(out / "gan" / f"seed{seed}" / "best.pt")
-            entry = {}
+    ncv = fit_noisy_cv(val, k)
+    runs: list[tuple[str, int, MotionModel, int]] = [
+        (kind, seed, load_model(out / kind / f"seed{seed}" / "best.pt"), k) for kind in MODELS for seed in seeds
+    ]
+    runs += [("noisy_cv", seed, ncv, k) for seed in seeds]
+    runs.append(("cv", seeds[0], ConstantVelocity(test.obs_len, test.pred_len), 1))
+    models: dict[str, Any] = {}
+    with tqdm(total=len(runs) * (len(scenes) + 1), desc="fuse and evaluate", unit="run") as bar:
+        for name, seed, model, kk in runs:
+            entry: dict[str, Any] = {}
             for source, scene in scenes.items():
-                est = scene_estimator(model, scene, k=k, seed=seed)
+                est = scene_estimator(model, scene, k=kk, seed=seed)
                 report, _, _ = evaluate_with_scene(est, test, scene, seed=seed)
                 entry[source] = report
                 bar.update(1)
-            per_seed[str(seed)] = entry
-    return {"k": k, "windows": len(test), "seeds": per_seed}
+            entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
+            bar.update(1)
+            models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
+    models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
+    return {"k": k, "windows": len(test), "models": models}
 
 
 def _versions() -> dict[str, str]:

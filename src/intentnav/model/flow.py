@@ -4,7 +4,7 @@ The future is a point x in R^(2N) (waypoints relative to the current position, r
 the observed heading is +x, divided by a data scale). A velocity field v(x, t | past) is
 learned by flow matching on straight paths from N(0, I) noise to the data (Lipman et al.
 2023; MoFlow's setting without its distillation), and a sample is the noise integrated by
-the midpoint rule from t = 0 to 1. Every sample is an independent draw of the learned
+the midpoint rule from t = 0 to 1 in ``ode_steps`` steps. Every sample is an independent draw of the learned
 P(X~ | X): nothing selects or spreads a set, so rejection sampling on them stays exact.
 """
 
@@ -32,7 +32,7 @@ class FlowConfig:
     pred_len: int = 8  # predicted steps N
     hidden_dim: int = 256  # width of the residual MLP
     layers: int = 4  # residual blocks
-    ode_steps: int = 10  # midpoint steps from noise to a sample (two network calls each)
+    ode_steps: int = 2  # midpoint steps from noise to a sample (two network calls each)
     k: int = 20  # samples per window in the validation min_k
     batch_size: int = 256  # windows per step
     lr: float = 1e-3  # peak Adam learning rate (one-cycle schedule)
@@ -148,7 +148,9 @@ class FlowNet(nn.Module):
         """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres."""
         x1 = (fut_c / self.scale).reshape(fut_c.shape[0], -1)
         x0 = torch.randn(x1.shape, generator=generator)
-        t = torch.rand(x1.shape[0], generator=generator)
+        # Times from a logit-normal: more training where the path bends (mid-way), which is
+        # what few integration steps need (Esser et al. 2024; better on ETH/UCY validation).
+        t = torch.sigmoid(torch.randn(x1.shape[0], generator=generator))
         xt = x0 + t[:, None] * (x1 - x0)
         return (self.velocity(xt, t, self.encode(past_c)) - (x1 - x0)).pow(2).mean()
 

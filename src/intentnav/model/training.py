@@ -161,8 +161,6 @@ class Trainer:
                     f"{ws.name}: windows are {ws.obs_len}+{ws.pred_len} steps but the config "
                     f"asks for {cfg.obs_len}+{cfg.pred_len}"
                 )
-        if len(train) < cfg.batch_size:
-            raise DataError(f"{train.name}: {len(train)} windows, fewer than one batch")
         self.cfg = cfg
         self.device = torch.device(device)
         self.out_dir = Path(out_dir)
@@ -284,6 +282,8 @@ class GanTrainer(Trainer):
     def __init__(
         self, cfg: GanConfig, train: WindowSet, val: WindowSet, out_dir: str | Path, device: str = "cpu"
     ) -> None:
+        if len(train) < cfg.batch_size:  # batches of distinct windows
+            raise DataError(f"{train.name}: {len(train)} windows, fewer than one batch")
         super().__init__(cfg, train, val, out_dir, device)
         self.gcfg = cfg
         torch.manual_seed(cfg.seed)  # parameter initialisation
@@ -399,7 +399,8 @@ class GanTrainer(Trainer):
 
 
 class FlowTrainer(Trainer):
-    """Flow matching of a FlowNet in the canonical frame, one-cycle learning rate."""
+    """Flow matching of a FlowNet in the canonical frame, one-cycle learning rate; batches
+    drawn with replacement."""
 
     may_change = ()
 
