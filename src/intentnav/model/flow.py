@@ -38,8 +38,8 @@ class FlowConfig:
     lr: float = 1e-3  # peak Adam learning rate (one-cycle schedule)
     flip: bool = True  # mirror training windows across the heading (left-right symmetry)
     reverse: bool = True  # add every training window played backwards (time reversal)
-    steps: int = 15000  # training steps
-    val_every: int = 1000  # validate and checkpoint every n steps
+    steps: int = 30000  # training steps
+    val_every: int = 2000  # validate and checkpoint every n steps
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
     seed: int = 0  # seed of the initialisation, batches, augmentation and noise
 
