@@ -12,14 +12,14 @@ def test_train_evaluate_predict_smoke(tmp_path, eth_ucy_root, capsys):
     run = tmp_path / "run"
     common = ["--data", str(eth_ucy_root), "--scene", "eth"]
     small = ["--val-every", "2", "--batch-size", "32", "--k", "4", "--val-windows", "50"]
-    rc = main(["train", *common, "--out", str(run), "--steps", "4", *small])
+    rc = main(["train", "--model", "gan", *common, "--out", str(run), "--steps", "4", *small])
     assert rc == 0
     assert (run / "best.pt").exists() and (run / "last.pt").exists()
     # Training again into the same folder without --resume is refused, not overwritten.
-    assert main(["train", *common, "--out", str(run), "--steps", "4"]) == 2
+    assert main(["train", "--model", "gan", *common, "--out", str(run), "--steps", "4"]) == 2
     assert "pass --resume" in capsys.readouterr().err
     # Resume to more steps.
-    assert main(["train", *common, "--out", str(run), "--steps", "6", *small, "--resume"]) == 0
+    assert main(["train", "--model", "gan", *common, "--out", str(run), "--steps", "6", *small, "--resume"]) == 0
 
     out = tmp_path / "eval.json"
     assert (
@@ -136,6 +136,8 @@ def test_config_flags_are_generated_with_help():
     assert "{jpeg,png}" in simulate and "--no-compressed" in simulate
     train = sub["train"].format_help()
     assert "generator Adam learning rate (default 0.0005; 1e-09 to 1)" in " ".join(train.split())
+    assert "training steps (default 4000; 1 to 1e+07); flow: default 30000" in " ".join(train.split())
+    assert "--ode-steps" in train and "--model {gan,flow}" in train
     seg = next(a for a in sub["segmenter"]._actions if a.dest == "segmenter_command").choices["train"]
     assert "--traversable-weight" in seg.format_help() and "--crop" in seg.format_help()
 
@@ -167,3 +169,43 @@ def test_benchmark_eth_ucy_piece_from_the_cli(tmp_path, eth_ucy_root, capsys):
     assert (res / "eth_ucy" / "runs" / "gan_eth_s0.json").is_file() and "| eth | GAN (paper) | 1 |" in md
     assert main(["benchmark", "eth-ucy-scene", *args]) == 0  # reuses the checkpoint
     assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["gan"]["windows"] == 181
+
+
+def test_train_and_evaluate_the_flow(tmp_path, eth_ucy_root, capsys):
+    run = tmp_path / "flow"
+    common = ["--data", str(eth_ucy_root), "--scene", "eth"]
+    small = ["--steps", "4", "--val-every", "2", "--batch-size", "32", "--k", "4", "--val-windows", "50"]
+    assert main(["train", "--model", "flow", *common, "--out", str(run), *small, "--hidden-dim", "16"]) == 0
+    assert json.loads((run / "config.json").read_text())["hidden_dim"] == 16
+    capsys.readouterr()
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", *common, "--checkpoint", str(run / "best.pt"), "--k", "5", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "model: flow" in text and "noisy cv ADE/FDE" in text and "KDE NLL" in text
+    result = json.loads(out.read_text())
+    assert result["model"] == "flow" and result["calibration"]["samples"] == 1000
+    assert result["baselines"]["noisy_cv"]["fitted_on"] == "eth_ucy/eth/val"
+    # An option of the other model is refused before any work.
+    assert main(["train", "--model", "flow", *common, "--out", str(tmp_path / "x"), "--g-lr", "1e-3"]) == 2
+    assert "--g-lr is an option of --model gan" in capsys.readouterr().err
+    # The flow's schedule spans its steps: resuming with others is a one-line error.
+    assert (
+        main(
+            [
+                "train",
+                "--model",
+                "flow",
+                *common,
+                "--out",
+                str(run),
+                *small,
+                "--hidden-dim",
+                "16",
+                "--steps",
+                "8",
+                "--resume",
+            ]
+        )
+        == 2
+    )
+    assert "different config: steps: 4 != 8" in capsys.readouterr().err

@@ -499,15 +499,15 @@ def _model_options(p: argparse.ArgumentParser, steps: int | None = None) -> None
     p.add_argument(
         "--model",
         choices=MODELS,
-        default="gan",
-        help="gan: the paper's conditional GAN; flow: intentnav's flow-matching model (default gan)",
+        default="flow",
+        help="flow: intentnav's flow-matching model; gan: the paper's conditional GAN (default flow)",
     )
-    gan = p.add_argument_group("GAN (defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
+    gan = p.add_argument_group("GAN (--model gan; defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
     add_fields(gan, GanConfig, skip=("obs_len", "pred_len"), defaults={"steps": steps} if steps else None)
     shared = tuple(
         f.name for f in dataclasses.fields(FlowConfig) if f.name in {g.name for g in dataclasses.fields(GanConfig)}
     )
-    add_fields(p.add_argument_group("flow (--model flow)"), FlowConfig, skip=shared)
+    add_fields(p.add_argument_group("flow (--model flow, the default)"), FlowConfig, skip=shared)
     for action in p._actions:  # the options both models have: say the flow's default too
         if action.dest in shared and action.dest not in ("obs_len", "pred_len"):
             default = steps if action.dest == "steps" and steps else getattr(FlowConfig, action.dest)

@@ -72,3 +72,18 @@ def test_checkpoint_errors(tmp_path):
         load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_sgan_configuration_batches_windows_and_learns(tmp_path):
+    train, val = _windows(256, 0, "train"), _windows(64, 1, "val")  # two agents per window
+    cfg = GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=150, val_every=150)
+    assert cfg.loss == "sgan" and not cfg.augment_rotation and cfg.g_lr == 1e-3
+    t = make_trainer(cfg, train, val, tmp_path)
+    past, _, seg = t._batch()  # type: ignore[attr-defined]
+    assert int(seg[-1]) + 1 == 8 and past.shape[0] == 16  # 8 windows of 2 agents
+    labels = t._labels(5, real=True)  # type: ignore[attr-defined]
+    assert torch.all(labels == labels[0]) and 0.7 <= float(labels[0]) <= 1.2
+    assert torch.all(t._labels(5, real=False) == 0)  # type: ignore[attr-defined]
+    before = t.validate()["val_ade"]
+    t.train()
+    assert t.state.history[-1]["val_ade"] < 0.5 * before

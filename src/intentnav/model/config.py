@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from intentnav.checks import in_ranges
 from intentnav.errors import CheckpointError, ConfigError
@@ -29,7 +29,8 @@ class GanConfig:
     noise_dim: int = 8  # dimensions of the noise vector z
     d_hidden_dim: int = 48  # LSTM hidden size of the discriminator
     k: int = 20  # samples per window in the variety loss and the validation min_k
-    batch_size: int = 128  # agents per step (whole windows are added until it is reached)
+    batch_size: int = 128  # agents per step (whole windows are added until it is reached), or windows
+    batch_unit: Literal["agents", "windows"] = "agents"  # what batch_size counts (sgan: windows)
     g_lr: float = 5e-4  # generator Adam learning rate
     d_lr: float = 1e-3  # discriminator Adam learning rate
     d_steps: int = 2  # discriminator updates per step
@@ -37,6 +38,9 @@ class GanConfig:
     clip: float = 1.5  # bound on the generator's gradient norm
     l2_weight: float = 1.0  # weight of the variety (best-of-k L2) loss
     adv_weight: float = 1.0  # weight of the adversarial loss
+    # intentnav: variety loss on positions, per-element label smoothing; sgan: its train.py
+    # (displacement errors summed over steps, one real label per batch, fake labels 0)
+    loss: Literal["intentnav", "sgan"] = "intentnav"
     augment_rotation: bool = True  # random rotation of each training window about its origin
     augment_scale: float = 0.7  # each training window scaled by exp(U(-a, a)): speed variety
     steps: int = 4000  # training steps
@@ -71,11 +75,31 @@ class GanConfig:
 
     def __post_init__(self) -> None:
         in_ranges(self)
+        if self.batch_unit not in ("agents", "windows") or self.loss not in ("intentnav", "sgan"):
+            raise ConfigError(f"batch_unit {self.batch_unit!r} or loss {self.loss!r} is not a known choice")
         if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def sgan_20v_20(cls, **kw: Any) -> GanConfig:
+        """Social-GAN's SGAN-20V-20 as published (Gupta et al. 2018; agrimgupta92/sgan): its
+        loss, batches of 64 sequences, Adam at 1e-3 for both networks (the paper's and
+        scripts/run_traj.sh's), no augmentation, k = 20; ``kw`` overrides (e.g. lengths,
+        steps, seed)."""
+        base = {
+            "loss": "sgan",
+            "batch_unit": "windows",
+            "batch_size": 64,
+            "g_lr": 1e-3,
+            "d_lr": 1e-3,
+            "augment_rotation": False,
+            "augment_scale": 0.0,
+            "k": 20,
+        }
+        return cls(**{**base, **kw})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GanConfig:

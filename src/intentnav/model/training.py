@@ -303,11 +303,13 @@ class GanTrainer(Trainer):
 
     # -- batches -------------------------------------------------------------------------
     def _batch(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Whole windows until ``batch_size`` agents: past (A, M, 2), future (A, N, 2)
-        displacements and each agent's window number within the batch (A,)."""
+        """Whole windows until ``batch_size`` agents (``batch_unit`` agents) or exactly
+        ``batch_size`` windows (``windows``, sgan's batches of sequences): past (A, M, 2),
+        future (A, N, 2) displacements and each agent's window number within the batch (A,)."""
         picked: list[torch.Tensor] = []
         agents = 0
-        while agents < self.gcfg.batch_size:
+        by_windows = self.gcfg.batch_unit == "windows"
+        while (len(picked) if by_windows else agents) < self.gcfg.batch_size:
             if self.cursor == self.perm.numel():
                 self.perm = torch.randperm(self.perm.numel(), generator=self.rng)
                 self.cursor = 0
@@ -330,7 +332,13 @@ class GanTrainer(Trainer):
             past, fut = past * scale, fut * scale
         return past.to(self.device), fut.to(self.device), seg.to(self.device)
 
-    def _labels(self, n: int, low: float, high: float) -> torch.Tensor:
+    def _labels(self, n: int, real: bool) -> torch.Tensor:
+        """Smoothed targets. intentnav: U(0.7, 1) per real and U(0, 0.3) per fake element.
+        sgan: one U(0.7, 1.2) per batch for real, and 0 for fake (its ``zeros * uniform``)."""
+        if self.gcfg.loss == "sgan":
+            value = 0.7 + 0.5 * float(torch.rand((), generator=self.rng)) if real else 0.0
+            return torch.full((n,), value, device=self.device)
+        low, high = (0.7, 1.0) if real else (0.0, 0.3)
         return (low + (high - low) * torch.rand(n, generator=self.rng)).to(self.device)
 
     # -- updates -------------------------------------------------------------------------
@@ -342,8 +350,8 @@ class GanTrainer(Trainer):
         fake_logit = self.disc(torch.cat([past, fake], 1))
         n = past.shape[0]
         loss = F.binary_cross_entropy_with_logits(
-            real_logit, self._labels(n, 0.7, 1.0)
-        ) + F.binary_cross_entropy_with_logits(fake_logit, self._labels(n, 0.0, 0.3))
+            real_logit, self._labels(n, real=True)
+        ) + F.binary_cross_entropy_with_logits(fake_logit, self._labels(n, real=False))
         self.opt_d.zero_grad(set_to_none=True)
         loss.backward()
         self.opt_d.step()
@@ -354,15 +362,24 @@ class GanTrainer(Trainer):
         past, fut, seg = self._batch()
         fake = self.gen(past, cfg.k, generator=self.rng)  # (A, k, N, 2)
         b = past.shape[0]
-        # Variety loss (sgan's): per window, the squared position errors summed over its
-        # agents, min over the k samples; per agent on average. One agent per window (the
-        # wheelchair) makes it the per-agent best-of-k.
-        err = (torch.cumsum(fake, 2) - torch.cumsum(fut, 1)[:, None]).pow(2).sum(-1).mean(-1)
-        per_window = err.new_zeros(int(seg[-1]) + 1, cfg.k).index_add_(0, seg, err)
-        l2 = per_window.min(dim=1).values.sum() / b
+        # Variety loss: per window, the squared errors summed over its agents, min over the k
+        # samples. intentnav: of positions, mean over steps, per agent on average. sgan: of
+        # displacements, summed over steps, divided per window by its agents x N and summed
+        # over windows. One agent per window (the wheelchair) makes it the per-agent best-of-k.
+        if cfg.loss == "sgan":
+            err = (fake - fut[:, None]).pow(2).sum(-1).sum(-1)
+        else:
+            err = (torch.cumsum(fake, 2) - torch.cumsum(fut, 1)[:, None]).pow(2).sum(-1).mean(-1)
+        windows = int(seg[-1]) + 1
+        per_window = err.new_zeros(windows, cfg.k).index_add_(0, seg, err)
+        if cfg.loss == "sgan":
+            agents = torch.bincount(seg, minlength=windows).to(err.dtype)
+            l2 = (per_window.min(dim=1).values / (agents * cfg.pred_len)).sum()
+        else:
+            l2 = per_window.min(dim=1).values.sum() / b
         # Adversarial loss on one sample per window, as sgan: scoring all k costs k times more.
         logits = self.disc(torch.cat([past, fake[:, 0]], 1))
-        adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, 0.7, 1.0))
+        adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, real=True))
         loss = cfg.l2_weight * l2 + cfg.adv_weight * adv
         self.opt_g.zero_grad(set_to_none=True)
         loss.backward()
