@@ -88,7 +88,8 @@ class GanConfig:
         """Social-GAN's SGAN-20V-20 as published (Gupta et al. 2018; agrimgupta92/sgan): its
         loss, batches of 64 sequences, Adam at 1e-3 for both networks (the paper's and
         scripts/run_traj.sh's), no augmentation, k = 20; ``kw`` overrides (e.g. lengths,
-        steps, seed)."""
+        steps, seed). sgan trains 200 epochs, 200 x sequences / 64 / d_steps iterations: 3244
+        to 4352 steps on the ETH/UCY leave-one-out training splits."""
         base = {
             "loss": "sgan",
             "batch_unit": "windows",
