@@ -542,6 +542,7 @@ def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> N
 def build_parser() -> argparse.ArgumentParser:
     from intentnav import __version__
     from intentnav.benchmarks import SUITES
+    from intentnav.benchmarks.eth_ucy import MODELS as BENCHMARK_MODELS
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
     from intentnav.data.rosbag import BuildConfig
     from intentnav.data.rosmsgs import Topics
@@ -691,7 +692,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
     p.add_argument("--jobs", type=ranged(int, 1, 256), default=1, help="runs in parallel, one thread each (1 to 256)")
     p.add_argument(
-        "--models", nargs="+", choices=MODELS, default=["flow"], help="ETH/UCY: motion models (default flow)"
+        "--models",
+        nargs="+",
+        choices=BENCHMARK_MODELS,
+        default=["flow"],
+        help="ETH/UCY: motion models (default flow; sgan: Social-GAN's configuration)",
     )
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument(

@@ -47,3 +47,12 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     stable = eth_ucy_scene.merge(tmp_path / "res")
     assert stable["scenes"]["eth"]["gan"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
     assert "| eth | GAN (paper) | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+
+
+def test_piece_configs():
+    job = {"model": "sgan", "seed": 3, "steps": None}
+    cfg = eth_ucy.model_config(job, train_groups=2322)  # zara1's training sequences
+    assert cfg.loss == "sgan" and cfg.batch_unit == "windows" and cfg.steps == 3628 and cfg.seed == 3
+    assert eth_ucy.model_config({**job, "steps": 10}, 2322).steps == 10
+    flow = eth_ucy.model_config({**job, "model": "flow"}, 2322)
+    assert flow.pred_len == 12 and flow.steps == 30000

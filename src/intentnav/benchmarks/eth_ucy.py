@@ -50,7 +50,7 @@ SGAN_STEPS = 10_000
 PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
 
-MODELS = ("gan", "flow")
+MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 
 
 @dataclass(frozen=True)
@@ -110,19 +110,19 @@ def checkpoint_path(job: Job) -> Path:
     return Path(job["runs"]) / job["model"] / f"{job['scene']}_s{job['seed']}" / "best.pt"
 
 
-def model_config(job: Job) -> Any:
-    """The GanConfig or FlowConfig of a piece: the model's defaults at the ETH/UCY protocol."""
+def model_config(job: Job, train_groups: int) -> Any:
+    """The config of a piece: the model's defaults at the ETH/UCY protocol; for ``sgan``
+    Social-GAN's configuration trained for its 200 epochs of ``train_groups`` sequences."""
     from intentnav.model.config import GanConfig
     from intentnav.model.flow import FlowConfig
 
+    common = {"obs_len": PROTOCOL["obs_len"], "pred_len": PROTOCOL["pred_len"], "k": PROTOCOL["k"], "seed": job["seed"]}
+    if job["model"] == "sgan":
+        sgan = GanConfig.sgan_20v_20(**common)
+        steps = job["steps"] or round(200 * train_groups / sgan.batch_size / sgan.d_steps)
+        return sgan.replace(steps=steps, val_every=max(1, steps // 8))
     cls = FlowConfig if job["model"] == "flow" else GanConfig
-    return cls(
-        obs_len=PROTOCOL["obs_len"],
-        pred_len=PROTOCOL["pred_len"],
-        k=PROTOCOL["k"],
-        seed=job["seed"],
-        **({"steps": job["steps"]} if job["steps"] else {}),
-    )
+    return cls(**common, **({"steps": job["steps"]} if job["steps"] else {}))
 
 
 def run_one(job: Job) -> dict[str, Any]:
@@ -140,7 +140,7 @@ def run_one(job: Job) -> dict[str, Any]:
     one_thread()
     adapter = EthUcy(job["data"], job["scene"], PROTOCOL["obs_len"], PROTOCOL["pred_len"])
     train, val, test = adapter.load("train"), adapter.load("val"), adapter.load("test")
-    cfg = model_config(job)
+    cfg = model_config(job, train.num_groups)
     path = piece_path(job["results"], SUITE, piece_name(job["model"], job["scene"], job["seed"]))
     if job.get("rescore") and path.exists() and checkpoint_path(job).exists():
         record = json.loads(path.read_text())  # training as recorded; only the scores are redone
@@ -266,7 +266,13 @@ def readme_summary(table: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-LABELS = {"gan": "GAN (paper)", "flow": "flow (intentnav)", "noisy_cv": "noisy CV", "cv": "CV (k = 1)"}
+LABELS = {
+    "gan": "GAN (paper)",
+    "flow": "flow (intentnav)",
+    "sgan": "SGAN-20V-20 replica",
+    "noisy_cv": "noisy CV",
+    "cv": "CV (k = 1)",
+}
 
 
 def _pair(e: dict[str, Any], proto: str) -> str:
