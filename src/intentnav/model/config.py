@@ -5,14 +5,43 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, Self
 
 from intentnav.checks import in_ranges
 from intentnav.errors import CheckpointError, ConfigError
 
 
+class ModelConfigMethods:
+    """What every model's frozen config dataclass shares: a dict form for checkpoints, a
+    strict reader of it, ``replace`` and the architecture fields that must match on loading."""
+
+    # Fields that change the network's shape or the meaning of its inputs and outputs.
+    ARCHITECTURE: ClassVar[tuple[str, ...]] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})  # type: ignore[arg-type]
+        if unknown:
+            raise CheckpointError(f"config has unknown fields: {', '.join(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> Self:
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+    def mismatches(self, other: Self) -> list[str]:
+        """Architecture fields where the two configs differ, as ``name: a != b``."""
+        return [
+            f"{n}: {getattr(self, n)} != {getattr(other, n)}"
+            for n in self.ARCHITECTURE
+            if getattr(self, n) != getattr(other, n)
+        ]
+
+
 @dataclass(frozen=True)
-class GanConfig:
+class GanConfig(ModelConfigMethods):
     """Every hyperparameter of the conditional GAN.
 
     Defaults are Social-GAN's published ones except where a measurement showed better (ETH/UCY
@@ -80,9 +109,6 @@ class GanConfig:
         if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
     @classmethod
     def sgan_20v_20(cls, **kw: Any) -> GanConfig:
         """Social-GAN's SGAN-20V-20 as published (Gupta et al. 2018; agrimgupta92/sgan): its
@@ -102,18 +128,6 @@ class GanConfig:
         }
         return cls(**{**base, **kw})
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> GanConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise CheckpointError(f"config has unknown fields: {', '.join(unknown)}")
-        return cls(**data)
-
-    def replace(self, **changes: Any) -> GanConfig:
-        return dataclasses.replace(self, **changes)
-
-    # Fields that change the network's shape or the meaning of its inputs and outputs.
     ARCHITECTURE = (
         "obs_len",
         "pred_len",
@@ -123,11 +137,3 @@ class GanConfig:
         "noise_dim",
         "d_hidden_dim",
     )
-
-    def mismatches(self, other: GanConfig) -> list[str]:
-        """Architecture fields where the two configs differ, as ``name: a != b``."""
-        return [
-            f"{n}: {getattr(self, n)} != {getattr(other, n)}"
-            for n in self.ARCHITECTURE
-            if getattr(self, n) != getattr(other, n)
-        ]

@@ -10,21 +10,20 @@ P(X~ | X): nothing selects or spreads a set, so rejection sampling on them stays
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
 from intentnav.checks import in_ranges
-from intentnav.errors import CheckpointError
+from intentnav.model.config import ModelConfigMethods
 
 
 @dataclass(frozen=True)
-class FlowConfig:
+class FlowConfig(ModelConfigMethods):
     """Every hyperparameter of the flow model and its training (chosen on ETH/UCY
     validation splits: DEVELOPERS.md). Lengths in steps, the learning rate per Adam step."""
 
@@ -57,31 +56,10 @@ class FlowConfig:
         "val_windows": (0, math.inf),
         "seed": (0, 2**63 - 1),
     }
-    # Fields that change the network's shape or the meaning of its inputs and outputs.
     ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers")
 
     def __post_init__(self) -> None:
         in_ranges(self)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> FlowConfig:
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise CheckpointError(f"config has unknown fields: {', '.join(unknown)}")
-        return cls(**data)
-
-    def replace(self, **changes: Any) -> FlowConfig:
-        return dataclasses.replace(self, **changes)
-
-    def mismatches(self, other: FlowConfig) -> list[str]:
-        return [
-            f"{n}: {getattr(self, n)} != {getattr(other, n)}"
-            for n in self.ARCHITECTURE
-            if getattr(self, n) != getattr(other, n)
-        ]
 
 
 HEADING_MIN_STEP = 1e-3  # metres: below this the agent stands and the world's axes are kept

@@ -206,8 +206,8 @@ class Trainer:
 
     def _checkpoint(self) -> dict[str, Any]:
         ckpt: dict[str, Any] = {"version": CHECKPOINT_VERSION, "config": self.cfg.to_dict()}
-        if isinstance(self.cfg, FlowConfig):  # GAN checkpoints keep their earlier layout
-            ckpt["kind"] = "flow"
+        if kind_of(self.cfg) != "gan":  # GAN checkpoints keep their earlier layout
+            ckpt["kind"] = kind_of(self.cfg)
         ckpt["generator"] = self.model.state_dict()
         ckpt.update(self.extra_state())
         ckpt.update(step=self.state.step, best_val_ade=self.state.best_val_ade, history=self.state.history)
