@@ -19,7 +19,7 @@ LAYERS = (
     ("model", "scene", "sim"),
     ("fusion",),
     ("estimator",),
-    ("evaluation", "viz"),
+    ("evaluation", "online", "viz"),
     ("benchmarks", "report"),
     ("reproduce",),
     ("cli",),

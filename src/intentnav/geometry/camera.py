@@ -228,6 +228,25 @@ def look_at(position: Sequence[float], yaw: float, pitch: float = 0.0) -> tuple[
     return np.column_stack([right, down, forward]), np.asarray(position, dtype=np.float64)
 
 
+# Columns: the optical frame's axes (x right, y down, z forward) in a body frame (x forward,
+# y left, z up; REP 103).
+BODY_TO_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def mount_matrix(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """4 x 4 pose of a camera's optical frame in the vehicle frame, from the camera body's
+    position (metres) and roll, pitch, yaw (radians, REP 103: x forward, y left, z up; a
+    positive pitch looks down), as ``static_transform_publisher`` takes them."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    T = np.eye(4)
+    T[:3, :3] = Rz @ Ry @ Rx @ BODY_TO_OPTICAL
+    T[:3, 3] = x, y, z
+    return T
+
+
 def _homographies(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """G = K R^T [e1, e2, -t] for a stack of cameras: K (B, 3, 3) with K[2, 2] = 1, R (B, 3, 3)
     camera-to-world, t (B, 3) metres (relative to whatever ground origin is wanted)."""
