@@ -20,7 +20,7 @@ LAYERS = (
     ("fusion",),
     ("estimator",),
     ("evaluation", "online", "viz"),
-    ("benchmarks", "report"),
+    ("benchmarks", "replay", "report"),
     ("reproduce",),
     ("cli",),
     ("__main__",),

@@ -444,6 +444,55 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _online_stream(args: argparse.Namespace, threaded: bool) -> Any:
+    from intentnav.geometry.camera import mount_from
+    from intentnav.online.stream import OnlineConfig
+    from intentnav.replay import build_stream
+
+    mount = None if args.mount is None else mount_from(args.mount)
+    cfg = config_from(args, OnlineConfig)
+    return build_stream(args.checkpoint, args.backend, args.weights, args.k, cfg, mount, threaded, args.max_proposals)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from intentnav.data.rosmsgs import Topics
+    from intentnav.io import write_json
+    from intentnav.replay import replay
+
+    _threads(args)
+    _online_stream(args, False)  # refuse a bad checkpoint or option before the bag plays
+    out = replay(
+        args.bag,
+        functools.partial(_online_stream, args),
+        args.video,
+        args.rate,
+        args.budget_ms,
+        config_from(args, Topics),
+    )
+    print(
+        f"{out['estimates']} estimates in {out['bag_seconds']:.0f} s of bag: latency median "
+        f"{out['latency_median_ms']:.1f} ms, p99 {out['latency_p99_ms']:.1f} ms, {out['late_fraction']:.2%} "
+        f"later than {args.budget_ms:g} ms; min_{args.k} ADE {out['min_ade_m']:.3f} m, random "
+        f"{out['random_ade_m']:.3f} m over {out['scored']} scored"
+    )
+    if args.video is not None:
+        print(f"wrote {args.video} ({out['video_frames']} frames)")
+    if args.json is not None:
+        write_json(out, args.json)
+    return 0
+
+
+def cmd_ros2(args: argparse.Namespace) -> int:
+    from intentnav.online.ros2 import NodeConfig, require_rclpy
+    from intentnav.replay import run_node
+
+    _threads(args)
+    require_rclpy()
+    ros_args = [] if args.ros_args is None else ["--ros-args", *args.ros_args]
+    run_node(_online_stream(args, True), config_from(args, NodeConfig), ros_args)
+    return 0
+
+
 def _topic_flag(field: str) -> str:
     return field if field.endswith("_frame") else f"topic_{field}"
 
@@ -531,6 +580,36 @@ def model_config(args: argparse.Namespace, **fixed: Any) -> Any:
     return config_from(args, cls, **fixed)
 
 
+def _online_options(p: argparse.ArgumentParser) -> None:
+    from intentnav.online.stream import OnlineConfig
+
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=Path("runs/reproduce/flow/seed0/best.pt"),
+        help="motion model (default: reproduce's flow, seed 0)",
+    )
+    p.add_argument("--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin", help="segmenter")
+    p.add_argument("--weights", type=Path, default=None, help="segmenter weights / model / checkpoint folder")
+    p.add_argument("--k", type=ranged(int, 1, 10_000), default=20, help="intentions per estimate (default 20)")
+    p.add_argument(
+        "--max-proposals",
+        type=ranged(int, 1, 1_000_000),
+        default=640,
+        help="proposals per estimate at most, then the most likely rejected fill in (default 640)",
+    )
+    p.add_argument(
+        "--mount",
+        nargs="+",
+        type=float,
+        default=None,
+        help="camera on the vehicle: x y z (m) roll pitch yaw (rad) of the camera body, or 16 numbers (4 x 4 "
+        "optical-frame pose); default the embedded simulator's (0.3 0 1.2 0 0.1396 0)",
+    )
+    add_fields(p.add_argument_group("stream"), OnlineConfig)
+    _common(p)
+
+
 def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.renderer import CameraConfig
@@ -546,6 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
     from intentnav.data.rosbag import BuildConfig
     from intentnav.data.rosmsgs import Topics
+    from intentnav.online.ros2 import NodeConfig
     from intentnav.scene.training import SegTrainConfig
     from intentnav.sim.carla_recorder import CarlaConfig
 
@@ -681,6 +761,31 @@ def build_parser() -> argparse.ArgumentParser:
     add_fields(p, BuildConfig)
     add_fields(p.add_argument_group("topics and frames"), Topics, rename=_topic_flag)
     p.set_defaults(func=cmd_dataset_build)
+
+    p = sub.add_parser("replay", help="a bag through the streaming estimator at real time, optionally as a video")
+    p.add_argument("bag", type=Path, help="a ROS 1 bag or ROS 2 bag folder")
+    p.add_argument("--video", type=Path, default=None, help="also write the overlay video here (.mp4)")
+    p.add_argument(
+        "--rate",
+        type=ranged(float, 0.0, 1000.0),
+        default=1.0,
+        help="times real time (default 1; 0: as fast as possible)",
+    )
+    p.add_argument(
+        "--budget-ms", type=ranged(float, 1.0), default=60.0, help="an estimate later than this is late (default 60)"
+    )
+    p.add_argument("--json", type=Path, default=None, help="also write the summary here")
+    _online_options(p)
+    add_fields(p.add_argument_group("topics"), Topics, rename=_topic_flag)
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("ros2", help="the streaming estimator as a ROS 2 node (extra [ros2])")
+    _online_options(p)
+    add_fields(p.add_argument_group("node"), NodeConfig)
+    p.add_argument(
+        "--ros-args", nargs=argparse.REMAINDER, default=None, help="the rest goes to rclpy (e.g. --ros-args -p rate:=5)"
+    )
+    p.set_defaults(func=cmd_ros2)
 
     p = sub.add_parser("benchmark", help="measured benchmarks, written under benchmarks/results")
     p.add_argument("suite", choices=SUITES)

@@ -17,6 +17,12 @@ from typing import Any
 _PR_SET_PDEATHSIG = 1
 
 
+def rss_mb() -> float:
+    """This process's resident memory, MB (Linux /proc)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
 def die_with_parent(parent: int) -> None:
     """Ask the kernel to SIGKILL this process when its parent dies (Linux prctl), and exit at
     once if the parent is already gone; elsewhere nothing."""

@@ -8,7 +8,6 @@ Inputs: a dataset cache and a GAN checkpoint, by default those of ``intentnav re
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -17,14 +16,9 @@ import numpy as np
 
 from intentnav.benchmarks.runner import one_thread, write_table
 from intentnav.errors import ConfigError
+from intentnav.process import rss_mb
 
 RATE_HZ = 30.0
-
-
-def rss_mb() -> float:
-    """This process's resident memory, MB (Linux /proc)."""
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
 def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s: float = 60.0) -> dict[str, Any]:

@@ -9,7 +9,11 @@ acceptance rate is E_proposal[L]. (Rejection sampling is scale invariant, so the
 normalisation of L does not matter; a smaller valid bound would only raise the rate.)
 
 Proposals are drawn in rounds of ``batch`` per window that still needs samples, vectorised over
-windows and samples, until ``k`` are accepted or ``max_proposals`` were drawn for a window.
+windows and samples, until ``k`` are accepted or ``max_proposals`` were drawn for a window
+(with ``grow``, rounds after the first are sized by the acceptance so far, so that a window
+with low acceptance needs two or three rounds, not dozens: the online estimator's setting).
+The samples are the first k accepted in proposal order whatever the round sizes, so they
+stay exact draws.
 Fallback when the cap is hit: the missing samples are the most likely of that window's
 rejected proposals (earliest first among ties; with L = 0 everywhere, simply the first
 proposals), and the result flags the window. Seeded and repeatable.
@@ -37,6 +41,7 @@ class FusionConfig:
     batch: int = 32  # proposals per window per round
     max_proposals: int = 2000  # cap per window, so that sampling always terminates
     seed: int = 0
+    grow: bool = False  # later rounds draw what the acceptance so far says is missing (x 1.5): fewer rounds
 
     def __post_init__(self) -> None:
         checks.in_ranges(self)
@@ -87,7 +92,11 @@ def rejection_sample(
     drawn = np.zeros(num_windows, dtype=np.int64)
     active = np.arange(num_windows)
     while active.size:
-        n = int(min(cfg.batch, (cfg.max_proposals - drawn[active]).max()))
+        n = cfg.batch
+        if cfg.grow and drawn[active].max() > 0:  # exactness does not depend on the round sizes
+            rate = np.maximum(n_acc[active], 1) / drawn[active]
+            n = max(n, int(np.ceil(((k - n_acc[active]) / rate).max() * 1.5)))
+        n = int(min(n, (cfg.max_proposals - drawn[active]).max()))
         props = propose(active, n)
         lik = np.asarray(likelihood(active, props), dtype=np.float64)
         if lik.shape != props.shape[:2] or not np.isfinite(lik).all():

@@ -247,6 +247,23 @@ def mount_matrix(x: float, y: float, z: float, roll: float, pitch: float, yaw: f
     return T
 
 
+def mount_from(values: list[float] | tuple[float, ...]) -> np.ndarray:
+    """The camera mounting from 6 numbers (x y z metres, roll pitch yaw radians, of the
+    camera body: x forward, y left, z up) or 16 (a row-major 4 x 4 optical-frame pose)."""
+    v = np.asarray(values, dtype=np.float64)
+    if not np.isfinite(v).all():
+        raise DataError("the camera mounting has non-finite numbers")
+    if v.size == 6:
+        return mount_matrix(*v)
+    if v.size == 16:
+        T = v.reshape(4, 4)
+        R = T[:3, :3]
+        if not (np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.allclose(T[3], [0, 0, 0, 1])):
+            raise DataError("the 4 x 4 camera mounting is not a rigid transform")
+        return T
+    raise DataError(f"the camera mounting takes 6 numbers (x y z roll pitch yaw) or 16 (4 x 4), got {v.size}")
+
+
 def _homographies(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """G = K R^T [e1, e2, -t] for a stack of cameras: K (B, 3, 3) with K[2, 2] = 1, R (B, 3, 3)
     camera-to-world, t (B, 3) metres (relative to whatever ground origin is wanted)."""

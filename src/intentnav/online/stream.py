@@ -39,7 +39,7 @@ from typing import ClassVar
 import numpy as np
 
 from intentnav import checks
-from intentnav.data.rosmsgs import quaternion_to_matrix
+from intentnav.data.rosmsgs import decode_image, quaternion_to_matrix
 from intentnav.errors import DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
@@ -83,6 +83,8 @@ class OnlineEstimate:
     pose_age: s, wall-clock time since the newest pose arrived.
     latency: s, wall-clock time from the frame's arrival (``add_image``) to this result.
     compute: s, wall-clock time of the trajectory part (resampling + sampling + fusion).
+    image, camera, traversability: the frame used (RGB (H, W, 3) uint8, its camera, its
+        (H, W) P(traversable)), for drawing.
     """
 
     ready: bool
@@ -101,6 +103,9 @@ class OnlineEstimate:
     pose_age: float = float("nan")
     latency: float = float("nan")
     compute: float = float("nan")
+    image: np.ndarray | None = None
+    camera: Camera | None = None
+    traversability: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,7 @@ class _Frame:
     stamp: float
     camera: Camera
     traversability: np.ndarray
+    image: np.ndarray
     arrival: float  # perf_counter at add_image
     epoch: int  # the history epoch its camera pose came from
     info: int  # the camera_info version
@@ -265,6 +271,18 @@ class IntentStream:
         T[:3, 3] = (1 - a) * T0[:3, 3] + a * T1[:3, 3]
         return T
 
+    def add_encoded_image(self, stamp: float, data: bytes, fmt: str) -> bool:
+        """A frame as a ROS message carries it: CompressedImage bytes and format, or raw
+        Image bytes with ``fmt = "raw:<encoding>:<height>:<width>"``. Undecodable frames are
+        dropped (False) with the reason."""
+        try:
+            image = decode_image(data, fmt, "image")
+        except (TypeError, ValueError, DataError) as exc:
+            with self._lock:
+                self._problem("bad_image", f"image dropped: {one_line(str(exc))}")
+            return False
+        return self.add_image(stamp, image)
+
     def add_image(self, stamp: float, image: np.ndarray) -> bool:
         """One RGB frame (H, W, 3) uint8 taken at ``stamp``. Returns False when it was
         dropped (wrong size or encoding, no camera_info, no pose at its time)."""
@@ -320,7 +338,7 @@ class IntentStream:
             if job.epoch != self._epoch or job.info != self._info_version:
                 return  # a reset or new intrinsics arrived meanwhile
             if self._frame is None or job.stamp >= self._frame.stamp:
-                self._frame = _Frame(job.stamp, job.camera, trav, job.arrival, job.epoch, job.info)
+                self._frame = _Frame(job.stamp, job.camera, trav, job.image, job.arrival, job.epoch, job.info)
             self.segmented += 1
         if self.on_frame is not None:
             self.on_frame()
@@ -415,4 +433,7 @@ class IntentStream:
             pose_age=pose_age,
             latency=done - frame.arrival,
             compute=done - t0,
+            image=frame.image,
+            camera=frame.camera,
+            traversability=frame.traversability,
         )

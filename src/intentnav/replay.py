@@ -1,0 +1,165 @@
+"""``intentnav replay BAG``: the streaming estimator fed from a bag at real time (or
+``rate`` times it), a live status line, and optionally the overlay video.
+
+The stream sees only what a robot would (odometry, camera frames, camera_info; the camera's
+mounting is ``mount``); the bag's own later odometry is the ground truth the status line
+scores against (min_k and random ADE so far, metres).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from intentnav.data.rosmsgs import Topics
+from intentnav.errors import ConfigError, DataError
+from intentnav.estimator import IntentEstimator
+from intentnav.fusion.rejection import FusionConfig
+from intentnav.online.bagfeed import FeedStats, feed_bag
+from intentnav.online.ros2 import NodeConfig
+from intentnav.online.stream import IntentStream, OnlineConfig, OnlineEstimate
+
+# Proposals per estimate at most (then the most likely rejected ones fill in, flagged
+# ``capped``): on the test bag's frames the trajectory part's p99 fell from 132 ms (cap 2000,
+# rounds of 32) to 61 ms (growing rounds) and 26 ms (cap 640).
+ONLINE_MAX_PROPOSALS = 640
+
+
+def default_mount() -> np.ndarray:
+    """The embedded simulator's camera mounting (0.3 m ahead, 1.2 m up, 8 degrees down)."""
+    from intentnav.sim.recorder import camera_in_vehicle
+    from intentnav.sim.renderer import CameraConfig
+
+    return camera_in_vehicle(CameraConfig())
+
+
+def build_stream(
+    checkpoint: Path,
+    segmenter: str = "builtin",
+    weights: str | None = None,
+    k: int = 20,
+    online: OnlineConfig = OnlineConfig(),
+    mount: np.ndarray | None = None,
+    threaded: bool = True,
+    max_proposals: int = ONLINE_MAX_PROPOSALS,
+) -> IntentStream:
+    """A stream around the motion model at ``checkpoint`` and a segmenter backend, with
+    growing proposal rounds and a proposal cap fit for a camera-rate budget."""
+    from intentnav.model.training import load_model
+    from intentnav.scene.segment import make_segmenter
+
+    fusion = FusionConfig(k=k, max_proposals=max_proposals, grow=True)
+    est = IntentEstimator(load_model(checkpoint), make_segmenter(segmenter, weights), fusion=fusion)
+    return IntentStream(est, default_mount() if mount is None else mount, online, threaded=threaded)
+
+
+def run_node(stream: IntentStream, cfg: NodeConfig, ros_args: list[str] | None = None) -> None:
+    """``intentnav ros2``: spin the node around ``stream`` until Ctrl-C."""
+    from intentnav.online.ros2 import spin
+
+    spin(stream, cfg, ros_args)
+
+
+def status_line(stats: FeedStats, total: float | None) -> str:
+    s = stats.summary()
+    where = f"{stats.bag_seconds:6.1f}" + (f"/{total:.0f} s" if total else " s")
+    parts = [where, f"{s['estimates']} estimates"]
+    if s["estimates"]:
+        parts.append(f"latency {s['latency_median_ms']:.0f} ms (p99 {s['latency_p99_ms']:.0f})")
+        parts.append(f"late {s['late_fraction']:.1%}")
+        parts.append(f"acceptance {s['acceptance_mean']:.2f}")
+    if s["scored"]:
+        parts.append(f"ADE min_k {s['min_ade_m']:.2f} m, random {s['random_ade_m']:.2f} m")
+    if stats.not_ready and not s["estimates"]:
+        parts.append("not ready: " + max(stats.not_ready, key=lambda k: stats.not_ready[k]))
+    return " | ".join(parts)
+
+
+def replay(
+    bag: Path,
+    make_stream: Callable[[bool], IntentStream],
+    video: Path | None = None,
+    rate: float = 1.0,
+    budget_ms: float = 60.0,
+    topics: Topics = Topics(),
+    status: bool = True,
+) -> dict[str, Any]:
+    """Replay one bag through the stream ``make_stream(threaded)`` builds (threaded when
+    ``rate`` > 0; at rate 0 every frame is segmented in turn); returns FeedStats.summary()
+    plus the video's frame count. Ctrl-C stops early and keeps what was done (video
+    included)."""
+    from intentnav.viz.video import OverlayVideo, overlay_frame
+
+    if not Path(bag).exists():
+        raise DataError(f"{bag}: no such bag")
+    if rate < 0 or not np.isfinite(rate):
+        raise ConfigError(f"--rate must be >= 0 (0: as fast as possible), got {rate}")
+    if video is not None and video.suffix.lower() != ".mp4":
+        raise ConfigError(f"{video}: the video is written as mp4; name it .mp4")
+    stream = make_stream(rate > 0)
+    total = _duration(bag)
+    frames: list[tuple[float, np.ndarray]] = []
+
+    def line(stats: FeedStats) -> None:
+        if status:
+            print("\r" + status_line(stats, total)[:160].ljust(160), end="", file=sys.stderr, flush=True)
+
+    def run(writer: OverlayVideo | None) -> FeedStats:
+        def draw(e: OnlineEstimate, truth: np.ndarray | None) -> None:
+            if writer is None:
+                return
+            assert e.image is not None and e.camera is not None
+            text = (
+                f"t {e.stamp:.1f} s  accepted {e.accepted}/{e.proposals}  "
+                f"latency {e.latency * 1e3:.0f} ms  image age {e.image_age:.2f} s"
+            )
+            frame = overlay_frame(
+                e.image, e.camera, e.past, e.trajectories, e.likelihood, e.rejected, truth, e.traversability, text
+            )
+            frames.append((e.stamp, frame))
+            if writer.frames == 0 and len(frames) < 3:
+                return  # the frame rate is known after a few frames
+            if writer.frames == 0:
+                gaps = np.diff([t for t, _ in frames])
+                writer.fps = float(np.clip(1.0 / np.median(gaps), 0.5, 60.0)) if gaps.size else 2.0
+            while frames:
+                writer.add(frames.pop(0)[1])
+
+        stats = feed_bag(bag, stream, rate, topics, budget_ms / 1e3, draw, line)
+        if stats.interrupted and status:
+            print("\nintentnav: replay interrupted; keeping what was done", file=sys.stderr)
+        if writer is not None:
+            for _, frame in frames:
+                writer.add(frame)
+        return stats
+
+    t0 = time.perf_counter()
+    if video is not None:
+        with OverlayVideo(video, 2.0) as writer:
+            stats = run(writer)
+            written = writer.frames
+    else:
+        stats, written = run(None), 0
+    if status:
+        line(stats)
+        print(file=sys.stderr)
+    out = stats.summary()
+    out.update({"video": str(video) if video else None, "video_frames": written, "wall_s": time.perf_counter() - t0})
+    out["problems"] = dict(stream.problems)
+    out["dropped_frames"] = stream.dropped_frames
+    return out
+
+
+def _duration(bag: Path) -> float | None:
+    from rosbags.highlevel import AnyReader
+
+    try:
+        with AnyReader([Path(bag)]) as reader:
+            return float((reader.end_time - reader.start_time) * 1e-9)
+    except Exception:  # noqa: BLE001 - the feed itself reports a broken bag properly
+        return None
