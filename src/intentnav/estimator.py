@@ -80,13 +80,14 @@ class IntentEstimator:
             None if segmenter is None else traversable_indices(tuple(segmenter.labels), traversability.traversable)
         )
 
-    def traversability(self, image: np.ndarray, camera: Camera) -> np.ndarray:
-        """(H, W) float32 P(traversable) of an image taken by ``camera``."""
+    def traversability(self, image: np.ndarray, camera: Camera | None = None) -> np.ndarray:
+        """(H, W) float32 P(traversable) of an image (taken by ``camera``, whose size it must
+        have, when given)."""
         if self.segmenter is None or self.trav_idx is None:
             raise DataError("this estimator has no segmenter; pass a traversability map")
         probs = self.segmenter(image)
         shape = np.asarray(image).shape[:2]
-        if shape != (camera.height, camera.width):
+        if camera is not None and shape != (camera.height, camera.width):
             raise DataError(
                 f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )

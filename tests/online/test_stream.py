@@ -117,7 +117,8 @@ def test_bad_messages_are_dropped_with_a_reason_and_the_stream_goes_on():
     assert not s.add_image(4.0, IMAGE[:120]) and "camera_info says 320 x 240" in s.last_problem
     assert not s.add_image(4.0, IMAGE[..., 0]) and "grayscale" in s.last_problem
     assert not s.add_image(4.0, IMAGE.astype(np.float32)) and "uint8" in s.last_problem
-    assert not s.add_image(50.0, IMAGE) and "no odometry at that time" in s.last_problem
+    assert not s.add_image(50.0, IMAGE) and "far ahead of the odometry" in s.last_problem
+    assert not s.add_image(2.0, IMAGE) and "older than the limit" in s.last_problem
     assert not s.set_camera_info(np.full((3, 3), np.nan), 320, 240)
     assert s.estimate().ready  # none of it touched the consistent state
     # New intrinsics: the frame taken with the old ones is dropped.
@@ -125,6 +126,18 @@ def test_bad_messages_are_dropped_with_a_reason_and_the_stream_goes_on():
     assert not s.estimate().ready and "camera_info changed" in s.last_problem
     s.add_image(4.0, IMAGE)
     assert s.estimate().ready
+
+
+def test_a_frame_may_arrive_before_the_odometry_of_its_time():
+    s = _stream()
+    _drive(s, 0.0, 4.0)
+    s.add_image(4.3, IMAGE)  # taken at 4.3 s; the odometry has reached 4.0 s
+    out = s.estimate()
+    assert not out.ready and "no odometry at the newest frame's time" in out.reason
+    for t in (4.05, 4.1, 4.15, 4.2, 4.25, 4.3):
+        s.add_pose(t, [t, 0, 0], YAW0)
+    out = s.estimate()
+    assert out.ready and out.image_stamp == pytest.approx(4.3)
 
 
 def test_no_camera_info_means_no_frames():

@@ -16,7 +16,7 @@ in the odometry's frame:
 - ``<prefix>/path`` nav_msgs/Path: the most likely intention, pose i stamped at (i + 1) dt;
 - ``<prefix>/status`` std_msgs/String, JSON: ready, reason, stamp, image_stamp, accepted,
   proposals, acceptance_rate, latency_ms (frame arrival to result), compute_ms, image_age_s,
-  problems (counts of dropped or inconsistent inputs).
+  problems (counts of dropped or inconsistent inputs), received (messages per input).
 Intentions are published only from consistent data (``IntentStream``); otherwise only the
 status says why. A bad message is logged in one line and the node goes on.
 
@@ -31,6 +31,7 @@ import dataclasses
 import json
 import os
 import threading
+from collections import Counter
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -96,6 +97,7 @@ class IntentNode:
         self.status = n.create_publisher(String, cfg.prefix + "/status", 10)
         self.frame_id = "map"
         self.published = 0
+        self.received: Counter[str] = Counter()
         self._publish_lock = threading.Lock()
         if cfg.rate > 0:
             n.create_timer(1.0 / cfg.rate, self._guard(lambda: self.publish(self.stream.estimate())))
@@ -131,25 +133,30 @@ class IntentNode:
     def _stamp(msg: Any) -> float:
         return float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
 
+    def _fed(self, feed: Any, *args: Any) -> None:
+        """Feed the stream; a dropped input or a reset is one warning line."""
+        before = self.stream.problems.total()
+        self.received[feed.__name__] += 1
+        feed(*args)
+        if self.stream.problems.total() != before:
+            self.node.get_logger().warning(self.stream.last_problem)
+
     def _odometry(self, msg: Any) -> None:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         if msg.header.frame_id:
             self.frame_id = msg.header.frame_id
-        if not self.stream.add_pose(self._stamp(msg), np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w])):
-            self.node.get_logger().warning(self.stream.last_problem)
+        position, orientation = np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w])
+        self._fed(self.stream.add_pose, self._stamp(msg), position, orientation)
 
     def _image(self, msg: Any) -> None:
         fmt = f"raw:{msg.encoding}:{msg.height}:{msg.width}"
-        if not self.stream.add_encoded_image(self._stamp(msg), bytes(msg.data), fmt):
-            self.node.get_logger().warning(self.stream.last_problem)
+        self._fed(self.stream.add_encoded_image, self._stamp(msg), bytes(msg.data), fmt)
 
     def _compressed(self, msg: Any) -> None:
-        if not self.stream.add_encoded_image(self._stamp(msg), bytes(msg.data), str(msg.format)):
-            self.node.get_logger().warning(self.stream.last_problem)
+        self._fed(self.stream.add_encoded_image, self._stamp(msg), bytes(msg.data), str(msg.format))
 
     def _camera_info(self, msg: Any) -> None:
-        if not self.stream.set_camera_info(np.asarray(msg.k), msg.width, msg.height):
-            self.node.get_logger().warning(self.stream.last_problem)
+        self._fed(self.stream.set_camera_info, np.asarray(msg.k), msg.width, msg.height)
 
     def publish(self, est: OnlineEstimate) -> None:
         """Status always; intentions and path only for a ready estimate."""
@@ -167,6 +174,7 @@ class IntentNode:
             "compute_ms": est.compute * 1e3 if est.ready else None,
             "image_age_s": est.image_age if est.ready else None,
             "problems": dict(self.stream.problems),
+            "received": dict(self.received),
         }
         with self._publish_lock:
             if est.ready:

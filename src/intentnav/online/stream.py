@@ -14,15 +14,15 @@ in the world frame, one step of the motion model (``OnlineConfig.dt``) apart, th
 step after the estimate's stamp.
 
 The last M positions are resampled at ``dt`` by linear interpolation of the odometry, ending
-at the newest pose. Each image is paired with the vehicle pose at its stamp (interpolated),
-which gives its camera; segmentation runs on its own thread on the newest frame only (older
+at the newest pose. Segmentation runs on its own thread on the newest frame only (older
 pending frames are dropped and counted), so ``add_image`` returns at once. An estimate uses
-the newest segmented frame not older than ``max_image_age``.
+the newest segmented frame not older than ``max_image_age``; its camera comes from the
+vehicle pose at its stamp (interpolated; the odometry may arrive after the frame).
 
 Consistency: time going backwards, a gap in the odometry longer than ``max_pose_gap`` or a
 jump faster than ``max_speed`` (relocalisation) resets the history and invalidates frames
 segmented before it; a pose with NaN, an image of the wrong size or encoding, or an image
-without a pose at its time is dropped; a change of camera_info invalidates the frames taken
+older than ``max_image_age`` on arrival is dropped; a change of camera_info invalidates the frames taken
 with the old one. Each is counted in ``problems`` and named in ``last_problem``; no
 estimate is ever computed from data on both sides of a reset.
 """
@@ -109,24 +109,18 @@ class OnlineEstimate:
 
 
 @dataclass(frozen=True)
-class _Frame:
-    stamp: float
-    camera: Camera
-    traversability: np.ndarray
-    image: np.ndarray
-    arrival: float  # perf_counter at add_image
-    epoch: int  # the history epoch its camera pose came from
-    info: int  # the camera_info version
-
-
-@dataclass(frozen=True)
 class _Pending:
     stamp: float
     image: np.ndarray
-    camera: Camera
-    arrival: float
-    epoch: int
-    info: int
+    K: np.ndarray
+    arrival: float  # perf_counter at add_image
+    epoch: int  # the history epoch it arrived in
+    info: int  # the camera_info version it was taken with
+
+
+@dataclass(frozen=True)
+class _Frame(_Pending):
+    traversability: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
 
 
 class IntentStream:
@@ -307,17 +301,13 @@ class IntentStream:
                     f"image dropped: {image.shape[1]} x {image.shape[0]} pixels, camera_info says {width} x {height}",
                 )
                 return False
-            vehicle = self._vehicle_at(stamp)
-            if vehicle is None:
-                self._problem("no_pose", f"image at {stamp:.3f} s dropped: no odometry at that time")
+            if self._poses and stamp < self._poses[-1][0] - self.cfg.max_image_age:
+                self._problem("stale_image", f"image at {stamp:.3f} s dropped: older than the limit on arrival")
                 return False
-            pose = vehicle @ self.mount
-            try:
-                camera = Camera.from_matrices(K, pose[:3, :3], pose[:3, 3], width, height).require_ground()
-            except DataError as exc:
-                self._problem("bad_camera", f"image dropped: {one_line(str(exc))}")
+            if self._poses and stamp > self._poses[-1][0] + self.cfg.max_pose_gap:
+                self._problem("no_pose", f"image at {stamp:.3f} s dropped: far ahead of the odometry")
                 return False
-            pending = _Pending(stamp, image, camera, arrival, self._epoch, self._info_version)
+            pending = _Pending(stamp, image, K, arrival, self._epoch, self._info_version)
             if self._thread is not None:
                 self.dropped_frames += self._pending is not None
                 self._pending = pending
@@ -329,7 +319,7 @@ class IntentStream:
     # -- segmentation ---------------------------------------------------------------------
     def _segment(self, job: _Pending) -> None:
         try:
-            trav = self.estimator.traversability(job.image, job.camera)
+            trav = self.estimator.traversability(job.image)
         except IntentNavError as exc:
             with self._lock:
                 self._problem("segmenter", f"segmentation failed: {one_line(str(exc))}")
@@ -337,8 +327,8 @@ class IntentStream:
         with self._lock:
             if job.epoch != self._epoch or job.info != self._info_version:
                 return  # a reset or new intrinsics arrived meanwhile
-            if self._frame is None or job.stamp >= self._frame.stamp:
-                self._frame = _Frame(job.stamp, job.camera, trav, job.image, job.arrival, job.epoch, job.info)
+            # The newest arrival, whatever its stamp: a stray stamp cannot hold the stream back.
+            self._frame = _Frame(job.stamp, job.image, job.K, job.arrival, job.epoch, job.info, trav)
             self.segmented += 1
         if self.on_frame is not None:
             self.on_frame()
@@ -374,8 +364,26 @@ class IntentStream:
         with self._lock:
             return self._not_ready()[0]
 
-    def _not_ready(self) -> tuple[str, np.ndarray | None]:
-        """(reason, past (M, 2) metres) with the lock held; reason '' when ready."""
+    def _not_ready(self) -> tuple[str, np.ndarray | None, Camera | None]:
+        """(reason, past (M, 2) metres, the frame's camera) with the lock held; reason ''
+        when ready. The frame's camera comes from the vehicle pose at its stamp, which may
+        have arrived after the frame itself."""
+        reason, past = self._history()
+        if reason:
+            return reason, None, None
+        assert self._frame is not None and self._info is not None
+        vehicle = self._vehicle_at(self._frame.stamp)
+        if vehicle is None:
+            return f"no odometry at the newest frame's time ({self._frame.stamp:.3f} s)", None, None
+        pose = vehicle @ self.mount
+        _, width, height = self._info
+        try:
+            camera = Camera.from_matrices(self._frame.K, pose[:3, :3], pose[:3, 3], width, height).require_ground()
+        except DataError as exc:
+            return f"camera pose unusable: {one_line(str(exc))}", None, None
+        return "", past, camera
+
+    def _history(self) -> tuple[str, np.ndarray | None]:
         if not self._poses:
             return "waiting for odometry", None
         now = self._poses[-1][0]
@@ -402,16 +410,16 @@ class IntentStream:
         reason. Estimate i of this stream is seeded with ``cfg.seed + i``."""
         t0 = time.perf_counter()
         with self._lock:
-            reason, past = self._not_ready()
+            reason, past, camera = self._not_ready()
             if reason:
                 return OnlineEstimate(ready=False, reason=reason)
-            assert past is not None and self._frame is not None
+            assert past is not None and camera is not None and self._frame is not None
             frame, now = self._frame, self._poses[-1][0]
             pose_age = t0 - self._pose_arrival
             seed = self.cfg.seed + self._count
             self._count += 1
         try:
-            out = self.estimator.estimate(past, None, frame.camera, traversability=frame.traversability, seed=seed)
+            out = self.estimator.estimate(past, None, camera, traversability=frame.traversability, seed=seed)
         except DataError as exc:  # e.g. a resampled step longer than any walk allows
             with self._lock:
                 self._problem("estimate", f"estimate refused: {one_line(str(exc))}")
@@ -434,6 +442,6 @@ class IntentStream:
             latency=done - frame.arrival,
             compute=done - t0,
             image=frame.image,
-            camera=frame.camera,
+            camera=camera,
             traversability=frame.traversability,
         )

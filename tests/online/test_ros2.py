@@ -1,0 +1,158 @@
+"""The ROS 2 node through the real middleware (rmw_fastrtps_cpp on loopback): the simulated
+bag's messages published from a second node at 2x real time, with a NaN pose, a wrong-size
+image and a relocalisation jump injected; what arrives is checked."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="the [ros2] extra is not installed (pip install 'intentnav[ros2]')")
+
+from intentnav.data.rosbag import stream_bag  # noqa: E402
+
+RATE = 2.0
+# Between camera frames, and three in a row: a best-effort depth-1 reader keeps only the
+# newest message, so a pose may be replaced by the next one before the node takes it.
+NAN_AT, BAD_IMAGE_AT, JUMP_AT, JUMP = 4.2, 5.0, 6.0, 100.0
+
+
+@pytest.fixture()
+def ros_env(monkeypatch):
+    env = {
+        "ROS_LOCALHOST_ONLY": "1",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(100 + os.getpid() % 100),
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+    }
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    return {**os.environ, **env}
+
+
+def _stamp(msg, t: float) -> None:
+    msg.header.stamp.sec = int(t)
+    msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
+
+
+def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
+    import rclpy
+    from nav_msgs.msg import Odometry, Path
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+    from std_msgs.msg import String
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    log = open(tmp_path / "node.log", "w")  # noqa: SIM115 - closed after the node has stopped
+    node_proc = subprocess.Popen(
+        [sys.executable, "-m", "intentnav", "ros2", "--checkpoint", str(checkpoint), "--k", "5"],
+        env=ros_env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    rclpy.init()
+    try:
+        node = rclpy.create_node("bag_player")
+        base = "/carla/ego_vehicle"
+        odom_pub = node.create_publisher(Odometry, f"{base}/odometry", 10)
+        img_pub = node.create_publisher(CompressedImage, f"{base}/rgb_front/image/compressed", 10)
+        raw_pub = node.create_publisher(Image, f"{base}/rgb_front/image", 10)
+        info_pub = node.create_publisher(CameraInfo, f"{base}/rgb_front/camera_info", 10)
+        got = {"markers": [], "paths": [], "status": []}
+        node.create_subscription(MarkerArray, "/intentnav/intentions", lambda m: got["markers"].append(m), 10)
+        node.create_subscription(Path, "/intentnav/path", lambda m: got["paths"].append(m), 10)
+        node.create_subscription(
+            String, "/intentnav/status", lambda m: got["status"].append((time.perf_counter(), json.loads(m.data))), 50
+        )
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        deadline = time.time() + 120
+        while odom_pub.get_subscription_count() == 0 or info_pub.get_subscription_count() == 0:
+            assert node_proc.poll() is None, (tmp_path / "node.log").read_text()
+            assert time.time() < deadline, "the node never subscribed"
+            ex.spin_once(timeout_sec=0.1)
+        time.sleep(1.0)  # let every endpoint match
+
+        sent_pose: dict[float, np.ndarray] = {}
+        image_sent: dict[float, float] = {}
+        messages = list(stream_bag(sim_bag))
+        t0, wall0 = messages[0].log_time, time.perf_counter()
+        injected = set()
+        for msg in messages:
+            rel = msg.stamp - messages[0].stamp
+            while (delay := wall0 + (msg.log_time - t0) / RATE - time.perf_counter()) > 0:
+                ex.spin_once(timeout_sec=min(delay, 0.02))
+            if msg.kind == "pose":
+                o = Odometry()
+                _stamp(o, msg.stamp)
+                o.header.frame_id, o.child_frame_id = "map", "ego_vehicle"
+                p = msg.position + (np.array([JUMP, 0, 0]) if rel >= JUMP_AT else 0)
+                if NAN_AT <= rel < NAN_AT + 0.15:  # three poses arrive as NaN
+                    p = np.array([np.nan, p[1], p[2]])
+                o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = (float(v) for v in p)
+                q = msg.orientation
+                o.pose.pose.orientation.x, o.pose.pose.orientation.y = float(q[0]), float(q[1])
+                o.pose.pose.orientation.z, o.pose.pose.orientation.w = float(q[2]), float(q[3])
+                odom_pub.publish(o)
+                if np.isfinite(p).all():
+                    sent_pose[round(msg.stamp, 6)] = p[:2]
+            elif msg.kind == "image":
+                if rel >= BAD_IMAGE_AT and "image" not in injected:
+                    injected.add("image")
+                    wrong = Image(height=10, width=10, encoding="rgb8", step=30, data=bytes(300))
+                    _stamp(wrong, msg.stamp)
+                    raw_pub.publish(wrong)
+                    continue
+                c = CompressedImage(format=msg.format, data=msg.data)
+                _stamp(c, msg.stamp)
+                image_sent[round(msg.stamp, 6)] = time.perf_counter()
+                img_pub.publish(c)
+            else:
+                info = CameraInfo(width=msg.width, height=msg.height, k=[float(v) for v in msg.K.ravel()])
+                _stamp(info, msg.stamp)
+                info_pub.publish(info)
+        end = time.perf_counter() + 3.0
+        while time.perf_counter() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert node_proc.poll() is None, "the node died:\n" + (tmp_path / "node.log").read_text()
+    finally:
+        rclpy.shutdown()
+        node_proc.send_signal(signal.SIGINT)
+        try:
+            rc = node_proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            node_proc.kill()
+            rc = None
+        log.close()
+    text = (tmp_path / "node.log").read_text()
+    assert rc == 0, text
+    start = messages[0].stamp
+    ready = [s for _, s in got["status"] if s["ready"]]
+    assert len(got["markers"]) == len(ready) >= 6 and len(got["paths"]) == len(ready)
+    jump_t, after = start + JUMP_AT, 0
+    for arr in got["markers"]:
+        strips = [m for m in arr.markers if m.type == Marker.LINE_STRIP]
+        assert arr.markers[0].action == Marker.DELETEALL and len(strips) == 5
+        stamp = arr.markers[0].header.stamp.sec + arr.markers[0].header.stamp.nanosec * 1e-9
+        assert all(m.header.frame_id == "map" for m in arr.markers)
+        assert all(len(m.points) == 9 for m in strips)
+        # Intentions start where the vehicle was at their stamp, as it was sent: never computed
+        # across the relocalisation, and none before the history refilled after it.
+        sent = sent_pose[round(stamp, 6)]
+        np.testing.assert_allclose([strips[0].points[0].x, strips[0].points[0].y], sent, atol=1e-6)
+        assert not (jump_t <= stamp < jump_t + 3.5 - 1e-6)
+        after += stamp >= jump_t
+    assert after, "no estimate after the relocalisation"
+    last = got["status"][-1][1]["problems"]
+    assert last.get("pose_jump") == 1 and last.get("bad_pose", 0) >= 1 and last.get("bad_image", 0) >= 1
+    assert any("history" in s["reason"] or "waiting" in s["reason"] for _, s in got["status"] if not s["ready"])
+    assert "pose jumped" in text and "image dropped" in text  # one log line each, and the node went on
+    # End-to-end latency, image published -> status of its intentions received.
+    e2e = [wall - image_sent[round(s["image_stamp"], 6)] for wall, s in got["status"] if s["ready"]]
+    assert all(0 < x < 30 for x in e2e) and all(s["latency_ms"] > 0 for s in ready)
+    print(f"ROS 2 end to end: median {np.median(e2e) * 1e3:.1f} ms over {len(e2e)} estimates")
