@@ -283,6 +283,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
 
 QUICKSTART_STEPS = 1500
+# Each benchmark's default motion model.
+CHECKPOINTS = {
+    "inference": Path("runs/benchmark/flow/zara1_s0/best.pt"),
+    "soak": Path("runs/reproduce/gan/seed0/best.pt"),
+    "online": Path("runs/reproduce/flow/seed0/best.pt"),
+}
 
 
 def cmd_quickstart(args: argparse.Namespace) -> int:
@@ -295,7 +301,7 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, simulation, soak
+    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, online, simulation, soak
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -312,9 +318,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "fuzz":
         fuzz.run(args.results, args.runs, args.cases, tuple(args.kinds or fuzz.KINDS), cli=(main, build_parser))
     elif args.suite == "soak":
-        soak.run(args.results, args.cache, args.gan, args.minutes)
+        soak.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["soak"], args.minutes)
+    elif args.suite == "online":
+        online.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["online"], args.ros_seconds)
     else:
-        inference.run(args.results, args.data, args.checkpoint)
+        inference.run(args.results, args.data, args.checkpoint or CHECKPOINTS["inference"])
     return 0
 
 
@@ -811,16 +819,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kinds", nargs="+", default=None, help="fuzz: input kinds (default all)")
     p.add_argument("--minutes", type=ranged(int, 1, 1440), default=10, help="soak: minutes at 30 Hz (default 10)")
     p.add_argument(
-        "--cache", type=Path, default=Path("runs/reproduce/dataset/cache"), help="soak: dataset cache (its test bag)"
-    )
-    p.add_argument(
-        "--gan", type=Path, default=Path("runs/reproduce/gan/seed0/best.pt"), help="soak: the motion model checkpoint"
+        "--cache",
+        type=Path,
+        default=Path("runs/reproduce/dataset/cache"),
+        help="soak, online: dataset cache (its test bag)",
     )
     p.add_argument(
         "--checkpoint",
         type=Path,
-        default=Path("runs/benchmark/flow/zara1_s0/best.pt"),
-        help="inference: the motion model timed inside estimate",
+        default=None,
+        help="inference, soak, online: the motion model ("
+        + "; ".join(f"{k} default {v}" for k, v in CHECKPOINTS.items())
+        + ")",
+    )
+    p.add_argument(
+        "--ros-seconds",
+        type=ranged(float, 1.0, 86_400.0),
+        default=120.0,
+        help="online: seconds of the bag published through ROS 2 (default 120)",
     )
     _common(p)
     p.set_defaults(func=cmd_benchmark)

@@ -133,7 +133,7 @@ def test_a_frame_may_arrive_before_the_odometry_of_its_time():
     _drive(s, 0.0, 4.0)
     s.add_image(4.3, IMAGE)  # taken at 4.3 s; the odometry has reached 4.0 s
     out = s.estimate()
-    assert not out.ready and "no odometry at the newest frame's time" in out.reason
+    assert not out.ready and "0.30 s ahead of the odometry" in out.reason
     for t in (4.05, 4.1, 4.15, 4.2, 4.25, 4.3):
         s.add_pose(t, [t, 0, 0], YAW0)
     out = s.estimate()

@@ -66,6 +66,8 @@ class Cases:
         self.estimator = IntentEstimator(self.generator, OracleSegmenter(), fusion=fusion)
         K = np.array([[40.0, 0, 32], [0, 40, 24], [0, 0, 1]])
         self.cam = Camera.from_matrices(K, *look_at([0.0, 0.0, 1.2], 0.0, 0.3), 64, 48)
+        self.K = K
+        self._stream: Any = None
 
     def trajectory(self, past: np.ndarray, seed: Any, k: Any) -> Outcome:
         from intentnav.model.motion import sample_futures
@@ -158,6 +160,43 @@ class Cases:
             raise AssertionError(f"{argv}: exit {code}, stderr {err.getvalue()[-500:]!r}")
         return "refused"
 
+    def stream(self, events: list[tuple[Any, ...]]) -> Outcome:
+        """A sequence of odometry, camera_info, frames and estimate requests, valid or not:
+        every input is taken or dropped (never raises) and every ready estimate is finite."""
+        from intentnav.geometry.camera import mount_matrix
+        from intentnav.online.stream import IntentStream
+
+        if self._stream is None:
+            self._stream = IntentStream(self.estimator, mount_matrix(0.3, 0, 1.2, 0, 0.3, 0), threaded=False)
+        s = self._stream
+        for ev in events:
+            if ev[0] == "pose":
+                s.add_pose(ev[1], ev[2], ev[3])
+            elif ev[0] == "info":
+                s.set_camera_info(ev[1], ev[2], ev[3])
+            elif ev[0] == "image":
+                s.add_image(ev[1], ev[2])
+            else:
+                out = s.estimate()
+                if out.ready:
+                    _finite(out.trajectories, "stream trajectories")
+                    _finite(out.likelihood, "stream likelihood", 0.0, 1.0)
+                elif not out.reason or "\n" in out.reason:
+                    raise AssertionError(f"not ready without a one-line reason: {out.reason!r}")
+        return "ok"
+
+    def safety(self, traj: Any, polygon: Any, points: Any, horizon: Any) -> Outcome:
+        from intentnav.online.safety import heading_distribution, probability_enters, probability_near
+
+        def run() -> None:
+            cur = np.zeros(2)
+            _finite(probability_enters(traj, cur, [polygon], horizon), "P(enter)", 0.0, 1.0)
+            _finite(probability_near(traj, cur, points, 1.0, horizon), "P(near)", 0.0, 1.0)
+            h = heading_distribution(traj, cur, float(np.ravel(horizon)[0]) if np.size(horizon) else 1.0)
+            _finite(h.probability, "heading probabilities", 0.0, 1.0)
+
+        return _outcome(run)
+
     def bag(self, data: bytes, folder: Path) -> Outcome:
         from intentnav.data.rosbag import read_bag
 
@@ -201,7 +240,47 @@ def strategies(parser: Any = None) -> dict[str, Any]:
     configs = st.sampled_from(["gan", "fusion", "traversability", "segtrain", "record", "camera", "build"]).flatmap(
         lambda name: st.tuples(st.just(name), st.dictionaries(st.sampled_from(_FIELDS[name]), field_values, max_size=3))
     )
+    stamps = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0, 20), st.integers(0, 20))
+    vec = st.one_of(
+        hnp.arrays(np.float64, st.integers(0, 5), elements=floats), st.tuples(st.floats(-30, 30), st.floats(-30, 30))
+    )
+    frames = st.one_of(
+        st.just(np.full((48, 64, 3), (244, 35, 232), np.uint8)),  # sidewalk everywhere, the camera's size
+        hnp.arrays(st.sampled_from([np.uint8, np.float32]), st.tuples(st.integers(0, 50), st.integers(0, 65))),
+    )
+    event = st.one_of(
+        st.tuples(st.just("pose"), stamps, vec, st.one_of(st.just((0.0, 0.0, 0.0, 1.0)), vec)),
+        st.tuples(
+            st.just("info"),
+            st.one_of(kmat, hnp.arrays(np.float64, 9, elements=floats)),
+            st.integers(-1, 70),
+            st.integers(-1, 50),
+        ),
+        st.tuples(st.just("image"), stamps, frames),
+        st.tuples(st.just("estimate")),
+    )
+    walk_seq = st.tuples(st.floats(0, 1), st.floats(0.1, 2.0)).map(
+        lambda v: (
+            [("info", np.array([[40.0, 0, 32], [0, 40, 24], [0, 0, 1]]), 64, 48)]
+            + [("pose", v[0] + 0.05 * i, (v[1] * 0.05 * i, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)) for i in range(90)]
+            + [("image", v[0] + 4.4, np.full((48, 64, 3), (244, 35, 232), np.uint8)), ("estimate",)]
+        )
+    )
+    streams = st.one_of(
+        st.lists(event, max_size=30), st.tuples(walk_seq, st.lists(event, max_size=10)).map(lambda t: t[0] + t[1])
+    )
+    trajs = st.one_of(
+        hnp.arrays(np.float64, st.tuples(st.integers(0, 5), st.integers(0, 9), st.integers(1, 3)), elements=floats),
+        hnp.arrays(np.float64, (6, 8, 2), elements=st.floats(-20, 20)),
+    )
     return {
+        "stream": st.tuples(streams),
+        "safety": st.tuples(
+            trajs,
+            hnp.arrays(np.float64, st.tuples(st.integers(0, 7), st.integers(1, 3)), elements=floats),
+            hnp.arrays(np.float64, st.tuples(st.integers(0, 4), st.integers(1, 3)), elements=floats),
+            st.one_of(st.floats(allow_nan=True), hnp.arrays(np.float64, st.integers(0, 3), elements=floats)),
+        ),
         "trajectory": st.tuples(pasts, seeds, st.one_of(st.integers(-3, 50), st.floats(-1, 5), st.just(10**9))),
         "camera": st.tuples(
             kmat,
@@ -266,7 +345,10 @@ MISSING = {
     "segmenter evaluate": ["--data", "missing"],
     "dataset build": ["missing.bag"],
     "benchmark inference": ["--checkpoint", "missing.pt"],
-    "benchmark soak": ["--gan", "missing.pt"],
+    "benchmark soak": ["--checkpoint", "missing.pt"],
+    "benchmark online": ["--checkpoint", "missing.pt"],
+    "replay": ["missing.bag", "--checkpoint", "missing.pt"],
+    "ros2": ["--checkpoint", "missing.pt"],
 }
 
 
@@ -401,7 +483,19 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0, cli: CommandLin
     return {"kind": kind, "cases": sum(counts.values()), **counts, "wall_s": time.perf_counter() - t0}
 
 
-KINDS = ("trajectory", "camera", "estimate", "image", "map", "segmenter_output", "config", "cli", "bag")
+KINDS = (
+    "trajectory",
+    "camera",
+    "estimate",
+    "image",
+    "map",
+    "segmenter_output",
+    "config",
+    "cli",
+    "bag",
+    "stream",
+    "safety",
+)
 
 
 def run(

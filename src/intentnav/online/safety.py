@@ -22,25 +22,53 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from intentnav.checks import MAX_COORDINATE
 from intentnav.errors import DataError
+
+MAX_HORIZON = 3600.0  # seconds
 
 
 def _intentions(trajectories: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    traj = np.asarray(trajectories, dtype=np.float64)
-    cur = np.asarray(current, dtype=np.float64)
+    try:
+        traj = np.asarray(trajectories, dtype=np.float64)
+        cur = np.asarray(current, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"intentions must be (k, N, 2) metres and the current position (2,) ({exc})") from exc
     if traj.ndim != 3 or traj.shape[2] != 2 or traj.shape[0] < 1 or traj.shape[1] < 1:
         raise DataError(f"intentions must be (k, N, 2) metres, got {traj.shape}")
     if cur.shape != (2,):
         raise DataError(f"the current position must be (2,) metres, got {cur.shape}")
     if not (np.isfinite(traj).all() and np.isfinite(cur).all()):
         raise DataError("intentions or the current position are not finite")
-    return traj, cur
+    _bounded(traj, "intentions")
+    _bounded(cur, "the current position")
+    # Everything is computed relative to the current position (large world frames).
+    return traj - cur, np.zeros(2)
+
+
+def _bounded(a: np.ndarray, what: str) -> None:
+    if a.size and np.abs(a).max() > MAX_COORDINATE:
+        raise DataError(f"{what} lie more than {MAX_COORDINATE:g} m from the origin")
+
+
+def _relative(a: np.ndarray, current: np.ndarray, what: str) -> np.ndarray:
+    if not np.isfinite(a).all():
+        raise DataError(f"{what} are not finite")
+    _bounded(a, what)
+    return a - np.asarray(current, dtype=np.float64)
+
+
+def _per_query(value: np.ndarray | float, q: int, what: str) -> np.ndarray:
+    try:
+        return np.broadcast_to(np.asarray(value, dtype=np.float64), (q,))
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"{what}: one value or one per query ({q}), got {np.shape(value)}") from exc
 
 
 def _horizons(horizon: np.ndarray | float, q: int) -> np.ndarray:
-    h = np.broadcast_to(np.asarray(horizon, dtype=np.float64), (q,))
-    if not (np.isfinite(h).all() and (h > 0).all()):
-        raise DataError("horizons must be positive seconds")
+    h = _per_query(horizon, q, "horizons")
+    if not (np.isfinite(h).all() and (h > 0).all() and (h <= MAX_HORIZON).all()):
+        raise DataError(f"horizons must be positive seconds, at most {MAX_HORIZON:g}")
     return h
 
 
@@ -82,11 +110,13 @@ def probability_enters(
     Returns (Q,) probabilities; a path starting inside a polygon has entered it.
     """
     traj, cur = _intentions(trajectories, current)
-    polys = [np.asarray(p, dtype=np.float64) for p in polygons]
+    try:
+        polys = [np.asarray(p, dtype=np.float64) for p in polygons]
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"polygons must be arrays of (V, 2) metres ({exc})") from exc
     if not polys or any(p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3 for p in polys):
         raise DataError("polygons must be Q >= 1 arrays of (V >= 3, 2) metres")
-    if not all(np.isfinite(p).all() for p in polys):
-        raise DataError("polygons have non-finite vertices")
+    polys = [_relative(p, current, "polygon vertices") for p in polys]
     q, v = len(polys), max(p.shape[0] for p in polys)
     # Pad with the last vertex repeated: the padding edges have zero length and change
     # neither the crossing count nor the intersection test.
@@ -139,11 +169,15 @@ def probability_near(
     (Q,) or one value, metres; horizon: (Q,) or one value, seconds. Returns (Q,).
     """
     traj, cur = _intentions(trajectories, current)
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 2 or not np.isfinite(pts).all():
-        raise DataError(f"points must be finite (Q, 2) metres, got {pts.shape}")
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"points must be (Q, 2) metres ({exc})") from exc
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise DataError(f"points must be (Q, 2) metres, got {pts.shape}")
+    pts = _relative(pts, current, "points")
     q = pts.shape[0]
-    r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (q,))
+    r = _per_query(radius, q, "radii")
     if not (np.isfinite(r).all() and (r >= 0).all()):
         raise DataError("radii must be non-negative metres")
     start, end, valid = path_segments(traj, cur, dt, _horizons(horizon, q))
