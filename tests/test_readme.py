@@ -16,8 +16,18 @@ SMALL = {  # appended to a command (after the subcommand words) to cut it down
     "segmenter train": ["--steps", "2", "--every", "4", "--val-images", "2"],
     "segmenter evaluate": ["--limit", "4"],
     "benchmark eth-ucy": ["--steps", "2"],
+    "replay": ["--rate", "0"],
 }
-PARSED_ONLY = ("benchmark simulation", "benchmark faults", "benchmark fuzz", "benchmark soak")
+# The node spins until stopped (tests/online/test_ros2.py runs it); the heavy benchmarks have
+# small versions in their own tests.
+PARSED_ONLY = (
+    "benchmark simulation",
+    "benchmark faults",
+    "benchmark fuzz",
+    "benchmark soak",
+    "benchmark online",
+    "ros2",
+)
 ETH_UCY = ("train", "evaluate", "predict", "quickstart", "benchmark")
 
 

@@ -42,6 +42,14 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
         and all(m["calls"] > 0 for m in s["per_minute"])
     )
     assert (tmp_path / "res" / "soak.md").is_file()
+    # The online benchmark, shortened, on the same outputs (ROS 2 part: with the [ros2] extra).
+    from intentnav.benchmarks import online
+
+    o = online.run(tmp_path / "res", out / "dataset" / "cache", out / "flow" / "seed0" / "best.pt", 4.0, 6.0)
+    assert o["end_to_end"]["estimates"] > 0 and o["end_to_end"]["trajectory_median_ms"] > 0
+    assert o["soak"]["estimates"] > 0 and o["soak"]["rss_minute_1_mb"] > 0
+    assert "skipped" in o["ros2"] or o["ros2"]["estimates"] > 0
+    assert (tmp_path / "res" / "online.md").is_file()
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0

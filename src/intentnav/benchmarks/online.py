@@ -72,16 +72,17 @@ def end_to_end(bag: Path, checkpoint: Path) -> dict[str, Any]:
     }
 
 
-def soak(bag: Path, checkpoint: Path) -> dict[str, Any]:
+def soak(bag: Path, checkpoint: Path, seconds: float | None = None) -> dict[str, Any]:
     from intentnav.online.bagfeed import feed_bag
 
     stream = _stream(checkpoint, True)
-    stats = feed_bag(bag, stream, rate=1.0, budget=BUDGET_MS / 1e3)
+    stats = feed_bag(bag, stream, rate=1.0, budget=BUDGET_MS / 1e3, seconds=seconds)
     s = stats.summary()
     rss = np.array(stats.rss_mb)
-    first = rss[(rss[:, 0] >= 60) & (rss[:, 0] < 120), 1]
-    last_minute = np.floor(rss[-1, 0] / 60) - 1
-    last = rss[(rss[:, 0] >= last_minute * 60) & (rss[:, 0] < (last_minute + 1) * 60), 1]
+    minute = 60.0 if rss[-1, 0] >= 180 else max(rss[-1, 0] / 3, 1e-9)  # short (test) bags: thirds
+    first = rss[(rss[:, 0] >= minute) & (rss[:, 0] < 2 * minute), 1]
+    last_minute = max(np.floor(rss[-1, 0] / minute) - 1, 1)
+    last = rss[(rss[:, 0] >= last_minute * minute) & (rss[:, 0] <= (last_minute + 1) * minute), 1]
     return {
         "bag_seconds": s["bag_seconds"],
         "wall_seconds": s["wall_seconds"],
@@ -207,8 +208,10 @@ def through_ros2(bag: Path, checkpoint: Path, seconds: float) -> dict[str, Any]:
 
 
 def run(
-    results: Path, cache: Path, checkpoint: Path, ros_seconds: float = 120.0, soak_bag: bool = True
+    results: Path, cache: Path, checkpoint: Path, ros_seconds: float = 120.0, soak_seconds: float | None = None
 ) -> dict[str, Any]:
+    """All three (see the module docstring); ``soak_seconds`` limits the soak (default: the
+    whole bag)."""
     if not Path(checkpoint).is_file():
         raise ConfigError(f"{checkpoint}: missing; run `intentnav reproduce` or pass --checkpoint")
     one_thread()
@@ -216,8 +219,7 @@ def run(
     out: dict[str, Any] = {"bag": str(bag), "checkpoint": str(checkpoint), "k": K, "budget_ms": BUDGET_MS, "threads": 1}
     out["end_to_end"] = end_to_end(bag, checkpoint)
     out["ros2"] = through_ros2(bag, checkpoint, ros_seconds)
-    if soak_bag:
-        out["soak"] = soak(bag, checkpoint)
+    out["soak"] = soak(bag, checkpoint, soak_seconds)
     e, r = out["end_to_end"], out["ros2"]
     lines = [
         "# Online: the streaming estimator on the test bag",
@@ -239,19 +241,25 @@ def run(
             f"| through ROS 2, node to node on loopback ({r['estimates']} frames in {r['seconds']:.0f} s) "
             f"| {r['latency_median_ms']:.1f} | {r['latency_p99_ms']:.1f} | ≤ 40 median |"
         )
-    if soak_bag:
-        sk = out["soak"]
-        lines += [
-            "",
-            f"Soak: the whole bag ({sk['bag_seconds'] / 60:.1f} min) at 1×, segmentation on its own thread: "
-            f"{sk['estimates']} estimates, {sk['late']} ({sk['late_fraction']:.2%}) later than {BUDGET_MS:g} ms "
-            f"(target ≤ 1 %); latency median {sk['latency_median_ms']:.1f} ms, p99 {sk['latency_p99_ms']:.1f} ms; "
-            f"{sk['dropped_frames']} frames replaced before segmentation; resident memory minute 1 "
-            f"{sk['rss_minute_1_mb']:.0f} MB → minute {sk['last_minute']} {sk['rss_last_minute_mb']:.0f} MB "
-            f"({sk['rss_growth_pct']:+.2f} %, target ≤ 5 %). min_{K} ADE {sk['min_ade_m']:.3f} m, random "
-            f"{sk['random_ade_m']:.3f} m against the bag's own future.",
-        ]
+    sk = out["soak"]
+    lines += [
+        "",
+        f"Soak: {sk['bag_seconds'] / 60:.1f} min of the bag at 1×, segmentation on its own thread: "
+        f"{sk['estimates']} estimates, {sk['late']} ({sk['late_fraction']:.2%}) later than {BUDGET_MS:g} ms "
+        f"(target ≤ 1 %); latency median {sk['latency_median_ms']:.1f} ms, p99 {sk['latency_p99_ms']:.1f} ms; "
+        f"{sk['dropped_frames']} frames replaced before segmentation; resident memory minute 1 "
+        f"{sk['rss_minute_1_mb']:.0f} MB → minute {sk['last_minute']} {sk['rss_last_minute_mb']:.0f} MB "
+        f"({sk['rss_growth_pct']:+.2f} %, target ≤ 5 %). min_{K} ADE {sk['min_ade_m']:.3f} m, random "
+        f"{sk['random_ade_m']:.3f} m against the bag's own future.",
+    ]
     lines.append("")
     write_table(results, "online", out, "\n".join(lines))
+    if Path(results).resolve() == Path("benchmarks/results").resolve():
+        from intentnav.io import replace_block
+
+        head = (
+            "Measured by `intentnav benchmark online` (`benchmarks/results/online.md`; k = 20, one thread); not typed."
+        )
+        replace_block(Path("README.md"), "online-results", head + "\n\n" + "\n".join(lines[4:]).strip())
     print("\n".join(lines))
     return out

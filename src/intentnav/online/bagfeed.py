@@ -82,13 +82,15 @@ def feed_bag(
     budget: float = 0.06,
     on_scored: Scored | None = None,
     on_second: Callable[[FeedStats], None] | None = None,
+    seconds: float | None = None,
 ) -> FeedStats:
     """Play ``bag`` into ``stream`` (see the module docstring).
 
     on_scored(estimate, truth): each estimate once its ground truth (N, 2) metres is known
         (None for the last ones, whose future the bag does not reach), in order.
     on_second(stats): about once per second of wall-clock time, e.g. for a status line.
-    Ctrl-C stops the feed early; what was measured is returned (``interrupted`` set).
+    seconds: stop after this much of the bag (default: all of it). Ctrl-C stops the feed
+    early; what was measured is returned (``interrupted`` set).
     """
     stats = FeedStats()
     lock = threading.Lock()
@@ -135,6 +137,8 @@ def feed_bag(
     try:
         for msg in stream_bag(bag, topics):
             log0 = msg.log_time if log0 is None else log0
+            if seconds is not None and msg.log_time - log0 > seconds:
+                break
             if rate > 0:
                 delay = wall0 + (msg.log_time - log0) / rate - time.perf_counter()
                 if delay > 0:
