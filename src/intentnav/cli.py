@@ -454,8 +454,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _online_stream(args: argparse.Namespace, threaded: bool) -> Any:
     from intentnav.geometry.camera import mount_from
+    from intentnav.online.build import build_stream
     from intentnav.online.stream import OnlineConfig
-    from intentnav.replay import build_stream
 
     mount = None if args.mount is None else mount_from(args.mount)
     cfg = config_from(args, OnlineConfig)
@@ -491,13 +491,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_ros2(args: argparse.Namespace) -> int:
-    from intentnav.online.ros2 import NodeConfig, require_rclpy
-    from intentnav.replay import run_node
+    from intentnav.online.ros2 import NodeConfig, require_rclpy, spin
 
     _threads(args)
     require_rclpy()
     ros_args = [] if args.ros_args is None else ["--ros-args", *args.ros_args]
-    run_node(_online_stream(args, True), config_from(args, NodeConfig), ros_args)
+    spin(_online_stream(args, True), config_from(args, NodeConfig), ros_args)
     return 0
 
 

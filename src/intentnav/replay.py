@@ -18,51 +18,8 @@ import numpy as np
 
 from intentnav.data.rosmsgs import Topics
 from intentnav.errors import ConfigError, DataError
-from intentnav.estimator import IntentEstimator
-from intentnav.fusion.rejection import FusionConfig
 from intentnav.online.bagfeed import FeedStats, feed_bag
-from intentnav.online.ros2 import NodeConfig
-from intentnav.online.stream import IntentStream, OnlineConfig, OnlineEstimate
-
-# Proposals per estimate at most (then the most likely rejected ones fill in, flagged
-# ``capped``): on the test bag's frames the trajectory part's p99 fell from 132 ms (cap 2000,
-# rounds of 32) to 61 ms (growing rounds) and 26 ms (cap 640).
-ONLINE_MAX_PROPOSALS = 640
-
-
-def default_mount() -> np.ndarray:
-    """The embedded simulator's camera mounting (0.3 m ahead, 1.2 m up, 8 degrees down)."""
-    from intentnav.sim.recorder import camera_in_vehicle
-    from intentnav.sim.renderer import CameraConfig
-
-    return camera_in_vehicle(CameraConfig())
-
-
-def build_stream(
-    checkpoint: Path,
-    segmenter: str = "builtin",
-    weights: str | None = None,
-    k: int = 20,
-    online: OnlineConfig = OnlineConfig(),
-    mount: np.ndarray | None = None,
-    threaded: bool = True,
-    max_proposals: int = ONLINE_MAX_PROPOSALS,
-) -> IntentStream:
-    """A stream around the motion model at ``checkpoint`` and a segmenter backend, with
-    growing proposal rounds and a proposal cap fit for a camera-rate budget."""
-    from intentnav.model.training import load_model
-    from intentnav.scene.segment import make_segmenter
-
-    fusion = FusionConfig(k=k, max_proposals=max_proposals, grow=True)
-    est = IntentEstimator(load_model(checkpoint), make_segmenter(segmenter, weights), fusion=fusion)
-    return IntentStream(est, default_mount() if mount is None else mount, online, threaded=threaded)
-
-
-def run_node(stream: IntentStream, cfg: NodeConfig, ros_args: list[str] | None = None) -> None:
-    """``intentnav ros2``: spin the node around ``stream`` until Ctrl-C."""
-    from intentnav.online.ros2 import spin
-
-    spin(stream, cfg, ros_args)
+from intentnav.online.stream import IntentStream, OnlineEstimate
 
 
 def status_line(stats: FeedStats, total: float | None) -> str:

@@ -2,7 +2,8 @@ import cv2
 import numpy as np
 
 from intentnav.cli import main
-from intentnav.replay import build_stream, replay
+from intentnav.online.build import build_stream
+from intentnav.replay import replay
 
 
 def test_replay_scores_against_the_bag_and_writes_a_readable_video(tmp_path, checkpoint, sim_bag):

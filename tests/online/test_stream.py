@@ -147,3 +147,18 @@ def test_no_camera_info_means_no_frames():
     _drive(s, 0.0, 4.0)
     assert s.problems["no_camera_info"] == 9
     assert s.estimate().reason == "waiting for camera_info"
+
+
+def test_estimates_at_a_set_rate():
+    got = []
+    with _stream(threaded=True) as s:
+        _drive(s, 0.0, 4.0)
+        _wait_ready(s)
+        s.every(50.0, got.append)
+        for _ in range(300):
+            if sum(e.ready for e in got) >= 5:
+                break
+            time.sleep(0.01)
+    assert sum(e.ready for e in got) >= 5
+    seeds_differ = not np.array_equal(got[-1].trajectories, got[-2].trajectories)
+    assert seeds_differ  # each estimate is a new draw

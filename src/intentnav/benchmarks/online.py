@@ -47,7 +47,7 @@ def test_bag(cache: Path) -> Path:
 
 
 def _stream(checkpoint: Path, threaded: bool) -> Any:
-    from intentnav.replay import build_stream
+    from intentnav.online.build import build_stream
 
     return build_stream(checkpoint, k=K, threaded=threaded)
 

@@ -5,6 +5,7 @@
     stream.add_pose(stamp, position, orientation)  # odometry, any rate
     stream.add_image(stamp, rgb)                   # camera frames, any rate
     out = stream.estimate()                        # OnlineEstimate: ready, or why not
+    stream.every(10.0, publish)                    # or: publish(OnlineEstimate) at 10 Hz
 
 Frames and units: stamps are seconds on one clock (the messages' header stamps); positions
 are metres in the odometry's world frame (``map``), orientations quaternions (x, y, z, w) of
@@ -167,6 +168,7 @@ class IntentStream:
         self._closed = False
         self._wake = threading.Condition(self._lock)
         self._thread: threading.Thread | None = None
+        self._timers: list[threading.Thread] = []
         if threaded:
             self._thread = threading.Thread(target=self._segment_loop, name="intentnav-segment", daemon=True)
             self._thread.start()
@@ -269,18 +271,20 @@ class IntentStream:
         """A frame as a ROS message carries it: CompressedImage bytes and format, or raw
         Image bytes with ``fmt = "raw:<encoding>:<height>:<width>"``. Undecodable frames are
         dropped (False) with the reason."""
+        arrival = time.perf_counter()  # decoding counts towards the latency
         try:
             image = decode_image(data, fmt, "image")
         except (TypeError, ValueError, DataError) as exc:
             with self._lock:
                 self._problem("bad_image", f"image dropped: {one_line(str(exc))}")
             return False
-        return self.add_image(stamp, image)
+        return self.add_image(stamp, image, arrival)
 
-    def add_image(self, stamp: float, image: np.ndarray) -> bool:
+    def add_image(self, stamp: float, image: np.ndarray, arrival: float | None = None) -> bool:
         """One RGB frame (H, W, 3) uint8 taken at ``stamp``. Returns False when it was
-        dropped (wrong size or encoding, no camera_info, no pose at its time)."""
-        arrival = time.perf_counter()
+        dropped (wrong size or encoding, no camera_info, older than the limit or far ahead of
+        the odometry). ``arrival``: its ``time.perf_counter()`` on arrival (default now)."""
+        arrival = time.perf_counter() if arrival is None else arrival
         try:
             image = check_image(image)
             stamp = float(stamp)
@@ -344,13 +348,34 @@ class IntentStream:
             assert job is not None
             self._segment(job)
 
+    def every(self, rate: float, callback: Callable[[OnlineEstimate], None]) -> None:
+        """Estimate ``rate`` times a second (Hz) on a thread of its own, handing each result
+        (ready or not) to ``callback``, until ``close``. Ticks missed while an estimate ran
+        are skipped, not queued."""
+        if not (np.isfinite(rate) and rate > 0):
+            raise DataError(f"the estimate rate must be a positive number of Hz, got {rate}")
+
+        def loop() -> None:
+            period, tick = 1.0 / rate, time.perf_counter()
+            while not self._closed:
+                callback(self.estimate())
+                tick += period
+                now = time.perf_counter()
+                tick = max(tick, now - period)  # skip missed ticks
+                time.sleep(max(0.0, tick - now))
+
+        t = threading.Thread(target=loop, name="intentnav-every", daemon=True)
+        self._timers.append(t)
+        t.start()
+
     def close(self) -> None:
-        """Stop the segmenting thread (pending frames are dropped)."""
+        """Stop the segmenting and periodic threads (pending frames are dropped)."""
         with self._wake:
             self._closed = True
             self._wake.notify()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
+        for t in [self._thread, *self._timers]:
+            if t is not None:
+                t.join(timeout=10)
 
     def __enter__(self) -> IntentStream:
         return self
