@@ -17,9 +17,9 @@ pytest.importorskip("rclpy", reason="the [ros2] extra is not installed (pip inst
 from intentnav.data.rosbag import stream_bag  # noqa: E402
 
 RATE = 2.0
-# Between camera frames, and three in a row: a best-effort depth-1 reader keeps only the
-# newest message, so a pose may be replaced by the next one before the node takes it.
-NAN_AT, BAD_IMAGE_AT, JUMP_AT, JUMP = 4.2, 5.0, 6.0, 100.0
+# NaN poses between two camera frames, nine in a row: a best-effort depth-1 reader keeps only
+# the newest message, so a pose may be replaced by the next one before a busy node takes it.
+NAN_AT, NAN_FOR, BAD_IMAGE_AT, JUMP_AT, JUMP = 4.04, 0.42, 5.0, 6.0, 100.0
 
 
 @pytest.fixture()
@@ -92,7 +92,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
                 _stamp(o, msg.stamp)
                 o.header.frame_id, o.child_frame_id = "map", "ego_vehicle"
                 p = msg.position + (np.array([JUMP, 0, 0]) if rel >= JUMP_AT else 0)
-                if NAN_AT <= rel < NAN_AT + 0.15:  # three poses arrive as NaN
+                if NAN_AT <= rel < NAN_AT + NAN_FOR:
                     p = np.array([np.nan, p[1], p[2]])
                 o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = (float(v) for v in p)
                 q = msg.orientation
@@ -149,6 +149,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
         after += stamp >= jump_t
     assert after, "no estimate after the relocalisation"
     last = got["status"][-1][1]["problems"]
+    print("received", got["status"][-1][1]["received"], "problems", last)
     assert last.get("pose_jump") == 1 and last.get("bad_pose", 0) >= 1 and last.get("bad_image", 0) >= 1
     assert any("history" in s["reason"] or "waiting" in s["reason"] for _, s in got["status"] if not s["ready"])
     assert "pose jumped" in text and "image dropped" in text  # one log line each, and the node went on

@@ -129,6 +129,11 @@ def feed_bag(
                     stats.random_ade.append(float(err.mean()))
                 if on_scored is not None:
                     on_scored(est, truth)
+            # Keep only the odometry the waiting estimates still need: memory stays bounded.
+            keep_from = (waiting[0].stamp if waiting else t[-1]) - 1.0
+            drop = int(np.searchsorted(t, keep_from))
+            if drop > 1:
+                del odom_t[: drop - 1], odom_xy[: drop - 1]
 
     stream.on_frame = on_frame
     wall0 = time.perf_counter()
