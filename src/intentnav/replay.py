@@ -25,6 +25,9 @@ from intentnav.online.stream import IntentStream, OnlineEstimate
 def status_line(stats: FeedStats, total: float | None) -> str:
     s = stats.summary()
     where = f"{stats.bag_seconds:6.1f}" + (f"/{total:.0f} s" if total else " s")
+    if total and stats.bag_seconds > 0 and stats.wall_seconds > 0:  # from this replay's own pace
+        eta = (total - stats.bag_seconds) * stats.wall_seconds / stats.bag_seconds
+        where += f" (ETA {eta:.0f} s)"
     parts = [where, f"{s['estimates']} estimates"]
     if s["estimates"]:
         parts.append(f"latency {s['latency_median_ms']:.0f} ms (p99 {s['latency_p99_ms']:.0f})")

@@ -165,6 +165,7 @@ def feed_bag(
             now = time.perf_counter()
             if now - last_tick >= 1.0:
                 last_tick = now
+                stats.wall_seconds = now - wall0
                 score()
                 stats.rss_mb.append((stats.bag_seconds, rss_mb()))
                 if on_second is not None:
