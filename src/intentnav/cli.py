@@ -301,7 +301,17 @@ def cmd_quickstart(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from intentnav.benchmarks import eth_ucy, eth_ucy_scene, faults, fuzz, inference, online, simulation, soak
+    from intentnav.benchmarks import (
+        eth_ucy,
+        eth_ucy_scene,
+        faults,
+        fuzz,
+        inference,
+        online,
+        scene_options,
+        simulation,
+        soak,
+    )
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -319,6 +329,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         fuzz.run(args.results, args.runs, args.cases, tuple(args.kinds or fuzz.KINDS), cli=(main, build_parser))
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["soak"], args.minutes)
+    elif args.suite == "scene-options":
+        scene_options.run(args.results, args.reproduce_out, tuple(args.seeds))
     elif args.suite == "online":
         online.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["online"], args.ros_seconds)
     else:
@@ -596,7 +608,12 @@ def _online_options(p: argparse.ArgumentParser) -> None:
         default=Path("runs/reproduce/flow/seed0/best.pt"),
         help="motion model (default: reproduce's flow, seed 0)",
     )
-    p.add_argument("--backend", choices=["builtin", "onnx", "segformer", "oracle"], default="builtin", help="segmenter")
+    p.add_argument(
+        "--backend",
+        choices=["auto", "builtin", "onnx", "segformer", "oracle"],
+        default="auto",
+        help="segmenter (default auto: the shipped network through ONNX Runtime if installed, else torch)",
+    )
     p.add_argument("--weights", type=Path, default=None, help="segmenter weights / model / checkpoint folder")
     p.add_argument("--k", type=ranged(int, 1, 10_000), default=20, help="intentions per estimate (default 20)")
     p.add_argument(
@@ -798,7 +815,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", choices=SUITES)
     p.add_argument("--data", type=Path, default=DEFAULT_ROOT, help="ETH/UCY root")
     p.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES), help="ETH/UCY scenes")
-    p.add_argument("--seeds", nargs="+", type=SEED, default=[0, 1, 2], help="training seeds (>= 0)")
+    p.add_argument(
+        "--seeds",
+        nargs="+",
+        type=SEED,
+        default=[0, 1, 2],
+        help="training seeds (>= 0; scene-options: reproduce's models)",
+    )
     p.add_argument("--steps", type=ranged(int, 1), default=None, help="training steps per run (>= 1)")
     p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables are written")
     p.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="where runs keep their checkpoints")
@@ -830,6 +853,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="inference, soak, online: the motion model ("
         + "; ".join(f"{k} default {v}" for k, v in CHECKPOINTS.items())
         + ")",
+    )
+    p.add_argument(
+        "--reproduce-out",
+        type=Path,
+        default=Path("runs/reproduce"),
+        help="scene-options: an `intentnav reproduce` output folder",
     )
     p.add_argument(
         "--ros-seconds",

@@ -85,12 +85,18 @@ class IntentEstimator:
         have, when given)."""
         if self.segmenter is None or self.trav_idx is None:
             raise DataError("this estimator has no segmenter; pass a traversability map")
-        probs = self.segmenter(image)
         shape = np.asarray(image).shape[:2]
         if camera is not None and shape != (camera.height, camera.width):
             raise DataError(
                 f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )
+        fast = getattr(self.segmenter, "traversability", None)  # a segmenter's own shortcut, if it has one
+        if callable(fast):
+            trav = checks.traversability(fast(image, self.trav_idx))
+            if trav.shape != shape:
+                raise DataError(f"segmenter's traversability map is {trav.shape}, the image {shape}")
+            return trav
+        probs = self.segmenter(image)
         return traversability_map(check_probs(probs, tuple(self.segmenter.labels), shape), self.trav_idx)
 
     def propose(self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0) -> np.ndarray:

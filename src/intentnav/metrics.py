@@ -15,6 +15,8 @@ Protocols:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 PROTOCOLS = ("random", "mean", "min_k_per_agent", "min_k_joint_window")
@@ -126,3 +128,29 @@ def share_backwards(samples: np.ndarray, past: np.ndarray, min_step: float = 0.0
     if not ok.any():
         return float("nan")
     return float(((v * h[:, None]).sum(-1) < 0)[ok].mean())
+
+
+def scene_violations(
+    samples: np.ndarray,
+    current: np.ndarray,
+    violates: Callable[[np.ndarray], np.ndarray],
+    spacing: float = 0.25,
+) -> dict[str, float]:
+    """How often samples go where they cannot: where the true world is known (the
+    simulator), the share of waypoints, and of segments (the straight path to each waypoint
+    from the previous one, from ``current`` for the first, checked every ``spacing`` metres),
+    on ground that ``violates`` (points (..., 2) metres -> bool) says is not traversable.
+
+    samples: (W, K, N, 2) metres, world frame; current: (W, 2) metres.
+    """
+    s = np.asarray(samples, dtype=np.float64)
+    start = np.concatenate(
+        [np.asarray(current, dtype=np.float64)[:, None, None].repeat(s.shape[1], 1), s[:, :, :-1]], 2
+    )
+    seg = s - start
+    longest = float(np.sqrt((seg**2).sum(-1)).max()) if s.size else 0.0
+    m = max(1, int(np.ceil(longest / spacing)))
+    frac = np.arange(1, m + 1) / m  # ends at the waypoint
+    pts = start[..., None, :] + frac[:, None] * seg[..., None, :]  # (W, K, N, m, 2)
+    bad = np.asarray(violates(pts), dtype=bool)
+    return {"waypoints": float(bad[..., -1].mean()), "segments": float(bad.any(-1).mean())}

@@ -8,6 +8,10 @@ exact, and every accepted sample is an independent draw from the normalised targ
 acceptance rate is E_proposal[L]. (Rejection sampling is scale invariant, so the unknown
 normalisation of L does not matter; a smaller valid bound would only raise the rate.)
 
+With ``beta`` (soft acceptance) the target is P(X~ | X) L(X~)^beta, still exact with bound 1
+since L^beta <= 1: beta < 1 trusts the scene less (0: the proposals unchanged), beta > 1
+more; the returned likelihoods stay L.
+
 Proposals are drawn in rounds of ``batch`` per window that still needs samples, vectorised over
 windows and samples, until ``k`` are accepted or ``max_proposals`` were drawn for a window
 (with ``grow``, rounds after the first are sized by the acceptance so far, so that a window
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -42,6 +47,9 @@ class FusionConfig:
     max_proposals: int = 2000  # cap per window, so that sampling always terminates
     seed: int = 0
     grow: bool = False  # later rounds draw what the acceptance so far says is missing (x 1.5): fewer rounds
+    beta: float = 1.0  # soft acceptance: accept with probability L^beta (1: the paper's; 0: the proposals)
+
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"beta": (0.0, 100.0)}
 
     def __post_init__(self) -> None:
         checks.in_ranges(self)
@@ -103,7 +111,7 @@ def rejection_sample(
             raise ValueError("likelihood must return finite (A, n) values")
         if (lik < 0).any() or (lik > BOUND + 1e-9).any():
             raise ValueError(f"likelihood outside [0, {BOUND}]: the bound would be invalid")
-        accept = rng.random(lik.shape) < lik / BOUND
+        accept = rng.random(lik.shape) < (lik / BOUND if cfg.beta == 1.0 else (lik / BOUND) ** cfg.beta)
         # A window may not draw past its cap in this round.
         allowed = np.arange(n)[None, :] < (cfg.max_proposals - drawn[active])[:, None]
         accept &= allowed

@@ -204,11 +204,25 @@ class NetworkSegmenter:
         if threads is not None:
             torch.set_num_threads(threads)
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:
+    def _input(self, image: np.ndarray) -> torch.Tensor:
         img = check_image(image)
         h, w = img.shape[:2]
         if h % 16 or w % 16:
             raise DataError(f"image is {w} x {h}; the built-in segmenter needs sides divisible by 16")
+        return normalise(img[None])
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        x = self._input(image)
         with torch.inference_mode():
-            probs = self.model.probabilities(normalise(img[None]))[0].numpy()
-        return check_probs(probs, self.labels, (h, w))
+            probs = self.model.probabilities(x)[0].numpy()
+        return check_probs(probs, self.labels, (int(x.shape[-2]), int(x.shape[-1])))
+
+    def traversability(self, image: np.ndarray, indices: list[int]) -> np.ndarray:
+        """(H, W) float32 P(traversable) = the summed classes ``indices``, upsampled once:
+        bilinear interpolation is linear, so this equals summing the upsampled classes
+        (to float rounding) at a fraction of the cost."""
+        x = self._input(image)
+        with torch.inference_mode():
+            half = self.model.half_probabilities(x)[:, indices].sum(1, keepdim=True)
+            full = F.interpolate(half, size=x.shape[-2:], mode="bilinear", align_corners=False)[0, 0]
+        return np.clip(full.numpy(), 0.0, 1.0)

@@ -27,6 +27,10 @@ from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE, IGNORE
 
 
 class Segmenter(Protocol):
+    """A segmenter may also have ``traversability(image, indices) -> (H, W)`` float32, the
+    summed probabilities of the classes ``indices``, when it can compute that faster than
+    the full (C, H, W) output (the estimator then uses it)."""
+
     labels: tuple[str, ...]
 
     def __call__(self, image: np.ndarray, /) -> np.ndarray:
@@ -197,12 +201,28 @@ class OnnxSegmenter:
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_image(image)
+        out = _resize_logits(self._run(img), *img.shape[:2])
+        return check_probs(out if self.outputs_probabilities else _softmax(out), self.labels, img.shape[:2])
+
+    def _run(self, img: np.ndarray) -> np.ndarray:
         x = img.transpose(2, 0, 1).astype(np.float32) / 255.0
         if self.size is not None and tuple(self.size) != img.shape[:2]:
             x = _resize_logits(x, *self.size)
         x = ((x - self.mean) / self.std)[None]
-        (logits,) = self.session.run(None, {self.input: x.astype(np.float32)})
-        if logits.ndim != 4 or logits.shape[0] != 1:
-            raise DataError(f"ONNX model output has shape {logits.shape}, expected (1, C, h, w)")
-        out = _resize_logits(logits[0], *img.shape[:2])
-        return check_probs(out if self.outputs_probabilities else _softmax(out), self.labels, img.shape[:2])
+        (out,) = self.session.run(None, {self.input: x.astype(np.float32)})
+        if out.ndim != 4 or out.shape[0] != 1 or out.shape[1] != len(self.labels):
+            raise DataError(f"ONNX model output has shape {out.shape}, expected (1, {len(self.labels)}, h, w)")
+        return np.asarray(out[0])
+
+    def traversability(self, image: np.ndarray, indices: list[int]) -> np.ndarray:
+        """(H, W) float32 P(traversable): for a model that outputs probabilities, the summed
+        classes are upsampled once (linear, so equal to summing the upsampled classes)."""
+        img = check_image(image)
+        out = self._run(img)
+        if not self.outputs_probabilities:
+            probs = check_probs(_softmax(_resize_logits(out, *img.shape[:2])), self.labels, img.shape[:2])
+            return np.clip(probs[indices].sum(0, dtype=np.float32), 0.0, 1.0)
+        if not np.isfinite(out).all():
+            raise DataError("segmenter output has non-finite probabilities")
+        trav = _resize_logits(out[indices].sum(0, keepdims=True), *img.shape[:2])[0]
+        return np.clip(trav.astype(np.float32), 0.0, 1.0)

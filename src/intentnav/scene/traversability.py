@@ -18,6 +18,15 @@ Per waypoint:
 - 0.5 outside the visible area (behind the camera, beyond the horizon or outside the image);
 - otherwise the traversability map at the waypoint's pixel, read at the *nearest* pixel
   (its projected (u, v) rounded, halves up), which keeps class boundaries sharp.
+
+Whole-path check (``path_spacing`` > 0, not the paper's): the straight segment leading to
+each waypoint (from the current position for the first) is also checked at evenly spaced
+interior points, at most ``path_spacing`` metres apart, and waypoint n's value becomes
+L(x_n) x min over that segment's interior points. The minimum (not a product) keeps the
+likelihood's scale independent of how densely a segment is sampled: it asks whether the
+segment crosses ground the segmenter calls non-traversable, so a sample cutting a
+building's corner between two traversable waypoints is penalised. Interior points outside
+the view or at the foot count 1 there (no evidence); the waypoint itself keeps the 0.5.
 """
 
 from __future__ import annotations
@@ -42,8 +51,13 @@ class TraversabilityConfig:
     foot_radius: float = 0.5
     blind_zone: bool = True
     outside_value: float = 0.5
+    path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only, the paper's)
 
-    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"foot_radius": (0.0, 100.0), "outside_value": (0.0, 1.0)}
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {
+        "foot_radius": (0.0, 100.0),
+        "outside_value": (0.0, 1.0),
+        "path_spacing": (0.0, 100.0),
+    }
 
     def __post_init__(self) -> None:
         in_ranges(self)
@@ -98,20 +112,41 @@ def waypoint_likelihood(
         raise ValueError(f"map_index must be (B,) = ({b},) indices into {maps.shape[0]} maps")
     g = np.asarray(ground_to_pixel, dtype=np.float64)
     g = np.ascontiguousarray(np.broadcast_to(g, (b, 3, 3)) if g.ndim == 2 else g)
-    out = np.empty(points.shape[:3])
     quantised = maps.dtype == np.uint8
-    _likelihood_kernel(
-        points,
-        g,
-        np.ascontiguousarray(maps if quantised else maps.astype(np.float32, copy=False)),
-        1.0 / 255.0 if quantised else 1.0,
-        idx,
-        cfg.foot_radius**2,
-        cfg.blind_zone,
-        cfg.outside_value,
-        out,
-    )
+    maps = np.ascontiguousarray(maps if quantised else maps.astype(np.float32, copy=False))
+    scale = 1.0 / 255.0 if quantised else 1.0
+
+    def score(pts: np.ndarray, outside: float) -> np.ndarray:
+        out = np.empty(pts.shape[:3])
+        _likelihood_kernel(pts, g, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, outside, out)
+        return out
+
+    out = score(points, cfg.outside_value)
+    if cfg.path_spacing > 0 and points.size:
+        interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
+        if interior.shape[3]:
+            b_, k_, n_, m_ = interior.shape[:4]
+            inner = score(np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2)), 1.0)
+            out = out * inner.reshape(b_, k_, n_, m_).min(axis=3)
     return out
+
+
+MAX_INTERIOR = 32  # interior points per segment at most
+
+
+def path_interior(offsets: np.ndarray, spacing: float) -> np.ndarray:
+    """Interior points of each waypoint's incoming segment (from the origin for the first).
+
+    offsets: (B, K, N, 2) metres, relative to the current position. Returns (B, K, N, m, 2)
+    at fractions j / (m + 1), j = 1..m, with m the same for all segments: enough that the
+    longest segment's points lie at most ``spacing`` metres apart (at most MAX_INTERIOR).
+    """
+    start = np.concatenate([np.zeros_like(offsets[:, :, :1]), offsets[:, :, :-1]], axis=2)
+    seg = offsets - start
+    longest = float(np.sqrt((seg**2).sum(-1)).max()) if seg.size else 0.0
+    m = min(MAX_INTERIOR, max(0, math.ceil(longest / spacing) - 1)) if np.isfinite(longest) else 0
+    frac = np.arange(1, m + 1) / (m + 1)
+    return start[..., None, :] + frac[:, None] * seg[..., None, :]
 
 
 @numba.njit(cache=True, nogil=True)

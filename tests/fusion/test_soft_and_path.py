@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from intentnav.errors import ConfigError
+from intentnav.fusion.rejection import FusionConfig, rejection_sample
+from intentnav.geometry.camera import Camera, look_at
+from intentnav.metrics import scene_violations
+from intentnav.scene.traversability import TraversabilityConfig, path_interior, waypoint_likelihood
+
+
+def test_soft_acceptance_targets_the_tempered_likelihood():
+    """Two proposals, L = 1 and L = 0.25, equally likely: accepted shares are
+    1 / (1 + 0.25^beta)."""
+    rng = np.random.default_rng(0)
+
+    def propose(active, n):
+        return rng.integers(0, 2, (len(active), n, 1, 2)).astype(float)
+
+    def likelihood(active, props):
+        return np.where(props[..., 0, 0] == 0, 1.0, 0.25)
+
+    for beta in (0.0, 0.5, 1.0, 2.0):
+        res = rejection_sample(
+            propose, likelihood, 1, FusionConfig(k=20000, batch=4096, max_proposals=10**6, beta=beta)
+        )
+        share = float((res.samples[0, :, 0, 0] == 0).mean())
+        assert share == pytest.approx(1 / (1 + 0.25**beta), abs=0.01), beta
+    with pytest.raises(ConfigError):
+        FusionConfig(beta=-1.0)
+
+
+def _cam():
+    K = np.array([[160.0, 0, 160], [0, 160, 120], [0, 0, 1]])
+    return Camera.from_matrices(K, *look_at([0, 0, 1.2], 0.0, 0.3), 320, 240)
+
+
+def test_whole_path_check_catches_a_corner_cut():
+    cam = _cam()
+    trav = np.ones((1, 240, 320), np.float32)
+    # A wall across the view 3 m ahead: find its rows by projecting x = 2.9 .. 3.1.
+    pix, _, _ = cam.project(np.array([[3.1, 0.0], [2.9, 0.0]]))
+    trav[0, int(np.floor(pix[0, 1])) : int(np.ceil(pix[1, 1])) + 1] = 0.0
+    # Waypoints at 2 m and 4 m: both on traversable ground, the segment between crosses the wall.
+    offsets = np.array([[[[1.0, 0.0], [2.0, 0.0], [4.0, 0.0]]]])
+    g = cam.relative_to([0.0, 0.0])
+    paper = waypoint_likelihood(offsets, g, trav, cfg=TraversabilityConfig())
+    path = waypoint_likelihood(offsets, g, trav, cfg=TraversabilityConfig(path_spacing=0.1))
+    np.testing.assert_allclose(paper, 1.0)
+    np.testing.assert_allclose(path[0, 0], [1.0, 1.0, 0.0])
+    # A densely sampled segment keeps the scale: the minimum, not a product of many points.
+    np.testing.assert_allclose(
+        waypoint_likelihood(offsets[..., :2, :], g, trav * 0.9, cfg=TraversabilityConfig(path_spacing=0.01)),
+        0.9 * 0.9,
+        rtol=1e-6,
+    )
+    pts = path_interior(offsets, 0.5)
+    assert pts.shape == (1, 1, 3, 3, 2)  # the longest segment (2 m) needs 3 interior points
+
+
+def test_scene_violations_count_waypoints_and_segments():
+    samples = np.array([[[[1.0, 0.0], [2.0, 0.0]], [[0.0, 1.0], [0.0, 2.0]]]])  # (1, 2, 2, 2)
+
+    def wall(xy):  # a wall at 1.4 < x < 1.6, and y > 1.5 is off the pavement
+        return ((xy[..., 0] > 1.4) & (xy[..., 0] < 1.6)) | (xy[..., 1] > 1.5)
+
+    v = scene_violations(samples, np.zeros((1, 2)), wall, spacing=0.05)
+    assert v["waypoints"] == pytest.approx(0.25)  # the second sample's last waypoint
+    assert v["segments"] == pytest.approx(0.5)  # that one, and the first sample's wall crossing
