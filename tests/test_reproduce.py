@@ -50,6 +50,14 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     assert o["soak"]["estimates"] > 0 and o["soak"]["rss_minute_1_mb"] > 0
     assert "skipped" in o["ros2"] or o["ros2"]["estimates"] > 0
     assert (tmp_path / "res" / "online.md").is_file()
+    # The scene options beside the paper's rule, one seed, on the same outputs.
+    from intentnav.benchmarks import scene_options
+
+    t = scene_options.run(tmp_path / "res", out, seeds=(0,))
+    assert set(t["options"]) == {"paper", "path 0.25 m", "beta 0", "beta 0.5", "beta 2"}
+    for o in t["options"].values():
+        assert 0 <= o["violations_waypoints"] <= o["violations_segments"] <= 1 and 0 < o["acceptance_rate"] <= 1
+    assert t["options"]["beta 0"]["acceptance_rate"] == 1.0  # L^0 = 1: the proposals unchanged
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
