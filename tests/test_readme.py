@@ -26,6 +26,7 @@ PARSED_ONLY = (
     "benchmark fuzz",
     "benchmark soak",
     "benchmark online",
+    "benchmark scene-options",
     "ros2",
 )
 ETH_UCY = ("train", "evaluate", "predict", "quickstart", "benchmark")
