@@ -54,7 +54,15 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     from intentnav.benchmarks import scene_options
 
     t = scene_options.run(tmp_path / "res", out, seeds=(0,))
-    assert set(t["options"]) == {"paper", "path 0.25 m", "beta 0", "beta 0.5", "beta 2"}
+    assert set(t["options"]) == {
+        "paper",
+        "path 0.25 m",
+        "memory",
+        "beta 0",
+        "beta 0.5",
+        "beta 2",
+        "memory + path 0.25 m",
+    }
     for o in t["options"].values():
         assert 0 <= o["violations_waypoints"] <= o["violations_segments"] <= 1 and 0 < o["acceptance_rate"] <= 1
     assert t["options"]["beta 0"]["acceptance_rate"] == 1.0  # L^0 = 1: the proposals unchanged

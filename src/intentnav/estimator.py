@@ -22,6 +22,7 @@ from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
 from intentnav.model.motion import MotionModel, sample_futures, sample_offsets
+from intentnav.scene.memory import GroundMemory
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
@@ -150,13 +151,15 @@ class IntentEstimator:
         map_index: np.ndarray | None = None,
         seed: int | None = None,
         keep_rejected: bool = False,
+        memory: GroundMemory | None = None,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
         past: (B, M, 2) metres, world frame; maps: (T, H, W) traversability; cameras: B
         cameras (window b's image); map_index: (B,) which map each window uses (default: map
         b). Proposals are scored relative to each window's current position, so the result
-        does not depend on where the world frame's origin lies.
+        does not depend on where the world frame's origin lies. ``memory``: waypoints outside
+        the view are scored from what it remembers there (0.5 only where it knows nothing).
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -174,7 +177,17 @@ class IntentEstimator:
             return sample_offsets(self.motion, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
-            return trajectory_likelihood(waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg))
+            if memory is None:
+                return trajectory_likelihood(
+                    waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg)
+                )
+            wl = waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg, outside=-1.0)
+            unseen = wl < 0
+            if unseen.any():
+                world = (props + current[active][:, None, None])[unseen]
+                remembered, known = memory.lookup(world)
+                wl[unseen] = np.where(known, remembered, self.trav_cfg.outside_value)
+            return trajectory_likelihood(wl)
 
         res = rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)
         res.samples = res.samples + current[:, None, None]

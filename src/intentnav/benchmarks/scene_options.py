@@ -5,7 +5,11 @@
 Options (each against the paper's rule on the same windows, seeds and proposals):
 - ``path`` (``TraversabilityConfig.path_spacing``): each segment between waypoints checked too;
 - ``beta`` (``FusionConfig.beta``): soft acceptance with probability L^beta, the trade-off
-  curve from beta = 0 (the proposals) through 1 (the paper's) to 2.
+  curve from beta = 0 (the proposals) through 1 (the paper's) to 2;
+- ``memory`` (``scene.memory.GroundMemory``): waypoints outside the view scored from what the
+  earlier frames of the bag saw there; and memory with the path check.
+Windows are fused one by one in time order with per-window seeds shared by every option, so
+the rows are paired (their paper row differs from Table 1's, whose draws are batched).
 Per option: ADE/FDE of the random, mean and min_k selections, the acceptance rate, and the
 *violation rate* that only a simulator can measure: the share of accepted waypoints, and of
 their segments (checked every 0.25 m), on ground the simulated world says is not traversable
@@ -30,12 +34,47 @@ PATH_SPACING = 0.25  # metres
 
 
 def options() -> dict[str, dict[str, Any]]:
-    """Option name -> (TraversabilityConfig, FusionConfig) overrides; "paper" is the rule of the paper."""
-    out: dict[str, dict[str, Any]] = {"paper": {}, f"path {PATH_SPACING:g} m": {"path_spacing": PATH_SPACING}}
+    """Option name -> overrides of TraversabilityConfig (path_spacing), FusionConfig (beta)
+    and ``memory`` (a GroundMemory of the earlier frames); "paper" is the paper's rule."""
+    path = {"path_spacing": PATH_SPACING}
+    out: dict[str, dict[str, Any]] = {"paper": {}, f"path {PATH_SPACING:g} m": path, "memory": {"memory": True}}
     for b in BETAS:
         if b != 1.0:
             out[f"beta {b:g}"] = {"beta": b}
+    out[f"memory + path {PATH_SPACING:g} m"] = {"memory": True, **path}
     return out
+
+
+def fuse_in_time_order(est: Any, windows: Any, scene: Any, seed: int, memory: Any) -> Any:
+    """Rejection sampling window by window in time order (window i seeded seed * 100003 + i,
+    the same for every option: paired comparisons). With ``memory``, each window sees a
+    GroundMemory of the frames of the windows before it."""
+    from intentnav.fusion.rejection import FusionResult
+
+    order = np.argsort(windows.extras["time"], kind="stable")
+    k = est.fusion.k
+    samples = np.zeros((len(windows), k, windows.pred_len, 2))
+    acceptance = np.zeros(len(windows))
+    for i in order:
+        res = est.estimate_batch(
+            windows.past[i : i + 1],
+            scene.maps,
+            [scene.cameras[i]],
+            scene.map_index[i : i + 1],
+            seed=seed * 100_003 + int(i),
+            memory=memory,
+        )
+        samples[i], acceptance[i] = res.samples[0], res.acceptance_rate[0]
+        if memory is not None:
+            memory.add(scene.map(i), scene.cameras[i], float(windows.extras["time"][i]))
+    return FusionResult(
+        samples,
+        np.ones((len(windows), k)),
+        np.full(len(windows), k),
+        np.zeros(len(windows)),
+        acceptance,
+        np.zeros(len(windows), bool),
+    )
 
 
 def out_of_view(windows: Any, cameras: Any) -> np.ndarray:
@@ -56,10 +95,11 @@ def run(
 ) -> dict[str, Any]:
     from intentnav.data.rosbag import BagDataset
     from intentnav.estimator import IntentEstimator
-    from intentnav.evaluation.experiments import evaluate, fuse
+    from intentnav.evaluation.experiments import evaluate
     from intentnav.fusion.rejection import FusionConfig
     from intentnav.metrics import scene_violations
     from intentnav.model.training import load_model
+    from intentnav.scene.memory import GroundMemory
     from intentnav.scene.traversability import TraversabilityConfig
     from intentnav.sim.world import WorldConfig, build_world
 
@@ -80,12 +120,10 @@ def run(
     for seed in seeds:
         motion = load_model(out / model / f"seed{seed}" / "best.pt")
         for name, over in options().items():
-            trav = TraversabilityConfig(
-                blind_zone=scene.blind_zone, **{k_: v for k_, v in over.items() if k_ != "beta"}
-            )
+            trav = TraversabilityConfig(blind_zone=scene.blind_zone, path_spacing=over.get("path_spacing", 0.0))
             fusion = dataclasses.replace(FusionConfig(k=k, seed=seed), beta=over.get("beta", 1.0))
             est = IntentEstimator(motion, None, trav, fusion)
-            fused = fuse(est, test, scene, seed)
+            fused = fuse_in_time_order(est, test, scene, seed, GroundMemory() if over.get("memory") else None)
             rep = evaluate(fused.samples, test)
             sub = evaluate(fused.samples[outside], test.subset(np.flatnonzero(outside))) if outside.any() else None
             viol = scene_violations(fused.samples, test.past[:, -1], world.blocked)

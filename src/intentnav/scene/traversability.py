@@ -88,6 +88,7 @@ def waypoint_likelihood(
     maps: np.ndarray,
     map_index: np.ndarray | None = None,
     cfg: TraversabilityConfig = TraversabilityConfig(),
+    outside: float | None = None,
 ) -> np.ndarray:
     """Likelihood of every waypoint, vectorised over windows x samples x waypoints.
 
@@ -98,6 +99,8 @@ def waypoint_likelihood(
         (``Camera.relative_to(current)``, see geometry.camera).
     maps: (T, H, W) traversability maps, float in [0, 1] or uint8 (value / 255, a quarter of
         the memory for many frames); ``map_index`` (B,) picks window b's map (default: map b).
+    outside: the value of waypoints outside the visible area (default ``cfg.outside_value``;
+        a ground memory passes a negative marker and fills them in).
     Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
     (halves round up).
     """
@@ -121,7 +124,7 @@ def waypoint_likelihood(
         _likelihood_kernel(pts, g, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, outside, out)
         return out
 
-    out = score(points, cfg.outside_value)
+    out = score(points, cfg.outside_value if outside is None else outside)
     if cfg.path_spacing > 0 and points.size:
         interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
         if interior.shape[3]:
