@@ -111,12 +111,14 @@ class IntentEstimator:
         camera: Camera,
         traversability: np.ndarray | None = None,
         seed: int | None = None,
+        memory: GroundMemory | None = None,
     ) -> Estimate:
         """k scene-compliant intentions for one window.
 
         past: (M, 2) metres, world frame, the last M positions at the model's step.
         image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
             ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread).
+        memory: a GroundMemory of earlier frames for waypoints outside the view.
         """
         past = checks.positions(past, (self.motion.obs_len, 2))
         if not isinstance(camera, Camera):
@@ -130,7 +132,9 @@ class IntentEstimator:
             traversability = checks.traversability(traversability)
             if traversability.shape != (camera.height, camera.width):
                 raise DataError(f"traversability map {traversability.shape} does not match the camera")
-        res = self.estimate_batch(past[None], traversability[None], [camera], seed=seed, keep_rejected=True)
+        res = self.estimate_batch(
+            past[None], traversability[None], [camera], seed=seed, keep_rejected=True, memory=memory
+        )
         assert res.rejected is not None
         return Estimate(
             trajectories=res.samples[0],

@@ -162,3 +162,14 @@ def test_estimates_at_a_set_rate():
     assert sum(e.ready for e in got) >= 5
     seeds_differ = not np.array_equal(got[-1].trajectories, got[-2].trajectories)
     assert seeds_differ  # each estimate is a new draw
+
+
+def test_ground_memory_fills_from_frames_and_forgets_on_reset():
+    s = _stream(memory=True)
+    _drive(s, 0.0, 4.0)
+    assert s.memory is not None and s.memory.weight.sum() > 0
+    _, known = s.memory.lookup(np.array([[3.0, 0.0], [-50.0, 0.0]]))
+    assert known.tolist() == [True, False]  # seen from the early frames; never seen
+    assert s.estimate().ready
+    s.add_pose(3.0, [3.0, 0, 0], YAW0)  # back in time: reset
+    assert s.memory.weight.sum() == 0

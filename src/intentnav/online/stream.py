@@ -44,6 +44,7 @@ from intentnav.data.rosmsgs import decode_image, quaternion_to_matrix
 from intentnav.errors import DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
+from intentnav.scene.memory import GroundMemory
 from intentnav.scene.segmenters import check_image
 
 
@@ -55,6 +56,7 @@ class OnlineConfig:
     max_speed: float = 10.0  # m/s; a faster jump between two poses is a relocalisation: reset
     pose_tolerance: float = 0.1  # s an image may lie beyond the odometry's ends and still get a pose
     seed: int = 0  # estimate i uses seed + i
+    memory: bool = False  # score waypoints outside the view from what earlier frames saw (scene.memory)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "dt": (0.001, 60.0),
@@ -160,6 +162,8 @@ class IntentStream:
         self._info_version = 0
         self._frame: _Frame | None = None
         self._pending: _Pending | None = None
+        self._memory_lock = threading.Lock()
+        self.memory = GroundMemory() if cfg.memory else None
         self._count = 0
         self.problems: Counter[str] = Counter()
         self.last_problem = ""
@@ -183,6 +187,9 @@ class IntentStream:
         self._epoch += 1
         self._frame = None
         self._pending = None
+        if self.memory is not None:  # the world frame itself may have changed
+            with self._memory_lock:
+                self.memory = GroundMemory(self.memory.cfg)
         self._problem(kind, text + "; history reset")
 
     def set_camera_info(self, K: np.ndarray, width: int, height: int) -> bool:
@@ -334,8 +341,26 @@ class IntentStream:
             # The newest arrival, whatever its stamp: a stray stamp cannot hold the stream back.
             self._frame = _Frame(job.stamp, job.image, job.K, job.arrival, job.epoch, job.info, trav)
             self.segmented += 1
+            vehicle = None if self.memory is None else self._vehicle_at(job.stamp)
+        if vehicle is not None:
+            self._remember(job, trav, vehicle)
         if self.on_frame is not None:
             self.on_frame()
+
+    def _remember(self, job: _Pending, trav: np.ndarray, vehicle: np.ndarray) -> None:
+        """Add a segmented frame to the ground memory (a frame whose pose had not arrived
+        when it was segmented, or that is older than the memory's newest, is not added)."""
+        assert self._info is not None
+        pose = vehicle @ self.mount
+        _, width, height = self._info
+        try:
+            camera = Camera.from_matrices(job.K, pose[:3, :3], pose[:3, 3], width, height)
+            with self._memory_lock:
+                if self.memory is not None and job.stamp >= self.memory.time:
+                    self.memory.add(trav, camera, job.stamp)
+        except DataError as exc:
+            with self._lock:
+                self._problem("memory", f"frame not remembered: {one_line(str(exc))}")
 
     def _segment_loop(self) -> None:
         while True:
@@ -444,7 +469,10 @@ class IntentStream:
             seed = self.cfg.seed + self._count
             self._count += 1
         try:
-            out = self.estimator.estimate(past, None, camera, traversability=frame.traversability, seed=seed)
+            with self._memory_lock:
+                out = self.estimator.estimate(
+                    past, None, camera, traversability=frame.traversability, seed=seed, memory=self.memory
+                )
         except DataError as exc:  # e.g. a resampled step longer than any walk allows
             with self._lock:
                 self._problem("estimate", f"estimate refused: {one_line(str(exc))}")
