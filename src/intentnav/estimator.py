@@ -181,16 +181,7 @@ class IntentEstimator:
             return sample_offsets(self.motion, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
-            if memory is None:
-                return trajectory_likelihood(
-                    waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg)
-                )
-            wl = waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg, outside=-1.0)
-            unseen = wl < 0
-            if unseen.any():
-                world = (props + current[active][:, None, None])[unseen]
-                remembered, known = memory.lookup(world)
-                wl[unseen] = np.where(known, remembered, self.trav_cfg.outside_value)
+            wl = waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg, memory, current[active])
             return trajectory_likelihood(wl)
 
         res = rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)

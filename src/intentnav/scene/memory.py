@@ -116,5 +116,5 @@ class GroundMemory:
         w = np.zeros(p.shape[:-1])
         w[inside] = self.weight[i[inside], j[inside]]
         known = w > max(self.cfg.min_weight, 1e-12)
-        out[known] = self.value[i[known], j[known]] / w[known]
+        out[known] = np.clip(self.value[i[known], j[known]] / w[known], 0.0, 1.0)  # rounding
         return out, known

@@ -41,6 +41,7 @@ import numpy as np
 from intentnav.checks import in_ranges
 from intentnav.errors import ConfigError, DataError
 from intentnav.geometry.camera import MIN_DEPTH
+from intentnav.scene.memory import GroundMemory
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,8 @@ def waypoint_likelihood(
     maps: np.ndarray,
     map_index: np.ndarray | None = None,
     cfg: TraversabilityConfig = TraversabilityConfig(),
-    outside: float | None = None,
+    memory: GroundMemory | None = None,
+    origins: np.ndarray | None = None,
 ) -> np.ndarray:
     """Likelihood of every waypoint, vectorised over windows x samples x waypoints.
 
@@ -99,8 +101,9 @@ def waypoint_likelihood(
         (``Camera.relative_to(current)``, see geometry.camera).
     maps: (T, H, W) traversability maps, float in [0, 1] or uint8 (value / 255, a quarter of
         the memory for many frames); ``map_index`` (B,) picks window b's map (default: map b).
-    outside: the value of waypoints outside the visible area (default ``cfg.outside_value``;
-        a ground memory passes a negative marker and fills them in).
+    memory, origins: waypoints outside the visible area take what ``memory`` remembers at
+        offset + origins[b] (world frame, (B, 2) metres), ``cfg.outside_value`` where it
+        knows nothing.
     Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
     (halves round up).
     """
@@ -124,7 +127,15 @@ def waypoint_likelihood(
         _likelihood_kernel(pts, g, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, outside, out)
         return out
 
-    out = score(points, cfg.outside_value if outside is None else outside)
+    out = score(points, cfg.outside_value if memory is None else -1.0)
+    if memory is not None:
+        if origins is None:
+            raise ValueError("a memory needs the windows' origins")
+        unseen = out < 0
+        if unseen.any():
+            world = (points + np.asarray(origins, dtype=np.float64)[:, None, None])[unseen]
+            remembered, known = memory.lookup(world)
+            out[unseen] = np.where(known, np.clip(remembered, 0.0, 1.0), cfg.outside_value)
     if cfg.path_spacing > 0 and points.size:
         interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
         if interior.shape[3]:
