@@ -600,6 +600,7 @@ def model_config(args: argparse.Namespace, **fixed: Any) -> Any:
 
 
 def _online_options(p: argparse.ArgumentParser) -> None:
+    from intentnav.online.build import ONLINE_MAX_PROPOSALS
     from intentnav.online.stream import OnlineConfig
 
     p.add_argument(
@@ -619,8 +620,8 @@ def _online_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-proposals",
         type=ranged(int, 1, 1_000_000),
-        default=640,
-        help="proposals per estimate at most, then the most likely rejected fill in (default 640)",
+        default=ONLINE_MAX_PROPOSALS,
+        help=f"proposals per estimate at most, then the most likely rejected fill in (default {ONLINE_MAX_PROPOSALS})",
     )
     p.add_argument(
         "--mount",

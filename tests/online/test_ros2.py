@@ -2,6 +2,7 @@
 bag's messages published from a second node at 2x real time, with a NaN pose, a wrong-size
 image and a relocalisation jump injected; what arrives is checked."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ import pytest
 pytest.importorskip("rclpy", reason="the [ros2] extra is not installed (pip install 'intentnav[ros2]')")
 
 from intentnav.data.rosbag import stream_bag  # noqa: E402
+from intentnav.online.ros2 import BagPlayer  # noqa: E402
 
 RATE = 2.0
 # NaN poses between two camera frames, nine in a row: a best-effort depth-1 reader keeps only
@@ -35,16 +37,10 @@ def ros_env(monkeypatch):
     return {**os.environ, **env}
 
 
-def _stamp(msg, t: float) -> None:
-    msg.header.stamp.sec = int(t)
-    msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
-
-
 def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
     import rclpy
-    from nav_msgs.msg import Odometry, Path
+    from nav_msgs.msg import Path
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
     from std_msgs.msg import String
     from visualization_msgs.msg import Marker, MarkerArray
 
@@ -58,11 +54,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
     rclpy.init()
     try:
         node = rclpy.create_node("bag_player")
-        base = "/carla/ego_vehicle"
-        odom_pub = node.create_publisher(Odometry, f"{base}/odometry", 10)
-        img_pub = node.create_publisher(CompressedImage, f"{base}/rgb_front/image/compressed", 10)
-        raw_pub = node.create_publisher(Image, f"{base}/rgb_front/image", 10)
-        info_pub = node.create_publisher(CameraInfo, f"{base}/rgb_front/camera_info", 10)
+        player = BagPlayer(node)
         got = {"markers": [], "paths": [], "status": []}
         node.create_subscription(MarkerArray, "/intentnav/intentions", lambda m: got["markers"].append(m), 10)
         node.create_subscription(Path, "/intentnav/path", lambda m: got["paths"].append(m), 10)
@@ -72,7 +64,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         deadline = time.time() + 120
-        while odom_pub.get_subscription_count() == 0 or info_pub.get_subscription_count() == 0:
+        while not player.subscribed():
             assert node_proc.poll() is None, (tmp_path / "node.log").read_text()
             assert time.time() < deadline, "the node never subscribed"
             ex.spin_once(timeout_sec=0.1)
@@ -88,34 +80,19 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
             while (delay := wall0 + (msg.log_time - t0) / RATE - time.perf_counter()) > 0:
                 ex.spin_once(timeout_sec=min(delay, 0.02))
             if msg.kind == "pose":
-                o = Odometry()
-                _stamp(o, msg.stamp)
-                o.header.frame_id, o.child_frame_id = "map", "ego_vehicle"
                 p = msg.position + (np.array([JUMP, 0, 0]) if rel >= JUMP_AT else 0)
                 if NAN_AT <= rel < NAN_AT + NAN_FOR:
                     p = np.array([np.nan, p[1], p[2]])
-                o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = (float(v) for v in p)
-                q = msg.orientation
-                o.pose.pose.orientation.x, o.pose.pose.orientation.y = float(q[0]), float(q[1])
-                o.pose.pose.orientation.z, o.pose.pose.orientation.w = float(q[2]), float(q[3])
-                odom_pub.publish(o)
+                player.publish(msg, position=p)
                 if np.isfinite(p).all():
                     sent_pose[round(msg.stamp, 6)] = p[:2]
-            elif msg.kind == "image":
-                if rel >= BAD_IMAGE_AT and "image" not in injected:
-                    injected.add("image")
-                    wrong = Image(height=10, width=10, encoding="rgb8", step=30, data=bytes(300))
-                    _stamp(wrong, msg.stamp)
-                    raw_pub.publish(wrong)
-                    continue
-                c = CompressedImage(format=msg.format, data=msg.data)
-                _stamp(c, msg.stamp)
-                image_sent[round(msg.stamp, 6)] = time.perf_counter()
-                img_pub.publish(c)
+            elif msg.kind == "image" and rel >= BAD_IMAGE_AT and "image" not in injected:
+                injected.add("image")  # this frame arrives raw and 10 x 10
+                player.publish(dataclasses.replace(msg, data=bytes(300), format="raw:rgb8:10:10"))
             else:
-                info = CameraInfo(width=msg.width, height=msg.height, k=[float(v) for v in msg.K.ravel()])
-                _stamp(info, msg.stamp)
-                info_pub.publish(info)
+                if msg.kind == "image":
+                    image_sent[round(msg.stamp, 6)] = time.perf_counter()
+                player.publish(msg)
         end = time.perf_counter() + 3.0
         while time.perf_counter() < end:
             ex.spin_once(timeout_sec=0.05)

@@ -109,13 +109,11 @@ def through_ros2(bag: Path, checkpoint: Path, seconds: float) -> dict[str, Any]:
         import rclpy
     except ImportError:
         return {"skipped": "the [ros2] extra is not installed"}
-    from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
     from std_msgs.msg import String
 
     from intentnav.data.rosbag import stream_bag
-    from intentnav.online.ros2 import loopback_only
+    from intentnav.online.ros2 import BagPlayer, loopback_only
 
     loopback_only()
     env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50)}
@@ -131,18 +129,14 @@ def through_ros2(bag: Path, checkpoint: Path, seconds: float) -> dict[str, Any]:
     rclpy.init()
     try:
         node = rclpy.create_node("intentnav_benchmark_player")
-        base = "/carla/ego_vehicle"
-        odom = node.create_publisher(Odometry, f"{base}/odometry", 10)
-        comp = node.create_publisher(CompressedImage, f"{base}/rgb_front/image/compressed", 10)
-        raw = node.create_publisher(Image, f"{base}/rgb_front/image", 10)
-        info = node.create_publisher(CameraInfo, f"{base}/rgb_front/camera_info", 10)
+        player = BagPlayer(node)
         node.create_subscription(
             String, "/intentnav/status", lambda m: received.append((time.perf_counter(), json.loads(m.data))), 100
         )
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         deadline = time.time() + 180
-        while odom.get_subscription_count() == 0 or info.get_subscription_count() == 0:
+        while not player.subscribed():
             if node_proc.poll() is not None or time.time() > deadline:
                 raise DataError("benchmark online: the ROS 2 node did not start")
             ex.spin_once(timeout_sec=0.1)
@@ -155,30 +149,9 @@ def through_ros2(bag: Path, checkpoint: Path, seconds: float) -> dict[str, Any]:
                 break
             while (delay := wall0 + (msg.log_time - first.log_time) - time.perf_counter()) > 0:
                 ex.spin_once(timeout_sec=min(delay, 0.005))
-            if msg.kind == "pose":
-                o = Odometry()
-                o.header.stamp.sec, o.header.stamp.nanosec = int(msg.stamp), int(round(msg.stamp % 1 * 1e9)) % 10**9
-                o.header.frame_id = "map"
-                assert msg.position is not None and msg.orientation is not None
-                pp, q = o.pose.pose.position, o.pose.pose.orientation
-                pp.x, pp.y, pp.z = (float(v) for v in msg.position)
-                q.x, q.y, q.z, q.w = (float(v) for v in msg.orientation)
-                odom.publish(o)
-            elif msg.kind == "image":
-                if msg.format.startswith("raw:"):
-                    _, enc, h, w = msg.format.split(":")
-                    im = Image(encoding=enc, height=int(h), width=int(w), data=msg.data)
-                    im.step = len(msg.data) // int(h)
-                    pub, m = raw, im
-                else:
-                    pub, m = comp, CompressedImage(format=msg.format, data=msg.data)
-                m.header.stamp.sec, m.header.stamp.nanosec = int(msg.stamp), int(round(msg.stamp % 1 * 1e9)) % 10**9
+            if msg.kind == "image":
                 sent[round(msg.stamp, 6)] = time.perf_counter()
-                pub.publish(m)
-            else:
-                assert msg.K is not None
-                ci = CameraInfo(width=msg.width, height=msg.height, k=[float(v) for v in msg.K.ravel()])
-                info.publish(ci)
+            player.publish(msg)
         end = time.perf_counter() + 2.0
         while time.perf_counter() < end:
             ex.spin_once(timeout_sec=0.05)

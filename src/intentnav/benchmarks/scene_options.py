@@ -45,17 +45,14 @@ def options() -> dict[str, dict[str, Any]]:
     return out
 
 
-def fuse_in_time_order(est: Any, windows: Any, scene: Any, seed: int, memory: Any) -> Any:
+def fuse_in_time_order(est: Any, windows: Any, scene: Any, seed: int, memory: Any) -> tuple[np.ndarray, np.ndarray]:
     """Rejection sampling window by window in time order (window i seeded seed * 100003 + i,
     the same for every option: paired comparisons). With ``memory``, each window sees a
-    GroundMemory of the frames of the windows before it."""
-    from intentnav.fusion.rejection import FusionResult
-
-    order = np.argsort(windows.extras["time"], kind="stable")
-    k = est.fusion.k
-    samples = np.zeros((len(windows), k, windows.pred_len, 2))
+    GroundMemory of the frames of the windows before it. Returns samples (W, k, N, 2) and
+    each window's acceptance rate (W,)."""
+    samples = np.zeros((len(windows), est.fusion.k, windows.pred_len, 2))
     acceptance = np.zeros(len(windows))
-    for i in order:
+    for i in np.argsort(windows.extras["time"], kind="stable"):
         res = est.estimate_batch(
             windows.past[i : i + 1],
             scene.maps,
@@ -67,14 +64,7 @@ def fuse_in_time_order(est: Any, windows: Any, scene: Any, seed: int, memory: An
         samples[i], acceptance[i] = res.samples[0], res.acceptance_rate[0]
         if memory is not None:
             memory.add(scene.map(i), scene.cameras[i], float(windows.extras["time"][i]))
-    return FusionResult(
-        samples,
-        np.ones((len(windows), k)),
-        np.full(len(windows), k),
-        np.zeros(len(windows)),
-        acceptance,
-        np.zeros(len(windows), bool),
-    )
+    return samples, acceptance
 
 
 def out_of_view(windows: Any, cameras: Any) -> np.ndarray:
@@ -116,6 +106,7 @@ def run(
     k = 20
     table: dict[str, Any] = {"model": model, "seeds": list(seeds), "k": k, "windows": len(test)}
     table["out_of_view_windows"] = int(outside.sum())
+    table["truth_violations"] = scene_violations(test.future[:, None], test.past[:, -1], world.blocked)
     rows: dict[str, list[dict[str, Any]]] = {}
     for seed in seeds:
         motion = load_model(out / model / f"seed{seed}" / "best.pt")
@@ -123,21 +114,21 @@ def run(
             trav = TraversabilityConfig(blind_zone=scene.blind_zone, path_spacing=over.get("path_spacing", 0.0))
             fusion = dataclasses.replace(FusionConfig(k=k, seed=seed), beta=over.get("beta", 1.0))
             est = IntentEstimator(motion, None, trav, fusion)
-            fused = fuse_in_time_order(est, test, scene, seed, GroundMemory() if over.get("memory") else None)
-            rep = evaluate(fused.samples, test)
-            sub = evaluate(fused.samples[outside], test.subset(np.flatnonzero(outside))) if outside.any() else None
-            viol = scene_violations(fused.samples, test.past[:, -1], world.blocked)
+            samples, acceptance = fuse_in_time_order(
+                est, test, scene, seed, GroundMemory() if over.get("memory") else None
+            )
+            rep = evaluate(samples, test)
+            sub = evaluate(samples[outside], test.subset(np.flatnonzero(outside))) if outside.any() else None
+            viol = scene_violations(samples, test.past[:, -1], world.blocked)
             rows.setdefault(name, []).append(
                 {
                     "seed": seed,
                     "metrics": rep["metrics"],
-                    "acceptance_rate": float(fused.acceptance_rate.mean()),
+                    "acceptance_rate": float(acceptance.mean()),
                     "violations": viol,
                     "out_of_view_min_k_ade": None if sub is None else sub["metrics"]["min_k_per_agent"]["ade"],
                 }
             )
-        truth_viol = scene_violations(test.future[:, None], test.past[:, -1], world.blocked)
-        table["truth_violations"] = truth_viol
     table["options"] = {name: _summary(r) for name, r in rows.items()}
     lines = _markdown(table)
     write_table(results, "scene_options", table, "\n".join(lines))

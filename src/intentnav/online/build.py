@@ -12,8 +12,10 @@ from intentnav.fusion.rejection import FusionConfig
 from intentnav.online.stream import IntentStream, OnlineConfig
 
 # Proposals per estimate at most (then the most likely rejected ones fill in, flagged
-# ``capped``): on the test bag's frames the trajectory part's p99 fell from 132 ms (cap 2000,
-# rounds of 32) to 61 ms (growing rounds) and 26 ms (cap 640).
+# ``capped``), a latency bound. It was picked on the test bag's frames, where the trajectory
+# part's p99 fell from 132 ms (cap 2000, rounds of 32) to 61 ms (growing rounds) and 26 ms
+# (cap 640); on the validation bag all three give a p99 of 11 ms and the same min_20 ADE
+# (0.265 m): there it costs nothing and bounds nothing.
 ONLINE_MAX_PROPOSALS = 640
 
 
@@ -26,9 +28,9 @@ def default_mount() -> np.ndarray:
 
 
 def online_backend(name: str) -> str:
-    """``auto``: the shipped network through ONNX Runtime when it is installed (on the test
-    bag's frames 21.5 ms median from frame to intentions, against 30.9 ms through torch),
-    else through torch; any other name as given."""
+    """``auto``: the shipped network through ONNX Runtime when it is installed (on the
+    validation bag's frames 24.2 ms median from frame to intentions, against 32.6 ms through
+    torch), else through torch; any other name as given."""
     if name != "auto":
         return name
     try:

@@ -44,6 +44,8 @@ from intentnav.online.stream import IntentStream, OnlineEstimate
 if TYPE_CHECKING:
     from rclpy.node import Node
 
+    from intentnav.data.rosbag import StreamMessage
+
 
 def loopback_only() -> None:
     """Keep ROS 2 discovery on loopback unless the user chose otherwise."""
@@ -184,13 +186,7 @@ class IntentNode:
             self.status.publish(String(data=json.dumps(status)))
 
     def _header(self, stamp: float) -> Any:
-        from builtin_interfaces.msg import Time
-        from std_msgs.msg import Header
-
-        sec = int(np.floor(stamp))
-        return Header(
-            stamp=Time(sec=sec, nanosec=min(int(round((stamp - sec) * 1e9)), 999_999_999)), frame_id=self.frame_id
-        )
+        return header(stamp, self.frame_id)
 
     def marker_array(self, est: OnlineEstimate) -> Any:
         from geometry_msgs.msg import Point
@@ -225,6 +221,58 @@ class IntentNode:
             ps.pose.orientation.w = 1.0
             poses.append(ps)
         return Path(header=self._header(est.stamp), poses=poses)
+
+
+def header(stamp: float, frame_id: str = "") -> Any:
+    """A std_msgs/Header at ``stamp`` seconds."""
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+
+    sec = int(np.floor(stamp))
+    return Header(stamp=Time(sec=sec, nanosec=min(int(round((stamp - sec) * 1e9)), 999_999_999)), frame_id=frame_id)
+
+
+class BagPlayer:
+    """Publishes a bag's messages (``data.rosbag.stream_bag``) on ``node`` as the CARLA bridge
+    would, on the topics of ``cfg``: what the node's test and the online benchmark feed it."""
+
+    def __init__(self, node: Node, cfg: NodeConfig = NodeConfig(), map_frame: str = "map") -> None:
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+        self.map_frame = map_frame
+        self.odometry = node.create_publisher(Odometry, cfg.odometry_topic, 10)
+        self.raw = node.create_publisher(Image, cfg.image_topic, 10)
+        self.compressed = node.create_publisher(CompressedImage, cfg.image_topic + "/compressed", 10)
+        self.camera_info = node.create_publisher(CameraInfo, cfg.camera_info_topic, 10)
+
+    def subscribed(self) -> bool:
+        """Whether a node listens to the odometry and the camera info."""
+        return bool(self.odometry.get_subscription_count() and self.camera_info.get_subscription_count())
+
+    def publish(self, msg: StreamMessage, position: np.ndarray | None = None) -> None:
+        """One message; ``position`` replaces a pose's (to inject faults)."""
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+        if msg.kind == "pose":
+            assert msg.position is not None and msg.orientation is not None
+            o = Odometry(header=header(msg.stamp, self.map_frame), child_frame_id="ego_vehicle")
+            p, q = o.pose.pose.position, o.pose.pose.orientation
+            p.x, p.y, p.z = (float(v) for v in (msg.position if position is None else position))
+            q.x, q.y, q.z, q.w = (float(v) for v in msg.orientation)
+            self.odometry.publish(o)
+        elif msg.kind == "image" and msg.format.startswith("raw:"):
+            _, enc, h, w = msg.format.split(":")
+            step = len(msg.data) // max(int(h), 1)
+            im = Image(header=header(msg.stamp), encoding=enc, height=int(h), width=int(w), step=step, data=msg.data)
+            self.raw.publish(im)
+        elif msg.kind == "image":
+            self.compressed.publish(CompressedImage(header=header(msg.stamp), format=msg.format, data=msg.data))
+        else:
+            assert msg.K is not None
+            k = [float(v) for v in msg.K.ravel()]
+            self.camera_info.publish(CameraInfo(header=header(msg.stamp), width=msg.width, height=msg.height, k=k))
 
 
 def spin(stream: IntentStream, cfg: NodeConfig, ros_args: list[str] | None = None) -> None:

@@ -217,11 +217,10 @@ class OnnxSegmenter:
     def traversability(self, image: np.ndarray, indices: list[int]) -> np.ndarray:
         """(H, W) float32 P(traversable): for a model that outputs probabilities, the summed
         classes are upsampled once (linear, so equal to summing the upsampled classes)."""
+        if not self.outputs_probabilities:  # logits: no shortcut
+            return np.clip(self(image)[indices].sum(0, dtype=np.float32), 0.0, 1.0)
         img = check_image(image)
         out = self._run(img)
-        if not self.outputs_probabilities:
-            probs = check_probs(_softmax(_resize_logits(out, *img.shape[:2])), self.labels, img.shape[:2])
-            return np.clip(probs[indices].sum(0, dtype=np.float32), 0.0, 1.0)
         if not np.isfinite(out).all():
             raise DataError("segmenter output has non-finite probabilities")
         trav = _resize_logits(out[indices].sum(0, keepdims=True), *img.shape[:2])[0]
