@@ -9,7 +9,6 @@ scores against (min_k and random ADE so far, metres).
 from __future__ import annotations
 
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -98,7 +97,6 @@ def replay(
                 writer.add(frame)
         return stats
 
-    t0 = time.perf_counter()
     if video is not None:
         with OverlayVideo(video, 2.0) as writer:
             stats = run(writer)
@@ -109,7 +107,7 @@ def replay(
         line(stats)
         print(file=sys.stderr)
     out = stats.summary()
-    out.update({"video": str(video) if video else None, "video_frames": written, "wall_s": time.perf_counter() - t0})
+    out.update({"video": str(video) if video else None, "video_frames": written})
     out["problems"] = dict(stream.problems)
     out["dropped_frames"] = stream.dropped_frames
     return out
