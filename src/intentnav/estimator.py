@@ -23,9 +23,11 @@ from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sam
 from intentnav.geometry.camera import Camera
 from intentnav.model.motion import MotionModel, sample_futures, sample_offsets
 from intentnav.scene.memory import GroundMemory
+from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
+    free_space_rows,
     trajectory_likelihood,
     traversability_map,
     traversable_indices,
@@ -77,13 +79,15 @@ class IntentEstimator:
         self.segmenter = segmenter
         self.trav_cfg = traversability
         self.fusion = fusion
-        self.trav_idx = (
-            None if segmenter is None else traversable_indices(tuple(segmenter.labels), traversability.traversable)
+        labels = None if segmenter is None else tuple(segmenter.labels)
+        self.trav_idx = None if labels is None else traversable_indices(labels, traversability.traversable)
+        self.ground_idx = (
+            traversable_indices(labels, traversability.ground) if labels and traversability.occlusion else None
         )
 
-    def traversability(self, image: np.ndarray, camera: Camera | None = None) -> np.ndarray:
+    def segment(self, image: np.ndarray, camera: Camera | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(H, W) float32 P(traversable) of an image (taken by ``camera``, whose size it must
-        have, when given)."""
+        have, when given), and with occlusion awareness its (W,) free-space rows (else None)."""
         if self.segmenter is None or self.trav_idx is None:
             raise DataError("this estimator has no segmenter; pass a traversability map")
         shape = np.asarray(image).shape[:2]
@@ -91,14 +95,17 @@ class IntentEstimator:
             raise DataError(
                 f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )
-        fast = getattr(self.segmenter, "traversability", None)  # a segmenter's own shortcut, if it has one
+        groups = [self.trav_idx] + ([self.ground_idx] if self.ground_idx is not None else [])
+        fast = getattr(self.segmenter, "class_sums", None)  # a segmenter's own shortcut, if it has one
         if callable(fast):
-            trav = checks.traversability(fast(image, self.trav_idx))
-            if trav.shape != shape:
-                raise DataError(f"segmenter's traversability map is {trav.shape}, the image {shape}")
-            return trav
-        probs = self.segmenter(image)
-        return traversability_map(check_probs(probs, tuple(self.segmenter.labels), shape), self.trav_idx)
+            sums = np.asarray(fast(image, groups))
+            if sums.shape != (len(groups), *shape):
+                raise DataError(f"segmenter's class sums are {sums.shape}, expected {(len(groups), *shape)}")
+        else:
+            probs = check_probs(self.segmenter(image), tuple(self.segmenter.labels), shape)
+            sums = np.stack([traversability_map(probs, idx) for idx in groups])
+        trav = checks.traversability(sums[0])
+        return trav, None if self.ground_idx is None else free_space_rows(sums[1])
 
     def propose(self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0) -> np.ndarray:
         """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres."""
@@ -112,13 +119,17 @@ class IntentEstimator:
         traversability: np.ndarray | None = None,
         seed: int | None = None,
         memory: GroundMemory | None = None,
+        free_space: np.ndarray | None = None,
+        prior: TrackPrior | None = None,
     ) -> Estimate:
         """k scene-compliant intentions for one window.
 
         past: (M, 2) metres, world frame, the last M positions at the model's step.
         image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
-            ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread).
-        memory: a GroundMemory of earlier frames for waypoints outside the view.
+            ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread)
+            and, with occlusion awareness, its (W,) ``free_space`` rows.
+        memory: a GroundMemory of earlier frames for waypoints outside the view;
+        prior: a TrackPrior learned from where trajectories went (see scene.traversability).
         """
         past = checks.positions(past, (self.motion.obs_len, 2))
         if not isinstance(camera, Camera):
@@ -127,13 +138,20 @@ class IntentEstimator:
         if traversability is None:
             if image is None:
                 raise DataError("estimate needs an image or a traversability map")
-            traversability = self.traversability(check_image(image), camera)
+            traversability, free_space = self.segment(check_image(image), camera)
         else:
             traversability = checks.traversability(traversability)
             if traversability.shape != (camera.height, camera.width):
                 raise DataError(f"traversability map {traversability.shape} does not match the camera")
         res = self.estimate_batch(
-            past[None], traversability[None], [camera], seed=seed, keep_rejected=True, memory=memory
+            past[None],
+            traversability[None],
+            [camera],
+            seed=seed,
+            keep_rejected=True,
+            memory=memory,
+            free_space=None if free_space is None else np.asarray(free_space)[None],
+            prior=prior,
         )
         assert res.rejected is not None
         return Estimate(
@@ -156,6 +174,8 @@ class IntentEstimator:
         seed: int | None = None,
         keep_rejected: bool = False,
         memory: GroundMemory | None = None,
+        free_space: np.ndarray | None = None,
+        prior: TrackPrior | None = None,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
@@ -163,7 +183,9 @@ class IntentEstimator:
         cameras (window b's image); map_index: (B,) which map each window uses (default: map
         b). Proposals are scored relative to each window's current position, so the result
         does not depend on where the world frame's origin lies. ``memory``: waypoints outside
-        the view are scored from what it remembers there (0.5 only where it knows nothing).
+        the view are scored from what it remembers there (0.5 only where it knows nothing);
+        ``free_space`` (T, W): the maps' free-space rows, needed with occlusion awareness;
+        ``prior``: a TrackPrior (see scene.traversability for how each is used).
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -176,12 +198,16 @@ class IntentEstimator:
             raise DataError(f"{len(cameras)} cameras for {past.shape[0]} windows")
         g = np.stack([cam.relative_to(c) for cam, c in zip(cameras, current, strict=True)])
         idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
+        if self.trav_cfg.occlusion and free_space is None:
+            raise DataError("occlusion awareness needs the maps' free-space rows (re-run `intentnav segment`)")
 
         def propose(active: np.ndarray, n: int) -> np.ndarray:
             return sample_offsets(self.motion, past[active], n, gen)
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
-            wl = waypoint_likelihood(props, g[active], maps, idx_map[active], self.trav_cfg, memory, current[active])
+            wl = waypoint_likelihood(
+                props, g[active], maps, idx_map[active], self.trav_cfg, memory, current[active], free_space, prior
+            )
             return trajectory_likelihood(wl)
 
         res = rejection_sample(propose, likelihood, past.shape[0], cfg, keep_rejected)

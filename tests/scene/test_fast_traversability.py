@@ -27,6 +27,8 @@ def test_summed_classes_upsampled_once_equal_the_full_path(backend):
     idx = traversable_indices(tuple(seg.labels), ("road", "sidewalk"))
     img = _image()
     slow = traversability_map(seg(img), idx)
-    fast = seg.traversability(img, idx)
-    assert fast.shape == (240, 320) and fast.dtype == np.float32
-    np.testing.assert_allclose(fast, slow, atol=2e-6)
+    ground = traversable_indices(tuple(seg.labels), ("road", "sidewalk", "terrain"))
+    sums = seg.class_sums(img, [idx, ground])
+    assert sums.shape == (2, 240, 320) and sums.dtype == np.float32
+    np.testing.assert_allclose(sums[0], slow, atol=2e-6)
+    np.testing.assert_allclose(sums[1], traversability_map(seg(img), ground), atol=2e-6)

@@ -158,13 +158,22 @@ def test_segment_split_is_resumable(tmp_path, monkeypatch):
     monkeypatch.setattr(seg_mod, "CHUNK", 8)
     with pytest.raises(_Stop):
         seg_mod.segment_split(ds, "test", Counting(), tmp_path / "seg", oracle=True)
-    assert len(list((tmp_path / "seg").glob(".chunk_test_*.npy"))) == 2
+    assert len(list((tmp_path / "seg").glob(".chunk_test_*.npz"))) == 2
     calls.clear()
     stop_at[0] = -1
     path = seg_mod.segment_split(ds, "test", Counting(), tmp_path / "seg", oracle=True)
     assert len(calls) == ds.num_images("test") - 16  # the two saved chunks are not redone
     trav = np.load(path)
     assert trav.shape == (36, 48, 64) and trav.dtype == np.uint8 and trav.max() == 255
+    free = np.load(tmp_path / "seg" / "free_test.npy")
+    assert free.shape == (36, 64) and free.dtype == np.float32
+    oracle = OracleSegmenter()
+    labels = np.stack([oracle(ds.label("test", i)).argmax(0) for i in range(36)])
+    nonground = ~np.isin(labels, (0, 1, 9))  # ground = road, sidewalk, terrain
+    want = np.where(nonground.any(1), 47 - np.argmax(nonground[:, ::-1], axis=1), -1)
+    np.testing.assert_array_equal(free, want)
+    scene = ds.scene_inputs("test", ds.load("test"), tmp_path / "seg")
+    assert scene.free_space is not None and scene.free_space.shape == (36, 64)
 
 
 def test_traversable_loss_is_the_binary_cross_entropy_of_the_class_sum():

@@ -4,8 +4,10 @@ import pytest
 from intentnav.errors import ConfigError
 from intentnav.geometry.camera import Camera, look_at
 from intentnav.labels import CITYSCAPES
+from intentnav.scene.prior import PriorConfig, TrackPrior
 from intentnav.scene.traversability import (
     TraversabilityConfig,
+    free_space_rows,
     trajectory_likelihood,
     traversability_map,
     traversable_indices,
@@ -63,3 +65,83 @@ def test_uint8_maps_read_as_value_over_255():
     maps = np.full((1, 3, 4), 51, dtype=np.uint8)
     lik = waypoint_likelihood(np.array([[[[1.0, 1.0]]]]) - 100, cam.relative_to([100, 100]), maps)
     assert lik[0, 0, 0] == pytest.approx(0.2)
+
+
+def _pole_scene():
+    """The vehicle camera and a map where a pole stands 4 m ahead: its pixels, from its foot
+    up, are neither traversable nor ground; everything else is sidewalk."""
+    cam = _vehicle_camera()
+    (pix,), _, _ = cam.project(np.array([[4.0, 0.0]]))
+    foot_row = int(np.floor(pix[1] + 0.5))
+    trav = np.ones((1, 240, 320), dtype=np.float32)
+    trav[0, : foot_row + 1, 150:171] = 0.0
+    return cam, trav, free_space_rows(trav[0])[None]
+
+
+def test_free_space_rows_are_the_first_non_ground_pixel_from_the_bottom():
+    ground = np.ones((5, 3))
+    ground[1, 0] = ground[3, 0] = 0.0  # column 0: first non-ground from the bottom is row 3
+    ground[0, 1] = 0.2  # column 1: row 0; column 2: all ground
+    np.testing.assert_array_equal(free_space_rows(ground), [3, 0, -1])
+
+
+def test_occlusion_lifts_waypoints_behind_an_occluder_to_unknown():
+    cam, trav, free = _pole_scene()
+    # behind the pole (7 m), at its foot (4.2 m, within the margin), beside it (visible, 7 m)
+    pts = np.array([[[[7.0, 0.0], [4.2, 0.0], [7.0, 2.0]]]])
+    g = cam.relative_to([0, 0])
+    paper = waypoint_likelihood(pts, g, trav)
+    np.testing.assert_allclose(paper[0, 0], [0.0, 0.0, 1.0])
+    cfg = TraversabilityConfig(occlusion=True, occlusion_margin=0.5)
+    aware = waypoint_likelihood(pts, g, trav, cfg=cfg, free_space=free)
+    np.testing.assert_allclose(aware[0, 0], [0.5, 0.0, 1.0])
+    # an occluded waypoint takes the memory's value like one outside the view
+    from intentnav.scene.memory import GroundMemory
+
+    class Seen(GroundMemory):
+        def lookup(self, points):
+            return np.full(points.shape[:-1], 0.9), np.ones(points.shape[:-1], bool)
+
+    remembered = waypoint_likelihood(pts, g, trav, cfg=cfg, free_space=free, memory=Seen(), origins=np.zeros((1, 2)))
+    np.testing.assert_allclose(remembered[0, 0], [0.9, 0.0, 1.0])
+    with pytest.raises(ValueError, match="free-space"):
+        waypoint_likelihood(pts, g, trav, cfg=cfg)
+
+
+def test_prior_fills_unknown_waypoints_and_combines_in_view():
+    cam, trav, _ = _pole_scene()
+    trav[0, :, :100] = 0.25  # the left of the image: a doubtful reading
+    prior = TrackPrior.from_tracks(
+        [np.array([[-4.0, 0.0], [-3.0, 0.0]]), np.array([[5.0, 3.0]])], PriorConfig(floor=0.2)
+    )
+    # behind the camera on a track, behind off any track, in view where a track passed (left)
+    pts = np.array([[[[-3.5, 0.0], [-3.5, 6.0], [5.0, 3.0]]]])
+    (pix,), _, vis = cam.project(pts[0, 0, 2:])
+    assert vis[0] and pix[0] < 100
+    g, o = cam.relative_to([0, 0]), np.zeros((1, 2))
+    on_track = prior.lookup(np.array([-3.5, 0.0]))
+    assert on_track > 0.6 and prior.lookup(np.array([-3.5, 6.0])) == pytest.approx(0.2)
+    fallback = waypoint_likelihood(pts, g, trav, prior=prior, origins=o)
+    np.testing.assert_allclose(fallback[0, 0], [on_track, 0.2, 0.25])
+    here = prior.lookup(np.array([5.0, 3.0]))
+    for mode, want in (("max", max(0.25, here)), ("product", 0.25 * here)):
+        lik = waypoint_likelihood(pts, g, trav, cfg=TraversabilityConfig(prior_combine=mode), prior=prior, origins=o)
+        np.testing.assert_allclose(lik[0, 0, 2], want)
+    with pytest.raises(ConfigError, match="prior_combine"):
+        TraversabilityConfig(prior_combine="sum")
+
+
+def test_prior_is_floor_far_from_tracks_and_grows_with_visits():
+    cfg = PriorConfig(resolution=0.1, bandwidth=0.3, saturation=2.0, floor=0.1)
+    prior = TrackPrior((0.0, 0.0, 10.0, 10.0), cfg)
+    x = np.array([5.0, 5.0])
+    assert prior.lookup(x) == pytest.approx(0.1)
+    prior.add(x[None])
+    once = prior.lookup(x)
+    prior.add(x[None])
+    twice = prior.lookup(x)
+    assert 0.1 < once < twice < 1.0
+    assert twice == pytest.approx(0.1 + 0.9 * (1 - np.exp(-2 * prior.visits.max() / 2 / cfg.saturation)), rel=0.05)
+    assert prior.lookup(np.array([9.0, 9.0])) == pytest.approx(0.1)
+    assert prior.lookup(np.array([500.0, 5.0])) == pytest.approx(0.1)  # off the grid
+    assert prior.values().min() >= 0.1 and prior.values().max() < 1.0

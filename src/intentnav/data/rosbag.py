@@ -472,8 +472,9 @@ class BagDataset:
         return windows.past[i], image, self.camera(split, windows, i)
 
     def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
-        """The traversability maps that `intentnav segment` stored for ``split`` (in
-        ``segmentation``, default ``default_segmentation()``) and each window's camera."""
+        """The traversability maps (and free-space rows) that `intentnav segment` stored for
+        ``split`` (in ``segmentation``, default ``default_segmentation()``) and each window's
+        camera."""
         folder = Path(segmentation) if segmentation is not None else self.default_segmentation()
         path = folder / f"trav_{split}.npy"
         if not path.is_file():
@@ -486,7 +487,11 @@ class BagDataset:
         if maps.shape != (self.num_images(split), h, w):
             raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
         cameras = tuple(self.camera(split, windows, i) for i in range(len(windows)))
-        return SceneInputs(maps, cameras, windows.extras["image"].astype(np.int64), blind_zone=True)
+        free_path = folder / f"free_{split}.npy"  # older segment outputs lack it: no occlusion awareness
+        free = np.load(free_path) if free_path.is_file() else None
+        if free is not None and free.shape != (len(maps), w):
+            raise DataError(f"{free_path}: shape {free.shape} does not match the {len(maps)} maps of width {w}")
+        return SceneInputs(maps, cameras, windows.extras["image"].astype(np.int64), blind_zone=True, free_space=free)
 
     def image_size(self, split: str) -> tuple[int, int]:
         a = self.arrays(split)

@@ -87,12 +87,16 @@ class SceneInputs:
     map_index: (W,) int64, which map each window's image is.
     blind_zone: whether the ground between the vehicle and the first visible image row counts
         as the robot's foot (an on-board camera: yes; an overhead view such as ETH/UCY's: no).
+    free_space: (T, W) float32 per map the free-space boundary rows (scene.traversability's
+        ``free_space_rows``; -1 where a column is all ground), or None where unknown (an
+        overhead view has no occlusion to speak of).
     """
 
     maps: np.ndarray
     cameras: tuple[Camera, ...]
     map_index: np.ndarray
     blind_zone: bool
+    free_space: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         w = self.map_index.shape[0]
@@ -105,6 +109,8 @@ class SceneInputs:
             raise DataError(f"cameras of {sorted(sizes)} pixels for maps of {self.maps.shape[1:]}")
         if w and not 0 <= int(self.map_index.min()) <= int(self.map_index.max()) < len(self.maps):
             raise DataError(f"map indices outside the {len(self.maps)} maps")
+        if self.free_space is not None and self.free_space.shape != (self.maps.shape[0], self.maps.shape[2]):
+            raise DataError(f"free-space rows {self.free_space.shape} for maps {self.maps.shape}")
 
     def camera(self, i: int) -> Camera:
         """Window ``i``'s camera."""

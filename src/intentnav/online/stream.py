@@ -45,6 +45,7 @@ from intentnav.errors import DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
 from intentnav.scene.memory import GroundMemory
+from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import check_image
 
 
@@ -124,6 +125,7 @@ class _Pending:
 @dataclass(frozen=True)
 class _Frame(_Pending):
     traversability: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
+    free_space: np.ndarray | None = None  # (W,) free-space rows, with occlusion awareness
 
 
 class IntentStream:
@@ -135,6 +137,7 @@ class IntentStream:
         ``add_image`` (one thread in all: what the latency benchmark measures).
     on_frame: called (from the segmenting thread) after each newly segmented frame, e.g.
         to estimate as soon as a frame is ready.
+    prior: a TrackPrior (scene.prior) in the odometry frame, e.g. from earlier drives.
     """
 
     def __init__(
@@ -144,6 +147,7 @@ class IntentStream:
         cfg: OnlineConfig = OnlineConfig(),
         threaded: bool = True,
         on_frame: Callable[[], None] | None = None,
+        prior: TrackPrior | None = None,
     ) -> None:
         mount = np.asarray(mount, dtype=np.float64)
         if mount.shape != (4, 4) or not np.isfinite(mount).all():
@@ -151,7 +155,7 @@ class IntentStream:
         if estimator.segmenter is None:
             raise DataError("a stream needs an estimator with a segmenter")
         self.estimator, self.mount, self.cfg = estimator, mount, cfg
-        self.on_frame = on_frame
+        self.on_frame, self.prior = on_frame, prior
         self.obs_len = estimator.motion.obs_len
         self.horizon = (self.obs_len - 1) * cfg.dt
         self._lock = threading.Lock()
@@ -330,7 +334,7 @@ class IntentStream:
     # -- segmentation ---------------------------------------------------------------------
     def _segment(self, job: _Pending) -> None:
         try:
-            trav = self.estimator.traversability(job.image)
+            trav, free = self.estimator.segment(job.image)
         except IntentNavError as exc:
             with self._lock:
                 self._problem("segmenter", f"segmentation failed: {one_line(str(exc))}")
@@ -339,7 +343,7 @@ class IntentStream:
             if job.epoch != self._epoch or job.info != self._info_version:
                 return  # a reset or new intrinsics arrived meanwhile
             # The newest arrival, whatever its stamp: a stray stamp cannot hold the stream back.
-            self._frame = _Frame(job.stamp, job.image, job.K, job.arrival, job.epoch, job.info, trav)
+            self._frame = _Frame(job.stamp, job.image, job.K, job.arrival, job.epoch, job.info, trav, free)
             self.segmented += 1
             vehicle = None if self.memory is None else self._vehicle_at(job.stamp)
         if vehicle is not None:
@@ -471,7 +475,14 @@ class IntentStream:
         try:
             with self._memory_lock:
                 out = self.estimator.estimate(
-                    past, None, camera, traversability=frame.traversability, seed=seed, memory=self.memory
+                    past,
+                    None,
+                    camera,
+                    traversability=frame.traversability,
+                    seed=seed,
+                    memory=self.memory,
+                    free_space=frame.free_space,
+                    prior=self.prior,
                 )
         except DataError as exc:  # e.g. a resampled step longer than any walk allows
             with self._lock:

@@ -217,12 +217,13 @@ class NetworkSegmenter:
             probs = self.model.probabilities(x)[0].numpy()
         return check_probs(probs, self.labels, (int(x.shape[-2]), int(x.shape[-1])))
 
-    def traversability(self, image: np.ndarray, indices: list[int]) -> np.ndarray:
-        """(H, W) float32 P(traversable) = the summed classes ``indices``, upsampled once:
-        bilinear interpolation is linear, so this equals summing the upsampled classes
+    def class_sums(self, image: np.ndarray, groups: list[list[int]]) -> np.ndarray:
+        """(G, H, W) float32: per group, the summed probabilities of its classes, upsampled
+        once: bilinear interpolation is linear, so this equals summing the upsampled classes
         (to float rounding) at a fraction of the cost."""
         x = self._input(image)
         with torch.inference_mode():
-            half = self.model.half_probabilities(x)[:, indices].sum(1, keepdim=True)
-            full = F.interpolate(half, size=x.shape[-2:], mode="bilinear", align_corners=False)[0, 0]
+            half = self.model.half_probabilities(x)
+            sums = torch.stack([half[:, idx].sum(1) for idx in groups], dim=1)
+            full = F.interpolate(sums, size=x.shape[-2:], mode="bilinear", align_corners=False)[0]
         return np.clip(full.numpy(), 0.0, 1.0)

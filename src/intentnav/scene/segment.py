@@ -1,9 +1,11 @@
 """``intentnav segment``: run a segmenter over a dataset cache and store P(traversable).
 
 Output folder: ``trav_<split>.npy`` (I, H, W) uint8, P(traversable) x 255 per image of the
-split (the same image indices as the cache), plus ``segment.json`` (backend, traversable
-classes). Work is saved in chunks (``.chunk_<split>_<n>.npy``) so an interrupted run resumes
-where it stopped; the final file is written under a temporary name and renamed.
+split (the same image indices as the cache), ``free_<split>.npy`` (I, W) float32, each image's
+free-space boundary rows (for occlusion awareness, see scene.traversability), plus
+``segment.json`` (backend, traversable and ground classes). Work is saved in chunks
+(``.chunk_<split>_<n>.npz``) so an interrupted run resumes where it stopped; the final files
+are written under temporary names and renamed.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 from intentnav.data.rosbag import BagDataset
 from intentnav.io import atomic_path, write_json
 from intentnav.scene.segmenters import Segmenter, check_probs
-from intentnav.scene.traversability import traversability_map, traversable_indices
+from intentnav.scene.traversability import free_space_rows, traversability_map, traversable_indices
 
 CHUNK = 64
 
@@ -57,19 +59,21 @@ def segment_split(
     out: str | Path,
     traversable: tuple[str, ...] = ("road", "sidewalk"),
     oracle: bool = False,
+    ground: tuple[str, ...] = ("road", "sidewalk", "terrain"),
     progress: Callable[[int], None] | None = None,
 ) -> Path:
-    """P(traversable) of every image of ``split``; returns the .npy path. ``oracle`` feeds
-    the label images instead of the RGB ones."""
+    """P(traversable) and the free-space rows of every image of ``split``; returns the
+    traversability .npy path. ``oracle`` feeds the label images instead of the RGB ones."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    final = out / f"trav_{split}.npy"
+    final, final_free = out / f"trav_{split}.npy", out / f"free_{split}.npy"
     n = ds.num_images(split)
     w, h = ds.image_size(split)
     idx = traversable_indices(tuple(segmenter.labels), traversable)
+    ground_idx = traversable_indices(tuple(segmenter.labels), ground)
     chunks = []
     for c, start in enumerate(range(0, n, CHUNK)):
-        path = out / f".chunk_{split}_{c:05d}.npy"
+        path = out / f".chunk_{split}_{c:05d}.npz"
         chunks.append(path)
         stop = min(start + CHUNK, n)
         if path.exists():
@@ -77,16 +81,22 @@ def segment_split(
                 progress(stop - start)
             continue
         block = np.empty((stop - start, h, w), dtype=np.uint8)
+        free = np.empty((stop - start, w), dtype=np.float32)
         for k, i in enumerate(range(start, stop)):
             img = ds.label(split, i) if oracle else ds.image(split, i)
             probs = check_probs(segmenter(img), tuple(segmenter.labels), (h, w))
             block[k] = np.round(traversability_map(probs, idx) * 255).astype(np.uint8)
+            free[k] = free_space_rows(traversability_map(probs, ground_idx))
             if progress is not None:
                 progress(1)
-        with atomic_path(path) as tmp:
-            np.save(tmp, block)
-    full = np.concatenate([np.load(p) for p in chunks]) if chunks else np.zeros((0, h, w), np.uint8)
-    with atomic_path(final) as tmp:
+        with atomic_path(path) as tmp:  # one chunk file holds both (np.savez)
+            np.savez(tmp, trav=block, free=free)
+    parts = [np.load(p) for p in chunks]
+    full = np.concatenate([q["trav"] for q in parts]) if parts else np.zeros((0, h, w), np.uint8)
+    full_free = np.concatenate([q["free"] for q in parts]) if parts else np.zeros((0, w), np.float32)
+    with atomic_path(final_free) as tmp:
+        np.save(tmp, full_free)
+    with atomic_path(final) as tmp:  # last: its presence means the split is done
         np.save(tmp, full)
     for p in chunks:
         p.unlink()
@@ -95,6 +105,7 @@ def segment_split(
     meta[split] = {
         "segmenter": type(segmenter).__name__,
         "traversable": list(traversable),
+        "ground": list(ground),
         "images": n,
     }
     write_json(meta, meta_path)

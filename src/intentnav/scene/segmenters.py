@@ -27,8 +27,8 @@ from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE, IGNORE
 
 
 class Segmenter(Protocol):
-    """A segmenter may also have ``traversability(image, indices) -> (H, W)`` float32, the
-    summed probabilities of the classes ``indices``, when it can compute that faster than
+    """A segmenter may also have ``class_sums(image, groups) -> (G, H, W)`` float32, per
+    group of class indices their summed probabilities, when it can compute that faster than
     the full (C, H, W) output (the estimator then uses it)."""
 
     labels: tuple[str, ...]
@@ -214,14 +214,16 @@ class OnnxSegmenter:
             raise DataError(f"ONNX model output has shape {out.shape}, expected (1, {len(self.labels)}, h, w)")
         return np.asarray(out[0])
 
-    def traversability(self, image: np.ndarray, indices: list[int]) -> np.ndarray:
-        """(H, W) float32 P(traversable): for a model that outputs probabilities, the summed
-        classes are upsampled once (linear, so equal to summing the upsampled classes)."""
+    def class_sums(self, image: np.ndarray, groups: list[list[int]]) -> np.ndarray:
+        """(G, H, W) float32: per group, its summed class probabilities; for a model that
+        outputs probabilities they are upsampled once (linear, so equal to summing the
+        upsampled classes)."""
         if not self.outputs_probabilities:  # logits: no shortcut
-            return np.clip(self(image)[indices].sum(0, dtype=np.float32), 0.0, 1.0)
+            probs = self(image)
+            return np.clip(np.stack([probs[idx].sum(0, dtype=np.float32) for idx in groups]), 0.0, 1.0)
         img = check_image(image)
         out = self._run(img)
         if not np.isfinite(out).all():
             raise DataError("segmenter output has non-finite probabilities")
-        trav = _resize_logits(out[indices].sum(0, keepdims=True), *img.shape[:2])[0]
-        return np.clip(trav.astype(np.float32), 0.0, 1.0)
+        sums = np.stack([out[idx].sum(0) for idx in groups])
+        return np.clip(_resize_logits(sums, *img.shape[:2]).astype(np.float32), 0.0, 1.0)

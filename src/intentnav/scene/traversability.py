@@ -27,6 +27,22 @@ likelihood's scale independent of how densely a segment is sampled: it asks whet
 segment crosses ground the segmenter calls non-traversable, so a sample cutting a
 building's corner between two traversable waypoints is penalised. Interior points outside
 the view or at the foot count 1 there (no evidence); the waypoint itself keeps the 0.5.
+
+Occlusion awareness (``occlusion``, not the paper's): the paper assumes every pixel shows the
+ground, so a waypoint behind a pole or a person reads the pole's pixel and scores 0. Per image
+column the *free-space boundary* is the first non-ground pixel from the bottom
+(``free_space_rows``; ground = ``ground`` classes, road, sidewalk and terrain by default); the
+bottom edge of that pixel is the occluder's foot on the ground. A waypoint whose depth along the
+optical axis exceeds the foot's by more than ``occlusion_margin`` metres is *occluded*: its
+ground is unseen, so it scores like a waypoint outside the view, but never lower than its
+pixel says (max of the two: a low obstacle the ground shows beyond keeps its reading).
+
+Unknown waypoints (outside the view, or occluded) take, in order: the ground memory's value
+(``scene.memory``) where it saw that ground, the learned prior's (``scene.prior``) where one is
+given, else ``outside_value``. A prior may also be combined with the segmentation where the
+image does see the ground (``prior_combine``): "fallback" only for unknown waypoints, "max"
+takes the larger of the two (ground people walked counts even where the segmentation says
+otherwise, e.g. shop doors on ETH/UCY's masks), "product" multiplies them.
 """
 
 from __future__ import annotations
@@ -42,6 +58,7 @@ from intentnav.checks import in_ranges
 from intentnav.errors import ConfigError, DataError
 from intentnav.geometry.camera import MIN_DEPTH
 from intentnav.scene.memory import GroundMemory
+from intentnav.scene.prior import TrackPrior
 
 
 @dataclass(frozen=True)
@@ -53,12 +70,18 @@ class TraversabilityConfig:
     blind_zone: bool = True
     outside_value: float = 0.5
     path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only, the paper's)
+    occlusion: bool = False  # waypoints beyond the free-space boundary count as unseen, not blocked
+    ground: tuple[str, ...] = ("road", "sidewalk", "terrain")  # classes that are the ground plane itself
+    occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
+    prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "foot_radius": (0.0, 100.0),
         "outside_value": (0.0, 1.0),
         "path_spacing": (0.0, 100.0),
+        "occlusion_margin": (0.0, 100.0),
     }
+    COMBINE: ClassVar[tuple[str, ...]] = ("fallback", "max", "product")
 
     def __post_init__(self) -> None:
         in_ranges(self)
@@ -66,6 +89,10 @@ class TraversabilityConfig:
             raise ConfigError("the traversable class set is empty")
         if self.foot_radius < 0 or not 0 <= self.outside_value <= 1:
             raise ConfigError("foot_radius must be >= 0 and outside_value in [0, 1]")
+        if self.prior_combine not in self.COMBINE:
+            raise ConfigError(f"prior_combine must be one of {', '.join(self.COMBINE)}, got {self.prior_combine!r}")
+        if self.occlusion and not self.ground:
+            raise ConfigError("occlusion awareness needs at least one ground class")
 
 
 def traversable_indices(labels: tuple[str, ...], traversable: tuple[str, ...]) -> list[int]:
@@ -83,6 +110,21 @@ def traversability_map(probs: np.ndarray, indices: list[int]) -> np.ndarray:
     return np.clip(probs[indices].sum(axis=0, dtype=np.float32), 0.0, 1.0)
 
 
+def free_space_rows(ground: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """(H, W) P(ground) -> (W,) float32: per column, the row of the first pixel from the
+    bottom whose P(ground) is below ``threshold`` (the occluder's foot is that pixel's bottom
+    edge), or -1 where the whole column is ground."""
+    g = np.asarray(ground)
+    if g.ndim != 2:
+        raise DataError(f"a ground map must be (H, W), got {g.shape}")
+    blocked = g < threshold
+    first = g.shape[0] - 1 - np.argmax(blocked[::-1], axis=0)
+    return np.where(blocked.any(axis=0), first, -1).astype(np.float32)
+
+
+IN_VIEW, UNSEEN, OCCLUDED, FOOT = 0, 1, 2, 3  # what the kernel found at a waypoint
+
+
 def waypoint_likelihood(
     offsets: np.ndarray,
     ground_to_pixel: np.ndarray,
@@ -91,6 +133,8 @@ def waypoint_likelihood(
     cfg: TraversabilityConfig = TraversabilityConfig(),
     memory: GroundMemory | None = None,
     origins: np.ndarray | None = None,
+    free_space: np.ndarray | None = None,
+    prior: TrackPrior | None = None,
 ) -> np.ndarray:
     """Likelihood of every waypoint, vectorised over windows x samples x waypoints.
 
@@ -101,9 +145,12 @@ def waypoint_likelihood(
         (``Camera.relative_to(current)``, see geometry.camera).
     maps: (T, H, W) traversability maps, float in [0, 1] or uint8 (value / 255, a quarter of
         the memory for many frames); ``map_index`` (B,) picks window b's map (default: map b).
-    memory, origins: waypoints outside the visible area take what ``memory`` remembers at
-        offset + origins[b] (world frame, (B, 2) metres), ``cfg.outside_value`` where it
-        knows nothing.
+    free_space: (T, W) free-space boundary rows of the same maps (``free_space_rows``), needed
+        when ``cfg.occlusion``; the homographies must then be metric (depth in metres).
+    memory, prior, origins: unknown waypoints (outside the view or occluded) take what
+        ``memory`` remembers, else what ``prior`` gives, at offset + origins[b] (world frame,
+        (B, 2) metres), ``cfg.outside_value`` where neither is given or the memory knows
+        nothing; ``cfg.prior_combine`` says how the prior meets the map where the image sees.
     Returns (B, K, N) float64 in [0, 1]. Pixels are read at the nearest pixel centre
     (halves round up).
     """
@@ -121,26 +168,57 @@ def waypoint_likelihood(
     quantised = maps.dtype == np.uint8
     maps = np.ascontiguousarray(maps if quantised else maps.astype(np.float32, copy=False))
     scale = 1.0 / 255.0 if quantised else 1.0
+    if cfg.occlusion:
+        if free_space is None:
+            raise ValueError("occlusion awareness needs the maps' free-space rows")
+        free = np.ascontiguousarray(free_space, dtype=np.float32)
+        if free.shape != (maps.shape[0], maps.shape[2]):
+            raise ValueError(f"free_space must be (T, W) = {(maps.shape[0], maps.shape[2])}, got {free.shape}")
+        ginv = np.ascontiguousarray(np.linalg.inv(g)) if b else g
+    else:
+        free, ginv = np.full((1, 1), -1.0, dtype=np.float32), g
+    if (memory is not None or prior is not None) and origins is None:
+        raise ValueError("a memory or a prior needs the windows' origins")
 
-    def score(pts: np.ndarray, outside: float) -> np.ndarray:
+    def score(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out = np.empty(pts.shape[:3])
-        _likelihood_kernel(pts, g, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, outside, out)
-        return out
+        state = np.empty(pts.shape[:3], dtype=np.int8)
+        _likelihood_kernel(
+            pts, g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion,
+            cfg.occlusion_margin, out, state,
+        )  # fmt: skip
+        return out, state
 
-    out = score(points, cfg.outside_value if memory is None else -1.0)
-    if memory is not None:
-        if origins is None:
-            raise ValueError("a memory needs the windows' origins")
-        unseen = out < 0
-        if unseen.any():
-            world = (points + np.asarray(origins, dtype=np.float64)[:, None, None])[unseen]
-            remembered, known = memory.lookup(world)
-            out[unseen] = np.where(known, np.clip(remembered, 0.0, 1.0), cfg.outside_value)
+    out, state = score(points)
+    out[state == FOOT] = 1.0
+    unknown = (state == UNSEEN) | (state == OCCLUDED)
+    world = None
+    if prior is not None and cfg.prior_combine != "fallback":
+        world = points + np.asarray(origins, dtype=np.float64)[:, None, None]
+        seen = state == IN_VIEW
+        p = prior.lookup(world[seen])
+        out[seen] = np.maximum(out[seen], p) if cfg.prior_combine == "max" else out[seen] * p
+    if unknown.any():
+        value = np.full(int(unknown.sum()), cfg.outside_value)
+        if memory is not None or prior is not None:
+            at = (
+                (points + np.asarray(origins, dtype=np.float64)[:, None, None])[unknown]
+                if world is None
+                else world[unknown]
+            )
+            if prior is not None:
+                value = prior.lookup(at)
+            if memory is not None:
+                remembered, known = memory.lookup(at)
+                value = np.where(known, np.clip(remembered, 0.0, 1.0), value)
+        occluded = state[unknown] == OCCLUDED
+        out[unknown] = np.where(occluded, np.maximum(out[unknown], value), value)
     if cfg.path_spacing > 0 and points.size:
         interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
         if interior.shape[3]:
             b_, k_, n_, m_ = interior.shape[:4]
-            inner = score(np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2)), 1.0)
+            inner, inner_state = score(np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2)))
+            inner = np.where(inner_state == IN_VIEW, inner, 1.0)  # no evidence off the visible ground
             out = out * inner.reshape(b_, k_, n_, m_).min(axis=3)
     return out
 
@@ -167,35 +245,53 @@ def path_interior(offsets: np.ndarray, spacing: float) -> np.ndarray:
 def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
     points: np.ndarray,
     g: np.ndarray,
+    ginv: np.ndarray,
     maps: np.ndarray,
     scale: float,
     map_index: np.ndarray,
     foot_r2: float,
     blind: bool,
-    outside: float,
+    free: np.ndarray,
+    occlusion: bool,
+    margin: float,
     out: np.ndarray,
+    state: np.ndarray,
 ) -> None:
     height, width = maps.shape[1], maps.shape[2]
     for b in range(points.shape[0]):
         m = map_index[b]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
+                out[b, k, n] = 0.0
                 x, y = points[b, k, n, 0], points[b, k, n, 1]
                 if x * x + y * y <= foot_r2:
-                    out[b, k, n] = 1.0
+                    state[b, k, n] = FOOT
                     continue
                 w = g[b, 2, 0] * x + g[b, 2, 1] * y + g[b, 2, 2]
                 if not w > MIN_DEPTH:  # behind the camera or at the horizon (or NaN)
-                    out[b, k, n] = outside
+                    state[b, k, n] = UNSEEN
                     continue
                 u = math.floor((g[b, 0, 0] * x + g[b, 0, 1] * y + g[b, 0, 2]) / w + 0.5)
                 v = math.floor((g[b, 1, 0] * x + g[b, 1, 1] * y + g[b, 1, 2]) / w + 0.5)
                 if u < 0 or u > width - 1 or v < 0:
-                    out[b, k, n] = outside
-                elif v <= height - 1:
-                    out[b, k, n] = maps[m, int(v), int(u)] * scale
-                else:  # below the bottom edge, within the columns: the blind zone
-                    out[b, k, n] = 1.0 if blind else outside
+                    state[b, k, n] = UNSEEN
+                    continue
+                if v > height - 1:  # below the bottom edge, within the columns: the blind zone
+                    state[b, k, n] = FOOT if blind else UNSEEN
+                    continue
+                out[b, k, n] = maps[m, int(v), int(u)] * scale
+                state[b, k, n] = IN_VIEW
+                if occlusion:
+                    row = free[m, int(u)]
+                    if row >= 0 and v < row:  # above the column's first non-ground pixel
+                        vf = row + 0.5  # that pixel's bottom edge: the occluder's foot
+                        hw = ginv[b, 2, 0] * u + ginv[b, 2, 1] * vf + ginv[b, 2, 2]
+                        if hw != 0.0:
+                            fx = (ginv[b, 0, 0] * u + ginv[b, 0, 1] * vf + ginv[b, 0, 2]) / hw
+                            fy = (ginv[b, 1, 0] * u + ginv[b, 1, 1] * vf + ginv[b, 1, 2]) / hw
+                            foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
+                            if foot > MIN_DEPTH and w > foot + margin:
+                                state[b, k, n] = OCCLUDED
 
 
 def trajectory_likelihood(waypoints: np.ndarray) -> np.ndarray:
