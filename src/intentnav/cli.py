@@ -330,7 +330,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["soak"], args.minutes)
     elif args.suite == "scene-options":
-        scene_options.run(args.results, args.reproduce_out, tuple(args.seeds))
+        scene_options.run(
+            args.results, args.reproduce_out, tuple(args.seeds), split=args.split, segmentation=args.segmentation
+        )
     elif args.suite == "online":
         online.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["online"], args.ros_seconds)
     else:
@@ -860,6 +862,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=Path("runs/reproduce"),
         help="scene-options: an `intentnav reproduce` output folder",
+    )
+    p.add_argument(
+        "--split",
+        choices=["val", "test"],
+        default="test",
+        help="scene-options: the bag (val: where options are chosen)",
+    )
+    p.add_argument(
+        "--segmentation",
+        type=Path,
+        default=None,
+        help="scene-options: segment outputs with builtin/ and oracle/ (default <reproduce-out>/segment)",
     )
     p.add_argument(
         "--ros-seconds",

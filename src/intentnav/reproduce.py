@@ -198,7 +198,9 @@ class Pipeline:
             "segment",
             {"data": _fingerprint(data.inputs), "segmenter": seg.outputs["hash"]},
             self._segment(ds, seg),
-            valid=lambda p: (p / "builtin" / "trav_test.npy").exists() and (p / "oracle" / "trav_test.npy").exists(),
+            valid=lambda p: all(
+                (p / s / f"{f}_test.npy").exists() for s in ("builtin", "oracle") for f in ("trav", "free")
+            ),
         )
         ev = self._run(
             "evaluate",

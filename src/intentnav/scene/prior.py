@@ -71,7 +71,8 @@ class TrackPrior:
         pts = np.concatenate([np.asarray(t, dtype=np.float64).reshape(-1, 2) for t in tracks]) if tracks else None
         if pts is None or not len(pts):
             raise DataError("prior: no track positions to learn from")
-        prior = cls((*pts.min(0), *pts.max(0)), cfg)  # type: ignore[arg-type]
+        lo, hi = pts.min(0), pts.max(0)
+        prior = cls((lo[0], lo[1], hi[0], hi[1]), cfg)
         prior.add(pts)
         return prior
 

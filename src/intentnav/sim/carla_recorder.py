@@ -165,6 +165,7 @@ class CarlaNavigation:
                     edges.add((min(i, j), max(i, j)))
         self.edges = np.array(sorted(edges), dtype=np.int64).reshape(-1, 2)
         self.edge_kind = np.zeros(len(self.edges), dtype=np.int64)
+        self.obstacles = np.zeros((0, 4))  # CARLA's own props and walkers are in its world, not on the graph
         linked = np.unique(self.edges)
         if linked.size < 2:
             raise ConfigError("the sidewalk graph of this CARLA map has no edges")

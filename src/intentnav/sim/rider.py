@@ -8,7 +8,10 @@ possibly across a zebra crossing) and sometimes turns back; mid-way it may stop,
 (slow down with an unsteady heading) or turn around. Its commands pass through a
 joystick-like noise (Ornstein-Uhlenbeck on speed and turn rate) and the vehicle's limits
 (speed, acceleration, turn rate). It slows near obstacles and never enters an occupied cell:
-a step that would is not taken (the chair stops and turns towards its path).
+a step that would is not taken (the chair stops and turns towards its path). An obstacle
+standing on the centre line (``World.obstacles``) is passed on the block's side: the path
+bends ``detour`` metres sideways from ``detour_length`` metres before it to as far after
+(``detour_length`` > 2.5).
 
 So the future is multi-modal, and the scene explains part of it: walls, buildings, benches
 and parked cars rule out some of the directions a motion model alone would propose.
@@ -48,6 +51,8 @@ class RiderConfig:
     speed_noise: float = 0.06
     turn_noise: float = 0.2
     noise_tau: float = 0.8
+    detour: float = 1.0  # metres sideways around an obstacle on the path
+    detour_length: float = 5.0  # metres before (and after) an obstacle over which the path bends
 
 
 @dataclass
@@ -118,7 +123,19 @@ class Rider:
         length = float(np.linalg.norm(ab))
         s = float(np.clip(np.dot(p - a, ab) / max(length**2, 1e-9), 0.0, 1.0)) * length
         s = min(s + self.cfg.lookahead, length)
-        return a + ab * (s / max(length, 1e-9))
+        point = a + ab * (s / max(length, 1e-9))
+        obs = self.world.obstacles
+        if len(obs) and self.kind == 0:
+            t = ab / max(length, 1e-9)
+            rel = obs[:, :2] - a
+            along = rel @ t
+            across = np.abs(rel @ np.array([-t[1], t[0]]))
+            on = (across < 0.5) & (along > -1.0) & (along < length + 1.0)
+            if on.any():  # full offset within 2.5 m of an obstacle, none beyond detour_length
+                ramp = np.clip((self.cfg.detour_length - np.abs(s - along[on])) / (self.cfg.detour_length - 2.5), 0, 1)
+                j = int(np.argmax(ramp))
+                point = point + self.cfg.detour * ramp[j] * obs[on][j, 2:]
+        return point
 
     def step(self) -> VehicleState:
         cfg, st, rng = self.cfg, self.state, self.rng

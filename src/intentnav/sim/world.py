@@ -5,8 +5,10 @@ World frame: metres, x east, y north, z up; the ground is z = 0. The city is a g
 a curb; its interior holds buildings (with walls or fences in the gaps) or a park (grass,
 trees, benches, a footpath). Intersections have zebra crossings, roads a dashed centre line
 and parked cars along the curbs; sidewalks carry poles, traffic signs and lights, trees,
-benches and a few standing pedestrians, all in the furniture strip next to the curb so that
-the sidewalk's centre line stays free.
+benches and a few standing pedestrians in the furniture strip next to the curb, and, every
+``obstacle_spacing`` metres on average, something standing on the sidewalk's centre line itself
+(a person, a bollard, a sign, a newsstand-sized box) that a rider passes around and, on the
+approach, sees its path disappear behind: the paper's failure case (§ V).
 
 Every surface carries a Cityscapes train id (intentnav.labels.CITYSCAPES).
 Benches and other street furniture that Cityscapes has no class for are labelled **fence**
@@ -53,6 +55,7 @@ class WorldConfig:
     park_fraction: float = 0.25
     resolution: float = 0.1  # ground raster cell size
     margin: float = 30.0  # grass beyond the outer roads
+    obstacle_spacing: float = 40.0  # mean metres of sidewalk centre line between obstacles on it (0: none)
     seed: int = 0
 
 
@@ -67,6 +70,8 @@ class World:
     cylinders: (C, 5) float64 vertical cx, cy, radius, zmin, zmax; cyl_label, cyl_color.
     nodes: (V, 2) navigation nodes (sidewalk corners), edges: (E, 2) int node pairs, with
         edge_kind (E,) 0 = along a sidewalk, 1 = a zebra crossing.
+    obstacles: (O, 4) obstacles standing on a sidewalk's centre line: x, y and the unit
+        vector (towards the block's inside) of the side a rider passes them on.
     """
 
     cfg: WorldConfig
@@ -84,6 +89,7 @@ class World:
     edges: np.ndarray
     edge_kind: np.ndarray
     occupancy: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0), bool))
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -368,6 +374,50 @@ class _Builder:
                         else:
                             self.box(x1 + 0.3, y0 + s, x1 + 2.1, y0 + s + 4.2, 0, 1.5, "car", col)
 
+    def obstacles(self) -> np.ndarray:
+        """Obstacles on the sidewalks' centre lines (their own random stream, so the rest of
+        the city is the same with or without them), clear of the corners where riders turn."""
+        cfg = self.cfg
+        if cfg.obstacle_spacing <= 0:
+            return np.zeros((0, 4))
+        rng = np.random.default_rng([cfg.seed, 1])
+        off = cfg.sidewalk_width / 2 + 0.4  # the centre line the rider follows (graph nodes)
+        out = []
+        for bx in range(cfg.blocks_x):
+            for by in range(cfg.blocks_y):
+                x0, y0, x1, y1 = self.block_bounds(bx, by)
+                sides = (  # (start, end, fixed coordinate, along x?, inward unit vector)
+                    ((x0 + off, x1 - off), y0 + off, True, (0.0, 1.0)),
+                    ((x0 + off, x1 - off), y1 - off, True, (0.0, -1.0)),
+                    ((y0 + off, y1 - off), x0 + off, False, (1.0, 0.0)),
+                    ((y0 + off, y1 - off), x1 - off, False, (-1.0, 0.0)),
+                )
+                for (a, b), c, along_x, inward in sides:
+                    s = a + 8.0 + rng.uniform(0.0, cfg.obstacle_spacing)
+                    while s < b - 8.0:
+                        x, y = (s, c) if along_x else (c, s)
+                        kind = rng.choice(["person", "bollard", "sign", "box"], p=[0.5, 0.2, 0.15, 0.15])
+                        if kind == "person":
+                            self.cyl(
+                                x,
+                                y,
+                                float(rng.uniform(0.22, 0.3)),
+                                0,
+                                float(rng.uniform(1.5, 1.9)),
+                                "person",
+                                (70, 50, 110),
+                            )
+                        elif kind == "bollard":
+                            self.cyl(x, y, 0.15, 0, 1.0, "pole", (160, 160, 160))
+                        elif kind == "sign":
+                            self.cyl(x, y, 0.06, 0, 2.0, "pole", (150, 150, 150))
+                            self.box(x - 0.35, y - 0.35, x + 0.35, y + 0.35, 1.2, 2.0, "traffic sign", (220, 200, 40))
+                        else:
+                            self.box(x - 0.3, y - 0.3, x + 0.3, y + 0.3, 0, 1.6, "fence", (40, 90, 60))
+                        out.append((x, y, *inward))
+                        s += max(6.0, cfg.obstacle_spacing * rng.uniform(0.5, 1.5))
+        return np.asarray(out, dtype=np.float64).reshape(-1, 4)
+
     def graph(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Corner nodes at the sidewalk centre; sidewalk edges and zebra-crossing edges."""
         cfg = self.cfg
@@ -445,6 +495,7 @@ def build_world(cfg: WorldConfig = WorldConfig()) -> World:
         for by in range(cfg.blocks_y):
             b.block(bx, by)
     b.parked_cars()
+    obstacles = b.obstacles()
     return World(
         cfg=cfg,
         origin=b.origin,
@@ -461,4 +512,5 @@ def build_world(cfg: WorldConfig = WorldConfig()) -> World:
         edges=edges,
         edge_kind=kind,
         occupancy=b.occupancy(),
+        obstacles=obstacles,
     )
