@@ -155,9 +155,12 @@ def out_of_view(windows: Any, cameras: Any) -> np.ndarray:
     return np.array(res)
 
 
-def _occluded_states(args: tuple[Any, ...], free: np.ndarray, margin: float) -> np.ndarray:
-    """(N,) bool: the true waypoints (``args`` as waypoint_likelihood takes them, one window)
-    hidden behind a non-ground object by ``free``, the ground-truth labels' boundary."""
+def _occluded_states(
+    args: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], free: np.ndarray, margin: float
+) -> np.ndarray:
+    """(N,) bool: the true waypoints (``args``: offsets, homographies, maps, map index of one
+    window, as waypoint_likelihood takes them) hidden behind a non-ground object by ``free``,
+    the ground-truth labels' boundary."""
     from intentnav.scene.traversability import TraversabilityConfig, waypoint_likelihood
 
     # With outside_value 1 an occluded waypoint scores max(pixel, 1) = 1 and a visible
