@@ -4,6 +4,7 @@ from pathlib import Path
 import pytest
 
 from intentnav.cli import main
+from intentnav.evaluation import ablation
 
 
 @pytest.mark.slow
@@ -18,7 +19,8 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
         assert (out / "report" / fig).stat().st_size > 10_000
     for fig in ("fig4_min_k_flow.png", "fig5_examples_flow.png"):
         assert (out / "report" / fig).stat().st_size > 10_000
-    assert (out / "report" / "report.html").read_text().count("<img") == 6
+    recovered = (out / "report" / "fig_recovered.png").exists()  # a short bag may have no such failure
+    assert (out / "report" / "report.html").read_text().count("<img") == 6 + recovered
     results = json.loads((out / "evaluate" / "results.json").read_text())
     for name in ("gan", "flow", "noisy_cv"):
         assert set(results["models"][name]["seeds"]) == {"0", "1", "2"}
@@ -54,28 +56,28 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     from intentnav.benchmarks import scene_options
 
     t = scene_options.run(tmp_path / "res", out, seeds=(0,))
-    assert set(t["options"]) == {
-        "paper",
-        "path 0.25 m",
-        "memory",
-        "beta 0",
-        "beta 0.5",
-        "beta 2",
-        "memory + path 0.25 m",
-    }
+    assert set(t["options"]) == set(ablation.options("test"))
     for o in t["options"].values():
         assert 0 <= o["violations_waypoints"] <= o["violations_segments"] <= 1 and 0 < o["acceptance_rate"] <= 1
-    assert t["options"]["beta 0"]["acceptance_rate"] == 1.0  # L^0 = 1: the proposals unchanged
+    assert t["options"]["no scene (beta 0)"]["acceptance_rate"] == 1.0  # L^0 = 1: the proposals unchanged
+    assert t["options"]["no scene (beta 0)"]["truth_zero"] == 0.0  # every true waypoint scores 1 under L^0
+    assert t["depth_check"]["available"] and t["depth_check"]["within_10pct"] > 0.5
+    # occlusion awareness only lifts scores: it never zeroes a true waypoint the paper's rule keeps
+    assert t["options"]["occlusion 0.5 m"]["truth_zero"] <= t["options"]["paper"]["truth_zero"]
+    # the report's ablation and its stage outputs
+    abl = json.loads((out / "ablation" / "ablation.json").read_text())
+    assert set(abl["options"]) == set(ablation.options("test"))
+    assert "options, one by one" in (out / "report" / "report.md").read_text()
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
-    assert capsys.readouterr().out.count("unchanged, reused") == 8
+    assert capsys.readouterr().out.count("unchanged, reused") == 9
     # A corrupt cache is detected and that stage (and what depends on it) is redone.
     (out / "dataset" / "cache" / "test.npz").write_bytes(b"corrupt")
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     log = capsys.readouterr().out
-    assert "[2/8] dataset: inputs changed or cache invalid, redoing" in log
-    assert "[1/8] simulate: unchanged, reused" in log
+    assert "[2/9] dataset: inputs changed or cache invalid, redoing" in log
+    assert "[1/9] simulate: unchanged, reused" in log
 
 
 def test_unwritable_output_is_a_clear_error(tmp_path, capsys):

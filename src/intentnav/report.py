@@ -215,12 +215,14 @@ def write_report(
     info: dict[str, Any],
     examples: int,
 ) -> Path:
+    from intentnav.evaluation.ablation import table_markdown as ablation_table
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
     from intentnav.viz.figures import (
         examples_figure,
         first_person_figure,
         min_k_figure,
+        recovered_figure,
         scene_figure,
     )
 
@@ -250,6 +252,25 @@ def write_report(
     probs = seg(image)
     trav = traversability_map(probs, traversable_indices(tuple(seg.labels), ("road", "sidewalk")))
     scene_figure(image, probs, tuple(seg.labels), trav, folder / "fig3_scene.png")
+
+    abl = json.loads((out / "ablation" / "ablation.json").read_text())
+    cases = np.load(out / "ablation" / "cases.npz")
+    test = ds.load("test")
+    kinds = ("its true future passes behind an occluder", "its true future leaves the view")
+    recovered = [
+        {
+            "past": test.past[i],
+            "truth": test.future[i],
+            "paper": cases["paper"][j],
+            "options": cases["all"][j],
+            "image": ds.image("test", int(test.extras["image"][i])),
+            "camera": ds.camera("test", test, int(i)),
+            "title": f"test window {int(i)}: {kind}",
+        }
+        for j, (i, kind) in enumerate(zip(cases["index"], kinds, strict=False))
+    ]
+    if recovered:
+        recovered_figure(recovered, folder / "fig_recovered.png")
 
     ours = summarise(results["models"]["gan"], "builtin")
     oracle = summarise(results["models"]["gan"], "oracle")
@@ -320,6 +341,33 @@ def write_report(
             "## Fig. 1: first-person view",
             "",
             "![first person](fig1_first_person.png)",
+            "",
+        ]
+    lines += [
+        "## Beyond the paper's scene model: the options, one by one",
+        "",
+        f"intentnav's flow (seed {abl['seed']}) on the {abl['windows']} test windows, fused one by one in time "
+        f"order with seeds shared by every row (paired), k = {k}, min_k per agent; {abl['out_of_view_windows']} "
+        "windows' true futures leave the camera's view. Options: the whole path checked every 0.25 m, the "
+        "ground memory of earlier frames for waypoints out of view, occlusion awareness (waypoints behind the "
+        "free-space boundary are unseen, not blocked), the prior of where the training bags' rider went, soft "
+        "acceptance L^beta; *all*: every one on (constants chosen on the validation bag, `intentnav benchmark "
+        "scene-options --split val`). Violations: accepted waypoints / segments on ground the simulated world "
+        "calls not traversable. Truth scored 0: true waypoints the option scores 0; recovered: of those the "
+        "paper's rule scores 0, the share now above 0 (all / behind an occluder). The simulated rider's true "
+        f"waypoints lie hidden behind something {abl['hidden_truth_waypoints']:.2%} of the time, in "
+        f"{abl['hidden_truth_windows']:.1%} of windows. `intentnav benchmark scene-options` repeats this over "
+        "five seeds.",
+        "",
+        *ablation_table(abl["options"], k),
+        "",
+    ]
+    if recovered:
+        lines += [
+            "Two failures of the paper's rule that the options recover: the paper's accepted samples (blue) "
+            "and those with every option on (red), ground truth green.",
+            "",
+            "![recovered failures](fig_recovered.png)",
             "",
         ]
     lines += [

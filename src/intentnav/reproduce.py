@@ -12,7 +12,9 @@ stopped in, GAN training from its last checkpoint):
 6. segment    P(traversable) of the test images: built-in network and the oracle labels
 7. evaluate   Table 1 and the min_k curves, with and without scene information, per model
               and seed, and the two baselines (constant velocity, noisy constant velocity)
-8. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5)
+8. ablation   the scene model's options beside the paper's rule (evaluation.ablation), for
+              the first flow seed, and the windows the pictures of recovered failures show
+9. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5, recovered failures)
 """
 
 from __future__ import annotations
@@ -94,7 +96,7 @@ class Pipeline:
         self.cfg, self.force, self.log = cfg, force, log
         self.out = Path(cfg.out)
         self.stages: list[Stage] = []
-        self.total = 8
+        self.total = 9
 
     # -- bookkeeping ---------------------------------------------------------------------
     def _preflight(self) -> None:
@@ -213,9 +215,25 @@ class Pipeline:
             self._evaluate(ds, cfg.seeds),
             valid=lambda p: (p / "results.json").exists(),
         )
+        abl = self._run(
+            "ablation",
+            {
+                "flow": _fingerprint(trained["flow"].inputs),
+                "segment": _fingerprint(segd.inputs),
+                "k": cfg.k,
+                "options": {name: asdict(o) for name, o in ablation_options().items()},
+            },
+            self._ablation(ds, cfg.seeds[0]),
+            valid=lambda p: (p / "ablation.json").exists() and (p / "cases.npz").exists(),
+        )
         rep = self._run(
             "report",
-            {"evaluate": _fingerprint(ev.inputs), "version": __version__, "examples": cfg.examples},
+            {
+                "evaluate": _fingerprint(ev.inputs),
+                "ablation": _fingerprint(abl.inputs),
+                "version": __version__,
+                "examples": cfg.examples,
+            },
             self._report(ds, seg),
         )
         return {"report": rep.outputs["report"], "results": ev.outputs["results"]}
@@ -335,6 +353,57 @@ class Pipeline:
 
         return fn
 
+    def _ablation(self, ds: BagDataset, seed: int) -> Callable[[Path], dict[str, Any]]:
+        def fn(folder: Path) -> dict[str, Any]:
+            import numpy as np
+            from tqdm import tqdm
+
+            from intentnav.evaluation import ablation
+            from intentnav.io import atomic_path
+            from intentnav.model.training import load_model
+            from intentnav.sim.world import WorldConfig, build_world
+
+            record = json.loads((self.out / "simulate" / "stage.json").read_text())["inputs"]["record"]
+            world = build_world(WorldConfig(**record["world"]))
+            test = ds.load("test")
+            scene = ds.scene_inputs("test", test, self.out / "segment" / "builtin")
+            oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
+            hidden = ablation.hidden_truth(test, oracle, ablation.CHOSEN.occlusion_margin)
+            chosen = ablation_options()
+            motion = load_model(self.out / "flow" / f"seed{seed}" / "best.pt")
+            with tqdm(
+                total=len(chosen), desc=f"ablation of the scene options (flow seed {seed})", unit="option"
+            ) as bar:
+                rows, kept = ablation.run_options(
+                    motion,
+                    test,
+                    scene,
+                    ds.load("train"),
+                    seed,
+                    chosen,
+                    world.blocked,
+                    hidden,
+                    self.cfg.k,
+                    keep=("paper", "all"),
+                    progress=lambda _: bar.update(),
+                )
+            cases = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
+            with atomic_path(folder / "cases.npz") as tmp:
+                np.savez(tmp, index=cases, paper=kept["paper"][cases], all=kept["all"][cases])
+            summary = {
+                "seed": seed,
+                "model": "flow",
+                "windows": len(test),
+                "out_of_view_windows": int(ablation.out_of_view(test, scene).sum()),
+                "hidden_truth_waypoints": float(hidden.mean()),
+                "hidden_truth_windows": float(hidden.any(1).mean()),
+                "options": {name: ablation.summary([row]) for name, row in rows.items()},
+            }
+            write_json(summary, folder / "ablation.json")
+            return {"ablation": str(folder / "ablation.json")}
+
+        return fn
+
     def _report(self, ds: BagDataset, seg: Stage) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.report import write_report
@@ -353,6 +422,13 @@ class Pipeline:
             return {"report": str(path)}
 
         return fn
+
+
+def ablation_options() -> dict[str, Any]:
+    """The scene options the report's ablation compares (evaluation.ablation.options)."""
+    from intentnav.evaluation.ablation import options
+
+    return options("test")
 
 
 def _cache_ok(cache: Path) -> bool:

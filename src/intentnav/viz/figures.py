@@ -192,3 +192,51 @@ def first_person_figure(
     _draw_image(a, image, camera, past, truth, accepted, np.zeros((0,) + truth.shape))
     a.legend(loc="lower left", fontsize=8, framealpha=0.8)
     return _save(fig, path, 110)
+
+
+def recovered_figure(cases: list[dict[str, Any]], path: str | Path) -> Path:
+    """Failures of the paper's rule that the scene options recover, one row per case: (left)
+    the world frame with the past (black), ground truth (green), the paper's accepted samples
+    (blue) and those with every option on (red); (right) the same on the camera image.
+
+    Each case: past (M, 2), truth (N, 2), paper (k, N, 2), options (k, N, 2) metres, world
+    frame; image (H, W, 3); camera (geometry.Camera); title.
+    """
+    fig, axes = plt.subplots(len(cases), 2, figsize=(10, 3.6 * len(cases)), constrained_layout=True, squeeze=False)
+    for row, c in zip(axes, cases, strict=True):
+
+        def draw(
+            a: Axes, to_plot: Callable[[np.ndarray], np.ndarray], truth_colour: str, case: dict[str, Any] = c
+        ) -> None:
+            def line(traj: np.ndarray, **kw: Any) -> None:
+                xy = to_plot(np.concatenate([case["past"][-1:], traj]))
+                a.plot(xy[:, 0], xy[:, 1], **kw)
+
+            for s_ in case["paper"]:
+                line(s_, color="tab:blue", alpha=0.45, lw=0.8)
+            for s_ in case["options"]:
+                line(s_, color="tab:red", alpha=0.45, lw=0.8)
+            line(case["paper"].mean(0), color="tab:blue", lw=2.5, label="paper's rule (mean bold)")
+            line(case["options"].mean(0), color="tab:red", lw=2.5, label="every option on (mean bold)")
+            line(case["truth"], color=truth_colour, lw=2, label="ground truth")
+
+        a = row[0]
+        a.plot(c["past"][:, 0], c["past"][:, 1], "k.-", lw=2, label="observed past")
+        draw(a, lambda xy: xy, "tab:green")
+        a.set_aspect("equal")
+        a.set_title(c.get("title", ""), fontsize=9)
+        a.set_xlabel("x (m)")
+        a.set_ylabel("y (m)")
+        a.legend(fontsize=7, loc="best")
+        cam = c["camera"]
+
+        def to_pixels(xy: np.ndarray, camera: Camera = cam) -> np.ndarray:
+            pix, _, vis = camera.project(xy)
+            return np.where(vis[:, None], pix, np.nan)
+
+        row[1].imshow(c["image"])
+        draw(row[1], to_pixels, "lime")
+        row[1].set_xlim(0, cam.width)
+        row[1].set_ylim(cam.height, 0)
+        row[1].set_axis_off()
+    return _save(fig, path, 100)

@@ -1,0 +1,311 @@
+"""The scene model's options beside the paper's rule, on one bag's windows (the ablation of
+``benchmark scene-options`` and of the reproduce report).
+
+Options (each against the paper's rule on the same windows, seeds and proposals):
+- ``path`` (``TraversabilityConfig.path_spacing``): each segment between waypoints checked too;
+- ``memory`` (``scene.memory.GroundMemory``): waypoints outside the view scored from what the
+  earlier frames of the bag saw there;
+- ``occlusion`` (``TraversabilityConfig.occlusion``): waypoints behind the free-space boundary
+  count as unseen, not blocked;
+- ``prior`` (``scene.prior.TrackPrior``): where the training bags' rider went, combined with
+  the segmentation (``prior_combine``);
+- ``beta`` (``FusionConfig.beta``): soft acceptance with probability L^beta, from beta = 0 (no
+  scene: the proposals) through 1 (the paper's) to 2;
+- ``all``: every option on.
+Windows are fused one by one in time order (the memory needs the frames before each window)
+with per-window seeds shared by every option, so the rows are paired.
+
+Per option: ADE/FDE of the random, mean and min_k selections, the acceptance rate, the
+*violation rate* (where the world is known, the simulator: the share of accepted waypoints,
+and of their segments checked every 0.25 m, on ground that is not traversable), min_k ADE on
+the windows whose true future leaves the camera's view, and how the option scores the *true*
+futures: the share of true waypoints scored 0, and of those the paper's rule scores 0, the share
+it recovers (scores above 0) — all of them, and those hidden behind an occluder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from intentnav.data.windows import SceneInputs, WindowSet
+from intentnav.estimator import IntentEstimator
+from intentnav.evaluation.experiments import evaluate
+from intentnav.fusion.rejection import FusionConfig
+from intentnav.metrics import scene_violations
+from intentnav.model.motion import MotionModel
+from intentnav.scene.memory import GroundMemory
+from intentnav.scene.prior import PriorConfig, TrackPrior
+from intentnav.scene.traversability import TraversabilityConfig, waypoint_likelihood
+
+PATH_SPACING = 0.25  # metres
+
+
+@dataclass(frozen=True)
+class Option:
+    """What one row changes against the paper's rule."""
+
+    path_spacing: float = 0.0
+    beta: float = 1.0
+    memory: bool = False
+    occlusion: bool = False
+    occlusion_margin: float = 0.5
+    prior: str = ""  # "" (none) or TraversabilityConfig.prior_combine
+    prior_floor: float = 0.2
+
+    def traversability(self, blind_zone: bool) -> TraversabilityConfig:
+        return TraversabilityConfig(
+            blind_zone=blind_zone,
+            path_spacing=self.path_spacing,
+            occlusion=self.occlusion,
+            occlusion_margin=self.occlusion_margin,
+            prior_combine=self.prior or "fallback",
+        )
+
+
+# Chosen on the validation bag (`benchmark scene-options --split val`,
+# benchmarks/results/scene_options_val.md):
+CHOSEN = Option(
+    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=0.5, prior="product", prior_floor=0.2
+)
+
+
+def options(split: str = "test") -> dict[str, Option]:
+    """Option name -> Option; "paper" is the paper's rule. The validation bag also gets the
+    grids the constants of CHOSEN are picked from."""
+    c = CHOSEN
+    out = {
+        "paper": Option(),
+        "no scene (beta 0)": Option(beta=0.0),
+        "beta 0.5": Option(beta=0.5),
+        "beta 2": Option(beta=2.0),
+        f"path {PATH_SPACING:g} m": Option(path_spacing=PATH_SPACING),
+        "memory": Option(memory=True),
+        f"occlusion {c.occlusion_margin:g} m": Option(occlusion=True, occlusion_margin=c.occlusion_margin),
+        f"prior {c.prior} floor {c.prior_floor:g}": Option(prior=c.prior, prior_floor=c.prior_floor),
+        "all": c,
+    }
+    if split == "val":
+        for m in (0.25, 1.0):
+            out[f"occlusion {m:g} m"] = Option(occlusion=True, occlusion_margin=m)
+        for mode in TraversabilityConfig.COMBINE:
+            for floor in (0.05, 0.2, 0.5):
+                out.setdefault(f"prior {mode} floor {floor:g}", Option(prior=mode, prior_floor=floor))
+        out["all, beta 0.5"] = replace(c, beta=0.5)
+        out["all, beta 2"] = replace(c, beta=2.0)
+        out["all but prior"] = replace(c, prior="")
+    return out
+
+
+def training_prior(train: WindowSet, floor: float) -> TrackPrior:
+    """Where the training bags' rider went: each training window's current position (windows
+    are one step apart, so these are the drives' tracks), bag by bag."""
+    bags = train.extras["bag"]
+    tracks = [train.past[bags == b, -1] for b in np.unique(bags)]
+    return TrackPrior.from_tracks(tracks, PriorConfig(floor=floor))
+
+
+def fuse_in_time_order(
+    est: IntentEstimator,
+    windows: WindowSet,
+    scene: SceneInputs,
+    seed: int,
+    memory: GroundMemory | None,
+    prior: TrackPrior | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rejection sampling window by window in time order (window i seeded seed * 100003 + i,
+    the same for every option: paired comparisons). With ``memory``, each window sees a
+    GroundMemory of the frames of the windows before it. Returns samples (W, k, N, 2) metres,
+    each window's acceptance rate (W,) and the scene likelihood of each true waypoint (W, N)."""
+    samples = np.zeros((len(windows), est.fusion.k, windows.pred_len, 2))
+    acceptance = np.zeros(len(windows))
+    truth = np.zeros((len(windows), windows.pred_len))
+    free = scene.free_space if est.trav_cfg.occlusion else None
+    for i in np.argsort(windows.extras["time"], kind="stable"):
+        current = windows.past[i, -1]
+        truth[i] = waypoint_likelihood(
+            (windows.future[i] - current)[None, None],
+            scene.cameras[i].relative_to(current)[None],
+            scene.maps,
+            scene.map_index[i : i + 1],
+            est.trav_cfg,
+            memory,
+            current[None],
+            free,
+            prior,
+        )[0, 0]
+        res = est.estimate_batch(
+            windows.past[i : i + 1],
+            scene.maps,
+            [scene.cameras[i]],
+            scene.map_index[i : i + 1],
+            seed=seed * 100_003 + int(i),
+            memory=memory,
+            free_space=free,
+            prior=prior,
+        )
+        samples[i], acceptance[i] = res.samples[0], res.acceptance_rate[0]
+        if memory is not None:
+            memory.add(scene.map(i), scene.cameras[i], float(windows.extras["time"][i]))
+    return samples, acceptance, truth
+
+
+def out_of_view(windows: WindowSet, scene: SceneInputs) -> np.ndarray:
+    """(W,) bool: the true future has a waypoint outside the camera's view (not at the foot,
+    not in the blind zone below the image)."""
+    res = []
+    for i in range(len(windows)):
+        cam = scene.cameras[i]
+        pix, _, vis = cam.project(windows.future[i])
+        below = np.isfinite(pix).all(-1) & (pix[:, 1] >= cam.height - 0.5)
+        near = np.linalg.norm(windows.future[i] - windows.past[i, -1], axis=-1) <= 0.5
+        res.append(bool((~(vis | below | near)).any()))
+    return np.array(res)
+
+
+def hidden_truth(windows: WindowSet, oracle: SceneInputs, margin: float) -> np.ndarray:
+    """(W, N) bool: true waypoints that the ground-truth labels (``oracle``, with free-space
+    rows) show hidden behind a non-ground object, more than ``margin`` metres beyond its foot."""
+    if oracle.free_space is None:
+        raise ValueError("the oracle scene inputs need free-space rows")
+    # With outside_value 1 an occluded waypoint scores max(pixel, 1) = 1 where the unaware
+    # rule reads the occluder's pixel: the difference marks exactly the occluded ones.
+    aware = TraversabilityConfig(occlusion=True, occlusion_margin=margin, outside_value=1.0)
+    plain = TraversabilityConfig(outside_value=1.0)
+    cur = windows.past[:, -1]
+    offsets = (windows.future - cur[:, None])[:, None]
+    g = np.stack([oracle.cameras[i].relative_to(cur[i]) for i in range(len(windows))])
+    a = waypoint_likelihood(offsets, g, oracle.maps, oracle.map_index, aware, free_space=oracle.free_space)
+    b = waypoint_likelihood(offsets, g, oracle.maps, oracle.map_index, plain)
+    return np.asarray(a[:, 0] > b[:, 0])
+
+
+def run_options(
+    motion: MotionModel,
+    windows: WindowSet,
+    scene: SceneInputs,
+    train: WindowSet,
+    seed: int,
+    chosen: dict[str, Option],
+    blocked: Callable[[np.ndarray], np.ndarray] | None = None,
+    hidden: np.ndarray | None = None,
+    k: int = 20,
+    keep: tuple[str, ...] = (),
+    progress: Callable[[str], None] | None = None,
+) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
+    """Every option of ``chosen`` for one motion model and seed. ``blocked`` (world points
+    -> bool, where the world is known) gives the violation rates; ``hidden`` (W, N) the
+    occluded true waypoints. Returns a row per option (the first must be "paper": recovery is
+    measured against it) and the samples of the options named in ``keep``."""
+    if next(iter(chosen)) != "paper":
+        raise ValueError("the first option must be the paper's rule")
+    outside = out_of_view(windows, scene)
+    priors: dict[float, TrackPrior] = {}
+    rows: dict[str, dict[str, Any]] = {}
+    kept: dict[str, np.ndarray] = {}
+    paper_truth = np.zeros(0)
+    for name, o in chosen.items():
+        est = IntentEstimator(
+            motion, None, o.traversability(scene.blind_zone), FusionConfig(k=k, seed=seed, beta=o.beta)
+        )
+        prior = None
+        if o.prior:
+            if o.prior_floor not in priors:
+                priors[o.prior_floor] = training_prior(train, o.prior_floor)
+            prior = priors[o.prior_floor]
+        samples, acceptance, truth = fuse_in_time_order(
+            est, windows, scene, seed, GroundMemory() if o.memory else None, prior
+        )
+        if name == "paper":
+            paper_truth = truth
+        if name in keep:
+            kept[name] = samples
+        zero = paper_truth <= 0
+        sub = evaluate(samples[outside], windows.subset(np.flatnonzero(outside))) if outside.any() else None
+        row: dict[str, Any] = {
+            "seed": seed,
+            "metrics": evaluate(samples, windows)["metrics"],
+            "acceptance_rate": float(acceptance.mean()),
+            "out_of_view_min_k_ade": float("nan") if sub is None else sub["metrics"]["min_k_per_agent"]["ade"],
+            "truth_zero": float((truth <= 0).mean()),
+            "truth_recovered": float((truth[zero] > 0).mean()) if zero.any() else float("nan"),
+            "truth_hidden_recovered": float("nan"),
+            "min_k_ade_per_window": np.linalg.norm(samples - windows.future[:, None], axis=-1).mean(-1).min(1),
+        }
+        if hidden is not None and (hidden & zero).any():
+            row["truth_hidden_recovered"] = float((truth[hidden & zero] > 0).mean())
+        if blocked is not None:
+            row["violations"] = scene_violations(samples, windows.past[:, -1], blocked)
+        rows[name] = row
+        if progress is not None:
+            progress(f"{name}: min_{k} ADE {row['metrics']['min_k_per_agent']['ade']:.3f}")
+    return rows, kept
+
+
+def summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over seeds of one option's rows (``runs``), the rows themselves kept (without
+    their per-window arrays)."""
+
+    def mean(*path: str) -> float:
+        vals = []
+        for r in runs:
+            v: Any = r
+            for key in path:
+                v = v[key]
+            vals.append(float(v))
+        vals = [v for v in vals if np.isfinite(v)]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    out: dict[str, Any] = {"runs": [{k: v for k, v in r.items() if not isinstance(v, np.ndarray)} for r in runs]}
+    for proto in ("random", "mean", "min_k_per_agent"):
+        for m in ("ade", "fde"):
+            out[f"{proto}_{m}"] = mean("metrics", proto, m)
+    for key in ("acceptance_rate", "out_of_view_min_k_ade", "truth_zero", "truth_recovered", "truth_hidden_recovered"):
+        out[key] = mean(key)
+    if all("violations" in r for r in runs):
+        out["violations_waypoints"] = mean("violations", "waypoints")
+        out["violations_segments"] = mean("violations", "segments")
+    return out
+
+
+def table_markdown(rows: dict[str, dict[str, Any]], k: int, base: str = "no scene (beta 0)") -> list[str]:
+    """The ablation table, one line per option (``rows``: option -> summary); changes of
+    min_k against the ``base`` row."""
+    b = rows[base]
+    lines = [
+        f"| option | random ADE / FDE | mean ADE / FDE | min_{k} ADE / FDE | min_{k} change ADE / FDE | acceptance "
+        f"| violations waypoints / segments | out-of-view min_{k} ADE | truth scored 0 | recovered all / hidden |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, o in rows.items():
+        ca = 100 * (o["min_k_per_agent_ade"] / b["min_k_per_agent_ade"] - 1)
+        cf = 100 * (o["min_k_per_agent_fde"] / b["min_k_per_agent_fde"] - 1)
+        viol = (
+            f"{o['violations_waypoints']:.2%} / {o['violations_segments']:.2%}" if "violations_waypoints" in o else "-"
+        )
+        lines.append(
+            f"| {name} | {o['random_ade']:.3f} / {o['random_fde']:.3f} | {o['mean_ade']:.3f} / {o['mean_fde']:.3f} "
+            f"| {o['min_k_per_agent_ade']:.3f} / {o['min_k_per_agent_fde']:.3f} | {ca:+.1f} % / {cf:+.1f} % "
+            f"| {o['acceptance_rate']:.3f} | {viol} | {o['out_of_view_min_k_ade']:.3f} | {o['truth_zero']:.2%} "
+            f"| {o['truth_recovered']:.1%} / {o['truth_hidden_recovered']:.1%} |"
+        )
+    return lines
+
+
+def recovered_cases(
+    windows: WindowSet, scene: SceneInputs, paper: dict[str, Any], other: dict[str, Any], hidden: np.ndarray
+) -> np.ndarray:
+    """Up to two windows where the paper's rule fails and ``other`` (an option's row of
+    ``run_options``) recovers: the true future passing behind an occluder, and leaving the
+    view; each the one whose per-window min_k ADE improves most. Returns their indices."""
+    gain = paper["min_k_ade_per_window"] - other["min_k_ade_per_window"]
+    out: list[int] = []
+    for pool in (hidden.any(1), out_of_view(windows, scene)):
+        score = np.where(pool & (gain > 0), gain, -np.inf)
+        score[out] = -np.inf
+        if np.isfinite(score).any():
+            out.append(int(np.argmax(score)))
+    return np.asarray(out, dtype=np.int64)
