@@ -44,17 +44,17 @@ def test_windowing_rules_by_hand(tmp_path):
         if f == 30:
             rows.append(f"{f}\t3\t5\t5")
     data = read_sgan_file(_write(tmp_path, "\n".join(rows)))
-    traj, window = sgan_windows(data, obs_len=2, pred_len=1)
+    traj, window, _ = sgan_windows(data, obs_len=2, pred_len=1)
     assert window.tolist() == [0, 0]  # window 1 has only ped 1 (ped 2 lacks frame 30)
     np.testing.assert_allclose(traj[0, :, 0], [0.0, 1.0, 2.0])
     assert traj[0, 0, 1] == 0.1235  # rounded to 4 decimals, as sgan
-    traj, window = sgan_windows(data, obs_len=2, pred_len=1, min_agents=1)
+    traj, window, _ = sgan_windows(data, obs_len=2, pred_len=1, min_agents=1)
     assert window.tolist() == [0, 0, 1]
 
 
 def test_gaps_between_frames_are_ignored_like_sgan(tmp_path):
     rows = [f"{f}\t{p}\t{f}\t{p}" for f in (0, 10, 500, 510) for p in (1, 2)]
-    traj, window = sgan_windows(read_sgan_file(_write(tmp_path, "\n".join(rows))), 2, 2)
+    traj, window, _ = sgan_windows(read_sgan_file(_write(tmp_path, "\n".join(rows))), 2, 2)
     assert traj.shape == (2, 4, 2) and window.tolist() == [0, 0]
 
 

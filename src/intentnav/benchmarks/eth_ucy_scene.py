@@ -1,7 +1,12 @@
 """``intentnav benchmark eth-ucy-scene``: the paper's Table 1 on each ETH/UCY test scene, with
 the scene's walkable mask as the segmentation and its homography as the camera, for the
-checkpoints of the ``eth-ucy`` pieces (trained first where missing). Pieces in
-``<results>/eth_ucy_scene/runs/``, merged into ``eth_ucy_scene.json`` and ``.md``."""
+checkpoints of the ``eth-ucy`` pieces (trained first where missing); and the same with the
+mask combined with a prior learned from where people walked (``scene.prior``, combined by
+"max": ground people walked counts as walkable whatever the mask says). The prior is causal:
+for each window, the training recordings filmed at the same place (``SAME_PLACE``; none for
+eth and hotel) and every position of the test recording observed up to the window's present,
+nothing after. Pieces in ``<results>/eth_ucy_scene/runs/``, merged into ``eth_ucy_scene.json``
+and ``.md``."""
 
 from __future__ import annotations
 
@@ -9,18 +14,69 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from intentnav.benchmarks import eth_ucy, runner
 from intentnav.data.eth_ucy import SCENES
 from intentnav.metrics import PROTOCOLS
 
 SUITE = "eth_ucy_scene"
 SCENE_FOOT_RADIUS = 0.5  # metres
+# Fixed before any test run: masks miss where people do walk (shop doors), so the prior may
+# only lift the mask ("max"); the floor is the wheelchair validation bag's choice.
+PRIOR_COMBINE = "max"
+
+
+def mask_prior(adapter: Any, scene: Any, floor: float) -> Any:
+    """A TrackPrior over the scene mask's world extent, holding the same-place recordings."""
+    from intentnav.scene.prior import PriorConfig, TrackPrior
+
+    cam = scene.cameras[0]
+    corners = np.array([[0, 0, 1], [cam.width, 0, 1], [0, cam.height, 1], [cam.width, cam.height, 1]], float)
+    world = np.linalg.solve(cam.ground_to_pixel, corners.T).T
+    world = world[:, :2] / world[:, 2:]
+    lo, hi = world.min(0), world.max(0)
+    prior = TrackPrior((lo[0], lo[1], hi[0], hi[1]), PriorConfig(floor=floor))
+    for track in adapter.place_tracks():
+        prior.add(track)
+    return prior
+
+
+def prior_vs_mask(prior: Any, scene: Any, test: Any) -> dict[str, float]:
+    """How the prior at the end of the test recording compares with the walkable mask: the
+    share of the mask's walkable and blocked ground the prior rates above 0.5, and of the true
+    test positions on blocked mask pixels, the share the prior rates above 0.5."""
+    cam = scene.cameras[0]
+    mask = scene.maps[0] > 0.5
+    v, u = np.mgrid[0 : cam.height : 4, 0 : cam.width : 4]
+    pix = np.stack([u.ravel() + 0.5, v.ravel() + 0.5, np.ones(u.size)])
+    world = np.linalg.solve(cam.ground_to_pixel, pix).T
+    p = prior.lookup(world[:, :2] / world[:, 2:]) > 0.5
+    m = mask[v.ravel(), u.ravel()]
+    pts = np.concatenate([test.past.reshape(-1, 2), test.future.reshape(-1, 2)])
+    pp, _, vis = cam.project(pts)
+    uv = np.floor(pp[vis] + 0.5).astype(int)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    blocked = ~mask[uv[ok, 1], uv[ok, 0]]
+    on_blocked = pts[vis][ok][blocked]
+    return {
+        "walkable_rated_walked": float(p[m].mean()) if m.any() else float("nan"),
+        "blocked_rated_walked": float(p[~m].mean()) if (~m).any() else float("nan"),
+        "truth_on_blocked": float(blocked.mean()) if blocked.size else float("nan"),
+        "truth_on_blocked_rated_walked": float((prior.lookup(on_blocked) > 0.5).mean())
+        if len(on_blocked)
+        else float("nan"),
+    }
 
 
 def scene_one(job: runner.Job) -> dict[str, Any]:
     """Table 1 with and without the walkable mask for one (scene, seed) checkpoint."""
+    import dataclasses
+
     from intentnav.data.eth_ucy import EthUcy
-    from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
+    from intentnav.estimator import IntentEstimator
+    from intentnav.evaluation import ablation
+    from intentnav.evaluation.experiments import evaluate, evaluate_with_scene, scene_estimator
     from intentnav.io import write_json
     from intentnav.model.training import load_model
 
@@ -34,7 +90,32 @@ def scene_one(job: runner.Job) -> dict[str, Any]:
     est = scene_estimator(load_model(ckpt), scene, k=eth_ucy.PROTOCOL["k"], foot_radius=SCENE_FOOT_RADIUS)
     w0 = time.perf_counter()
     report, _, _ = evaluate_with_scene(est, test, scene, seed=0)
-    for part in ("no_scene", "with_scene"):
+    # The mask with the causal prior (its seeds per moment, so not paired draw for draw with
+    # with_scene; both are paired with no_scene only through the model and the windows).
+    floor = ablation.CHOSEN.prior_floor
+    base = mask_prior(adapter, scene, floor)
+    timed = adapter.timed_positions("test")
+    est_prior = IntentEstimator(
+        est.motion,
+        None,
+        dataclasses.replace(est.trav_cfg, prior_combine=PRIOR_COMBINE),
+        est.fusion,
+    )
+    samples = ablation.fuse_with_causal_prior(est_prior, test, scene, 0, base, timed)
+    report["with_prior"] = evaluate(samples, test)
+    report["change_pct_prior"] = {
+        proto: {
+            m: 100.0 * (report["with_prior"]["metrics"][proto][m] / report["no_scene"]["metrics"][proto][m] - 1.0)
+            for m in ("ade", "fde")
+        }
+        for proto in PROTOCOLS
+    }
+    end = base.copy()
+    for rows in timed:
+        end.add(rows[:, 1:])
+    report["prior"] = {"combine": PRIOR_COMBINE, "floor": floor, "place_tracks": len(adapter.place_tracks())}
+    report["prior"].update(prior_vs_mask(end, scene, test))
+    for part in ("no_scene", "with_scene", "with_prior"):
         report[part].pop("curve")
     record = {
         "model": job["model"],
@@ -58,6 +139,8 @@ def run(pieces: eth_ucy.Pieces) -> dict[str, Any]:
 
 def merge(results: Path) -> dict[str, Any]:
     """Aggregate the pieces into eth_ucy_scene.json and .md."""
+    from intentnav.evaluation import ablation
+
     per_scene: dict[str, Any] = {}
     for scene, all_rs in runner.by_scene(runner.load_pieces(Path(results) / SUITE / "runs"), SCENES).items():
         per_scene[scene] = {}
@@ -66,14 +149,22 @@ def merge(results: Path) -> dict[str, Any]:
             if not rs:
                 continue
             entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
+            prior = all("with_prior" in r for r in rs)
+            parts = ("no_scene", "with_scene", "with_prior") if prior else ("no_scene", "with_scene")
             for proto in PROTOCOLS:
                 entry[proto] = {
                     part: {m: runner.stats([r[part]["metrics"][proto][m] for r in rs]) for m in ("ade", "fde")}
-                    for part in ("no_scene", "with_scene")
+                    for part in parts
                 }
                 entry[proto]["change_pct"] = {
                     m: runner.stats([r["change_pct"][proto][m] for r in rs]) for m in ("ade", "fde")
                 }
+                if prior:
+                    entry[proto]["change_pct_prior"] = {
+                        m: runner.stats([r["change_pct_prior"][proto][m] for r in rs]) for m in ("ade", "fde")
+                    }
+            if prior:
+                entry["prior"] = rs[0]["prior"]
             for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
                 entry[key] = runner.stats([r["fusion"][key] for r in rs])
             entry["windows"] = rs[0]["with_scene"]["windows"]
@@ -87,24 +178,51 @@ def merge(results: Path) -> dict[str, Any]:
         "8 → 12 steps at 0.4 s, k = 20, ADE/FDE in metres, mean ± std over seeds (change: mean "
         "of the per-seed changes). Generated by `intentnav benchmark eth-ucy-scene`.",
         "",
-        "| scene | model | selection | ADE no scene | ADE scene | ADE change | FDE no scene | FDE scene "
-        "| FDE change | acceptance rate | proposals / window |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "*Mask + prior*: the mask combined (max) with the causal prior of where people walked "
+        f"(floor {ablation.CHOSEN.prior_floor:g}, chosen on the wheelchair validation bag; combination fixed "
+        "before any test run). Its draws are seeded per moment, so it is paired with the other two columns "
+        "only through the model and the windows.",
+        "",
+        "| scene | model | selection | ADE no scene | ADE mask | change | ADE mask + prior | change "
+        "| FDE no scene | FDE mask | change | FDE mask + prior | change | acceptance (mask) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def cell(p_: dict[str, Any], part: str, change: str, m: str) -> str:
+        if part not in p_:
+            return "- | -"
+        return f"{runner.fmt(p_[part][m])} | {p_[change][m]['mean']:+.1f}%"
+
     for scene, models in per_scene.items():
         for j, (model, e) in enumerate(models.items()):
             for i, proto in enumerate(PROTOCOLS):
                 p_ = e[proto]
                 acc = f"{e['acceptance_rate_mean']['mean']:.3f}" if i == 0 else ""
-                props = f"{e['proposals_mean']['mean']:.1f}" if i == 0 else ""
                 lines.append(
                     f"| {scene if i == j == 0 else ''} | {eth_ucy.LABELS[model] if i == 0 else ''} "
-                    f"| {proto.replace('min_k', 'min_20')} "
-                    f"| {runner.fmt(p_['no_scene']['ade'])} | {runner.fmt(p_['with_scene']['ade'])} "
-                    f"| {p_['change_pct']['ade']['mean']:+.1f}% "
-                    f"| {runner.fmt(p_['no_scene']['fde'])} | {runner.fmt(p_['with_scene']['fde'])} "
-                    f"| {p_['change_pct']['fde']['mean']:+.1f}% | {acc} | {props} |"
+                    f"| {proto.replace('min_k', 'min_20')} | {runner.fmt(p_['no_scene']['ade'])} "
+                    f"| {cell(p_, 'with_scene', 'change_pct', 'ade')} "
+                    f"| {cell(p_, 'with_prior', 'change_pct_prior', 'ade')} "
+                    f"| {runner.fmt(p_['no_scene']['fde'])} | {cell(p_, 'with_scene', 'change_pct', 'fde')} "
+                    f"| {cell(p_, 'with_prior', 'change_pct_prior', 'fde')} | {acc} |"
                 )
+    priors = [(sc, e["prior"]) for sc, models in per_scene.items() for e in list(models.values())[:1] if "prior" in e]
+    if priors:
+        lines += [
+            "",
+            "The prior against the walkable mask, at the end of each test recording: the share of the mask's "
+            "walkable and of its blocked ground that the prior rates above 0.5, the share of true test positions "
+            "on blocked mask pixels, and of those, the share the prior rates above 0.5.",
+            "",
+            "| scene | same-place training tracks | mask walkable, prior > 0.5 | mask blocked, prior > 0.5 "
+            "| truth on blocked mask | of those, prior > 0.5 |",
+            "|---|---|---|---|---|---|",
+        ]
+        for sc, pr in priors:
+            lines.append(
+                f"| {sc} | {pr['place_tracks']} | {pr['walkable_rated_walked']:.1%} | {pr['blocked_rated_walked']:.1%} "
+                f"| {pr['truth_on_blocked']:.1%} | {pr['truth_on_blocked_rated_walked']:.1%} |"
+            )
     lines.append("")
     runner.write_table(results, SUITE, table, "\n".join(lines))
     return table

@@ -24,6 +24,16 @@ from intentnav.geometry.camera import Camera
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 DEFAULT_ROOT = Path("../shared/data/eth_ucy")
 DT = 0.4
+FRAME_S = 0.04  # seconds per frame number (frames step by 10 at 25 fps)
+# Training recordings filmed at a test scene's place, in its frame (SOURCE.md: leave-one-
+# recording-set-out keeps uni_examples beside students001/003, and the other zara videos).
+SAME_PLACE: dict[str, tuple[str, ...]] = {
+    "eth": (),
+    "hotel": (),
+    "univ": ("uni_examples",),
+    "zara1": ("crowds_zara02", "crowds_zara03"),
+    "zara2": ("crowds_zara01", "crowds_zara03"),
+}
 
 
 def read_sgan_file(path: Path) -> np.ndarray:
@@ -69,15 +79,16 @@ def read_sgan_file(path: Path) -> np.ndarray:
 
 def sgan_windows(
     data: np.ndarray, obs_len: int, pred_len: int, skip: int = 1, min_agents: int = 2
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Social-GAN windows of one file.
 
     data: (R, 4) rows frame, ped, x, y (see read_sgan_file).
-    Returns trajectories (A, obs_len + pred_len, 2) metres and window index (A,) int64,
-    numbered from 0 in start-frame order; agents within a window in ascending ped id.
+    Returns trajectories (A, obs_len + pred_len, 2) metres, window index (A,) int64,
+    numbered from 0 in start-frame order (agents within a window in ascending ped id), and
+    each agent's present frame (A,) float64: the frame number of its last observed position.
     """
     seq = obs_len + pred_len
-    empty = (np.zeros((0, seq, 2)), np.zeros(0, dtype=np.int64))
+    empty = (np.zeros((0, seq, 2)), np.zeros(0, dtype=np.int64), np.zeros(0))
     if data.shape[0] == 0:
         return empty
     frames, fidx = np.unique(data[:, 0], return_inverse=True)
@@ -97,7 +108,7 @@ def sgan_windows(
     traj = pos[starts[s_idx][:, None] + np.arange(seq)[None, :], p_idx[:, None]]
     # Renumber the kept windows 0..K-1 in start order.
     _, window = np.unique(s_idx, return_inverse=True)
-    return traj, window.astype(np.int64)
+    return traj, window.astype(np.int64), frames[starts[s_idx] + obs_len - 1]
 
 
 class EthUcy:
@@ -142,24 +153,48 @@ class EthUcy:
         return sorted(p for p in folder.iterdir() if p.suffix == ".txt")
 
     def load(self, split: str) -> WindowSet:
-        trajs, groups, offset = [], [], 0
-        for path in self.files(split):
-            traj, window = sgan_windows(read_sgan_file(path), self.obs_len, self.pred_len, self.skip, self.min_agents)
+        """The split's windows; extras ``time`` (s, the present frame's time in its recording)
+        and ``file`` (index into ``files(split)``)."""
+        trajs, groups, times, files, offset = [], [], [], [], 0
+        for f, path in enumerate(self.files(split)):
+            traj, window, frame = sgan_windows(
+                read_sgan_file(path), self.obs_len, self.pred_len, self.skip, self.min_agents
+            )
             trajs.append(traj)
             groups.append(window + offset)
+            times.append(frame * FRAME_S)
+            files.append(np.full(len(window), f, dtype=np.int64))
             offset += int(window.max()) + 1 if window.size else 0
         seq = self.obs_len + self.pred_len
         traj = np.concatenate(trajs) if trajs else np.zeros((0, seq, 2))
         group = np.concatenate(groups) if groups else np.zeros(0, dtype=np.int64)
+        extras = {
+            "time": np.concatenate(times) if times else np.zeros(0),
+            "file": np.concatenate(files) if files else np.zeros(0, dtype=np.int64),
+        }
         return require_nonempty(
-            WindowSet(
-                traj[:, : self.obs_len],
-                traj[:, self.obs_len :],
-                group,
-                self.dt,
-                f"{self.name}/{split}",
-            )
+            WindowSet(traj[:, : self.obs_len], traj[:, self.obs_len :], group, self.dt, f"{self.name}/{split}", extras)
         )
+
+    def timed_positions(self, split: str) -> list[np.ndarray]:
+        """Every row of each of ``files(split)`` as (R, 3): time (s), x, y (metres)."""
+        out = []
+        for path in self.files(split):
+            rows = read_sgan_file(path)
+            out.append(np.column_stack([rows[:, 0] * FRAME_S, rows[:, 2:]]))
+        return out
+
+    def place_tracks(self) -> list[np.ndarray]:
+        """Tracks (T, 2) metres of the training recordings made at the held-out scene's place
+        (SAME_PLACE; the train and val parts), in the scene's own frame; none for eth and hotel."""
+        tracks = []
+        for split in ("train", "val"):
+            for path in self.files(split):
+                if not any(path.name.startswith(rec + "_") for rec in SAME_PLACE[self.scene]):
+                    continue
+                rows = read_sgan_file(path)
+                tracks += [rows[rows[:, 1] == p, 2:] for p in np.unique(rows[:, 1])]
+        return tracks
 
     def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
         """The held-out scene's walkable mask as an oracle segmentation and its homography as

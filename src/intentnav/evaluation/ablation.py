@@ -309,3 +309,39 @@ def recovered_cases(
         if np.isfinite(score).any():
             out.append(int(np.argmax(score)))
     return np.asarray(out, dtype=np.int64)
+
+
+def fuse_with_causal_prior(
+    est: IntentEstimator,
+    windows: WindowSet,
+    scene: SceneInputs,
+    seed: int,
+    base: TrackPrior,
+    timed: list[np.ndarray],
+) -> np.ndarray:
+    """Rejection sampling with a prior that learns as the recording goes on: window w (extras
+    ``time``, s, and ``file``) sees ``base`` (e.g. other recordings of the same place) plus
+    every position of its own recording observed up to its present, ``timed[file]`` rows
+    (time s, x, y metres); nothing after. Windows sharing a present are fused together.
+    Returns samples (W, k, N, 2) metres."""
+    samples = np.zeros((len(windows), est.fusion.k, windows.pred_len, 2))
+    time, file = windows.extras["time"], windows.extras["file"]
+    for f in np.unique(file):
+        prior = base.copy()
+        rows = timed[int(f)][np.argsort(timed[int(f)][:, 0], kind="stable")]
+        added = 0
+        for t in np.unique(time[file == f]):
+            upto = int(np.searchsorted(rows[:, 0], t, side="right"))
+            prior.add(rows[added:upto, 1:])
+            added = upto
+            idx = np.flatnonzero((file == f) & (time == t))
+            res = est.estimate_batch(
+                windows.past[idx],
+                scene.maps,
+                [scene.cameras[i] for i in idx],
+                scene.map_index[idx],
+                seed=seed * 100_003 + int(idx[0]),
+                prior=prior,
+            )
+            samples[idx] = res.samples
+    return samples

@@ -76,6 +76,13 @@ class TrackPrior:
         prior.add(pts)
         return prior
 
+    def copy(self) -> TrackPrior:
+        """An independent prior with the same grid and visits."""
+        out = TrackPrior.__new__(TrackPrior)
+        out.__dict__.update(self.__dict__)
+        out.visits = self.visits.copy()
+        return out
+
     def add(self, points: np.ndarray) -> None:
         """Add visits at world points (P, 2) metres (points off the grid are ignored)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
