@@ -27,6 +27,23 @@ def test_train_val_counts_on_real_files(eth_ucy_root):
     assert (a.load("val").num_groups, len(a.load("val"))) == (660, 5349)
 
 
+def test_windows_know_their_present_and_the_place_tracks_their_scene(eth_ucy_root):
+    a = EthUcy(eth_ucy_root, "zara1")
+    test = a.load("test")
+    rows = read_sgan_file(a.files("test")[0])
+    # the present time is the frame of the last observed position: find that row
+    i = 0
+    hit = (np.abs(rows[:, 0] * 0.04 - test.extras["time"][i]) < 1e-9) & (
+        np.abs(rows[:, 2:] - test.past[i, -1]) < 1e-3
+    ).all(1)
+    assert hit.any() and (test.extras["file"] == 0).all()
+    (timed,) = a.timed_positions("test")
+    assert timed.shape == (len(rows), 3)
+    tracks = a.place_tracks()  # crowds_zara02 and 03, train and val parts
+    assert len(tracks) > 100 and all(t.shape[1] == 2 for t in tracks)
+    assert EthUcy(eth_ucy_root, "eth").place_tracks() == []
+
+
 def _write(tmp_path, text, name="f.txt"):
     p = tmp_path / name
     p.write_text(text)
