@@ -416,6 +416,26 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_prior(args: argparse.Namespace) -> int:
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.errors import ConfigError, DataError
+    from intentnav.scene.prior import PriorConfig, TrackPrior
+
+    if args.out.exists():
+        try:
+            TrackPrior.load(args.out)
+        except DataError:
+            raise ConfigError(f"{args.out}: exists and is not an intentnav prior; refusing to overwrite it") from None
+    windows = BagDataset(args.data).load(args.split)
+    prior = TrackPrior.from_tracks(windows.tracks("bag"), config_from(args, PriorConfig))
+    prior.save(args.out)
+    print(
+        f"wrote {args.out}: {prior.shape[1]} x {prior.shape[0]} cells of {prior.cfg.resolution:g} m, "
+        f"from {len(windows)} positions"
+    )
+    return 0
+
+
 def cmd_segment(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -653,6 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
     from intentnav.data.rosbag import BuildConfig
     from intentnav.data.rosmsgs import Topics
     from intentnav.online.ros2 import NodeConfig
+    from intentnav.scene.prior import PriorConfig
     from intentnav.scene.training import SegTrainConfig
     from intentnav.sim.carla_recorder import CarlaConfig
 
@@ -777,6 +798,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figure", type=ranged(int, 0), default=None, help="also draw Fig. 3 for this image index (>= 0)")
     _common(p)
     p.set_defaults(func=cmd_segment)
+
+    p = sub.add_parser("prior", help="a prior of where the rider went, from a cache split's tracks (for --prior)")
+    p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
+    p.add_argument("--split", choices=["train", "val", "test"], default="train", help="tracks to learn from")
+    p.add_argument("--out", type=Path, required=True, help="the .npz to write")
+    add_fields(p.add_argument_group("prior"), PriorConfig)
+    _common(p)
+    p.set_defaults(func=cmd_prior)
 
     p = sub.add_parser("dataset", help="datasets from ROS bags")
     dsub = p.add_subparsers(dest="dataset_command", required=True)

@@ -66,6 +66,14 @@ class WindowSet:
     def num_groups(self) -> int:
         return int(np.unique(self.group).size)
 
+    def tracks(self, key: str = "bag") -> list[np.ndarray]:
+        """The windows' current positions (T, 2) metres, one array per value of the extra
+        ``key`` (e.g. per bag), in window order: the tracks, where windows are one step apart."""
+        if key not in self.extras:
+            raise DataError(f"{self.name}: windows have no {key!r} to group tracks by")
+        values = self.extras[key]
+        return [self.past[values == v, -1] for v in np.unique(values)]
+
     def subset(self, index: np.ndarray) -> WindowSet:
         """The windows at ``index`` (integer or boolean array), extras included."""
         return WindowSet(

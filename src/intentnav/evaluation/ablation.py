@@ -103,9 +103,7 @@ def options(split: str = "test") -> dict[str, Option]:
 def training_prior(train: WindowSet, floor: float) -> TrackPrior:
     """Where the training bags' rider went: each training window's current position (windows
     are one step apart, so these are the drives' tracks), bag by bag."""
-    bags = train.extras["bag"]
-    tracks = [train.past[bags == b, -1] for b in np.unique(bags)]
-    return TrackPrior.from_tracks(tracks, PriorConfig(floor=floor))
+    return TrackPrior.from_tracks(train.tracks("bag"), PriorConfig(floor=floor))
 
 
 def fuse_in_time_order(

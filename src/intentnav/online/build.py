@@ -10,6 +10,8 @@ import numpy as np
 from intentnav.estimator import IntentEstimator
 from intentnav.fusion.rejection import FusionConfig
 from intentnav.online.stream import IntentStream, OnlineConfig
+from intentnav.scene.prior import TrackPrior
+from intentnav.scene.traversability import TraversabilityConfig
 
 # Proposals per estimate at most (then the most likely rejected ones fill in, flagged
 # ``capped``), a latency bound. It was picked on the test bag's frames, where the trajectory
@@ -55,6 +57,10 @@ def build_stream(
     from intentnav.model.training import load_model
     from intentnav.scene.segment import make_segmenter
 
-    fusion = FusionConfig(k=k, max_proposals=max_proposals, grow=True)
-    est = IntentEstimator(load_model(checkpoint), make_segmenter(online_backend(segmenter), weights), fusion=fusion)
-    return IntentStream(est, default_mount() if mount is None else mount, online, threaded=threaded)
+    fusion = FusionConfig(k=k, max_proposals=max_proposals, grow=True, beta=online.beta)
+    trav = TraversabilityConfig(
+        occlusion=online.occlusion, path_spacing=online.path_spacing, prior_combine=online.prior_combine
+    )
+    est = IntentEstimator(load_model(checkpoint), make_segmenter(online_backend(segmenter), weights), trav, fusion)
+    prior = TrackPrior.load(online.prior) if online.prior else None
+    return IntentStream(est, default_mount() if mount is None else mount, online, threaded=threaded, prior=prior)

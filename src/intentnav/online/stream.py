@@ -41,12 +41,13 @@ import numpy as np
 
 from intentnav import checks
 from intentnav.data.rosmsgs import decode_image, quaternion_to_matrix
-from intentnav.errors import DataError, IntentNavError, one_line
+from intentnav.errors import ConfigError, DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
 from intentnav.scene.memory import GroundMemory
 from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import check_image
+from intentnav.scene.traversability import TraversabilityConfig
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,11 @@ class OnlineConfig:
     pose_tolerance: float = 0.1  # s an image may lie beyond the odometry's ends and still get a pose
     seed: int = 0  # estimate i uses seed + i
     memory: bool = False  # score waypoints outside the view from what earlier frames saw (scene.memory)
+    occlusion: bool = False  # waypoints behind an occluder are unseen, not blocked (scene.traversability)
+    path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only)
+    beta: float = 1.0  # accept with probability L^beta (1: the paper's rule)
+    prior: str = ""  # a TrackPrior .npz (`intentnav prior`) of where riders went, in the odometry frame
+    prior_combine: str = "product"  # how the prior meets the segmentation in view: fallback, max or product
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "dt": (0.001, 60.0),
@@ -65,11 +71,15 @@ class OnlineConfig:
         "max_pose_gap": (0.001, 3600.0),
         "max_speed": (0.01, 1000.0),
         "pose_tolerance": (0.0, 60.0),
+        "path_spacing": (0.0, 100.0),
+        "beta": (0.0, 100.0),
     }
 
     def __post_init__(self) -> None:
         checks.in_ranges(self)
         checks.seed(self.seed)
+        if self.prior_combine not in TraversabilityConfig.COMBINE:
+            raise ConfigError(f"prior_combine must be one of {', '.join(TraversabilityConfig.COMBINE)}")
 
 
 @dataclass

@@ -16,7 +16,9 @@ points outside the grid read ``floor``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -74,6 +76,31 @@ class TrackPrior:
         lo, hi = pts.min(0), pts.max(0)
         prior = cls((lo[0], lo[1], hi[0], hi[1]), cfg)
         prior.add(pts)
+        return prior
+
+    def save(self, path: str | Path) -> Path:
+        """Write the prior (grid, visits, config) to an .npz file, atomically."""
+        from intentnav.io import atomic_path
+
+        path = Path(path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, visits=self.visits, origin=self.origin, config=json.dumps(asdict(self.cfg)))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrackPrior:
+        """A prior written by ``save``; DataError for a missing or foreign file."""
+        try:
+            with np.load(Path(path)) as z:
+                visits, origin, config = z["visits"], z["origin"], str(z["config"])
+            cfg = PriorConfig(**json.loads(config))
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise DataError(f"{path}: not an intentnav prior ({exc.__class__.__name__})") from exc
+        if visits.ndim != 2 or origin.shape != (2,) or not np.isfinite(visits).all():
+            raise DataError(f"{path}: not an intentnav prior (bad grid)")
+        prior = cls.__new__(cls)
+        prior.cfg, prior.origin, prior.shape, prior.visits = cfg, origin, visits.shape, visits
+        prior._r = int(np.ceil(3 * cfg.bandwidth / cfg.resolution))
         return prior
 
     def copy(self) -> TrackPrior:

@@ -1,0 +1,51 @@
+"""The streaming estimator with every scene option on, and the ``intentnav prior`` command."""
+
+import numpy as np
+import pytest
+
+from intentnav.cli import main
+from intentnav.errors import DataError
+from intentnav.evaluation.ablation import CHOSEN
+from intentnav.online.bagfeed import feed_bag
+from intentnav.online.build import build_stream
+from intentnav.online.stream import OnlineConfig
+from intentnav.scene.prior import PriorConfig, TrackPrior
+
+
+def test_prior_round_trips_and_foreign_files_are_refused(tmp_path):
+    prior = TrackPrior.from_tracks([np.array([[0.0, 0.0], [1.0, 0.5]])], PriorConfig(floor=0.3, bandwidth=0.4))
+    back = TrackPrior.load(prior.save(tmp_path / "p.npz"))
+    pts = np.array([[0.0, 0.0], [0.5, 0.2], [9.0, 9.0]])
+    np.testing.assert_array_equal(back.lookup(pts), prior.lookup(pts))
+    assert back.cfg == prior.cfg
+    (tmp_path / "x.npz").write_bytes(b"not a prior")
+    with pytest.raises(DataError, match="not an intentnav prior"):
+        TrackPrior.load(tmp_path / "x.npz")
+
+
+def test_stream_with_every_option_on_estimates_along_a_bag(tmp_path, checkpoint, sim_bag):
+    assert OnlineConfig().prior_combine == CHOSEN.prior  # the online default is the ablation's choice
+    prior = TrackPrior.from_tracks([np.array([[0.0, 0.0]])]).save(tmp_path / "prior.npz")
+    cfg = OnlineConfig(memory=True, occlusion=True, path_spacing=0.25, beta=0.5, prior=str(prior))
+    stream = build_stream(checkpoint, "builtin", k=5, online=cfg, threaded=False)
+    assert stream.estimator.trav_cfg.occlusion and stream.estimator.trav_cfg.path_spacing == 0.25
+    assert stream.prior is not None and stream.estimator.fusion.beta == 0.5
+    stats = feed_bag(sim_bag, stream, rate=0.0)
+    assert stats.summary()["estimates"] > 5 and stream.problems.total() == 0
+    assert stream._frame is not None and stream._frame.free_space is not None
+    assert stream._frame.free_space.shape == (64,)
+
+
+def test_prior_command_builds_from_a_cache_and_never_overwrites_other_files(tmp_path, sim_bag, capsys):
+    from intentnav.data.rosbag import BuildConfig, build_dataset
+
+    build_dataset([sim_bag] * 3, tmp_path / "cache", BuildConfig(split=(1, 1, 1)))
+    out = tmp_path / "prior.npz"
+    assert main(["prior", "--data", str(tmp_path / "cache"), "--out", str(out), "--floor", "0.1"]) == 0
+    assert TrackPrior.load(out).cfg.floor == 0.1
+    assert main(["prior", "--data", str(tmp_path / "cache"), "--out", str(out)]) == 0  # a prior: replaced
+    mine = tmp_path / "notes.npz"
+    mine.write_text("mine")
+    capsys.readouterr()
+    assert main(["prior", "--data", str(tmp_path / "cache"), "--out", str(mine)]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err and mine.read_text() == "mine"
