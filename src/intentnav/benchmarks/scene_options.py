@@ -148,6 +148,11 @@ def run(
     table["options"] = {name: ablation.summary(r) for name, r in rows.items()}
     lines = _markdown(table)
     write_table(results, "scene_options" + ("_val" if split == "val" else ""), table, "\n".join(lines))
+    if split == "test" and Path(results).resolve() == Path("benchmarks/results").resolve():
+        from intentnav.io import replace_block
+
+        head = "Measured by `intentnav benchmark scene-options` (`benchmarks/results/scene_options.md`); not typed."
+        replace_block(Path("README.md"), "scene-options-results", head + "\n\n" + "\n".join(lines[4:]).strip())
     print("\n".join(lines))
     return table
 
