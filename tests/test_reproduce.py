@@ -49,6 +49,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
 
     o = online.run(tmp_path / "res", out / "dataset" / "cache", out / "flow" / "seed0" / "best.pt", 4.0, 6.0)
     assert o["end_to_end"]["estimates"] > 0 and o["end_to_end"]["trajectory_median_ms"] > 0
+    assert o["end_to_end_all_options"]["estimates"] == o["end_to_end"]["estimates"]
     assert o["soak"]["estimates"] > 0 and o["soak"]["rss_minute_1_mb"] > 0
     assert "skipped" in o["ros2"] or o["ros2"]["estimates"] > 0
     assert (tmp_path / "res" / "online.md").is_file()

@@ -3,7 +3,9 @@ Writes ``<results>/online.{json,md}``.
 
 1. End to end, one thread: every frame of the test bag through ``IntentStream`` in one thread
    (segmentation inside ``add_image``), latency from a frame's arrival to its intentions, and
-   the trajectory part alone (resampling, proposals, fusion).
+   the trajectory part alone (resampling, proposals, fusion); once with the paper's rule and
+   once with every scene option on (ground memory, occlusion awareness, the whole-path check,
+   the prior of the cache's training tracks; evaluation.ablation.CHOSEN).
 2. Through ROS 2: ``intentnav ros2`` in its own process, the bag's messages published from a
    second node on loopback at real time for ``ros_seconds``; latency from publishing a frame to
    receiving the status of the intentions computed from it.
@@ -46,16 +48,35 @@ def test_bag(cache: Path) -> Path:
     return path
 
 
-def _stream(checkpoint: Path, threaded: bool) -> Any:
+def _stream(checkpoint: Path, threaded: bool, online: Any = None) -> Any:
     from intentnav.online.build import build_stream
+    from intentnav.online.stream import OnlineConfig
 
-    return build_stream(checkpoint, k=K, threaded=threaded)
+    return build_stream(checkpoint, k=K, threaded=threaded, online=online or OnlineConfig())
 
 
-def end_to_end(bag: Path, checkpoint: Path) -> dict[str, Any]:
+def all_options(cache: Path, folder: Path) -> Any:
+    """The stream's config with every scene option on, as the ablation chose them; the prior
+    from the cache's training tracks, written to ``folder``."""
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.ablation import CHOSEN, training_prior
+    from intentnav.online.stream import OnlineConfig
+
+    prior = training_prior(BagDataset(cache).load("train"), CHOSEN.prior_floor).save(Path(folder) / "prior.npz")
+    return OnlineConfig(
+        memory=CHOSEN.memory,
+        occlusion=CHOSEN.occlusion,
+        path_spacing=CHOSEN.path_spacing,
+        beta=CHOSEN.beta,
+        prior=str(prior),
+        prior_combine=CHOSEN.prior or "fallback",
+    )
+
+
+def end_to_end(bag: Path, checkpoint: Path, online: Any = None) -> dict[str, Any]:
     from intentnav.online.bagfeed import feed_bag
 
-    stream = _stream(checkpoint, False)
+    stream = _stream(checkpoint, False, online)
     stats = feed_bag(bag, stream, rate=0.0, budget=BUDGET_MS / 1e3)
     s = stats.summary()
     comp = np.array(stats.compute) * 1e3
@@ -200,6 +221,8 @@ def run(
         "threads": 1,
     }
     out["end_to_end"] = end_to_end(bag, checkpoint)
+    Path(results).mkdir(parents=True, exist_ok=True)
+    out["end_to_end_all_options"] = end_to_end(bag, checkpoint, all_options(cache, Path(results)))
     out["ros2"] = through_ros2(bag, checkpoint, ros_seconds)
     out["soak"] = soak(bag, checkpoint, soak_seconds)
     e, r = out["end_to_end"], out["ros2"]
@@ -216,6 +239,13 @@ def run(
         f"| frame arrival → intentions, one thread ({e['estimates']} frames) | {e['latency_median_ms']:.1f} "
         f"| {e['latency_p99_ms']:.1f} | ≤ 30 / ≤ 60 |",
         f"| trajectory part alone | {e['trajectory_median_ms']:.2f} | {e['trajectory_p99_ms']:.1f} | ≤ 5 median |",
+    ]
+    a = out["end_to_end_all_options"]
+    lines += [
+        f"| every scene option on: frame arrival → intentions | {a['latency_median_ms']:.1f} "
+        f"| {a['latency_p99_ms']:.1f} | ≤ 30 / ≤ 60 |",
+        f"| every scene option on: trajectory part alone | {a['trajectory_median_ms']:.2f} "
+        f"| {a['trajectory_p99_ms']:.1f} | ≤ 5 median |",
     ]
     if "skipped" in r:
         lines.append(f"| through ROS 2 | skipped: {r['skipped']} | | ≤ 40 median |")
