@@ -62,7 +62,8 @@ def all_options(cache: Path, folder: Path) -> Any:
     from intentnav.evaluation.ablation import CHOSEN, training_prior
     from intentnav.online.stream import OnlineConfig
 
-    prior = training_prior(BagDataset(cache).load("train"), CHOSEN.prior_floor).save(Path(folder) / "prior.npz")
+    train = BagDataset(cache).load("train")
+    prior = training_prior(train, CHOSEN.prior_floor, CHOSEN.prior_bandwidth).save(Path(folder) / "prior.npz")
     return OnlineConfig(
         memory=CHOSEN.memory,
         occlusion=CHOSEN.occlusion,

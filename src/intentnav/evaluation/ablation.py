@@ -55,6 +55,7 @@ class Option:
     occlusion_margin: float = 0.5
     prior: str = ""  # "" (none) or TraversabilityConfig.prior_combine
     prior_floor: float = 0.2
+    prior_bandwidth: float = 0.5  # metres
 
     def traversability(self, blind_zone: bool) -> TraversabilityConfig:
         return TraversabilityConfig(
@@ -69,7 +70,7 @@ class Option:
 # Chosen on the validation bag (`benchmark scene-options --split val`,
 # benchmarks/results/scene_options_val.md):
 CHOSEN = Option(
-    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=0.5, prior="product", prior_floor=0.2
+    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=0.5, prior="fallback", prior_floor=0.2
 )
 
 
@@ -92,18 +93,22 @@ def options(split: str = "test") -> dict[str, Option]:
         for m in (0.25, 1.0):
             out[f"occlusion {m:g} m"] = Option(occlusion=True, occlusion_margin=m)
         for mode in TraversabilityConfig.COMBINE:
-            for floor in (0.05, 0.2, 0.5):
-                out.setdefault(f"prior {mode} floor {floor:g}", Option(prior=mode, prior_floor=floor))
+            for floor in (0.2, 0.5, 0.8):
+                for bw in (0.5, 1.5):
+                    if mode != "product" and (floor == 0.8 or bw != 0.5):
+                        continue  # max and fallback: the floor only matters where nothing else is known
+                    name = f"prior {mode} floor {floor:g}" + (f" bandwidth {bw:g} m" if bw != 0.5 else "")
+                    out.setdefault(name, Option(prior=mode, prior_floor=floor, prior_bandwidth=bw))
         out["all, beta 0.5"] = replace(c, beta=0.5)
         out["all, beta 2"] = replace(c, beta=2.0)
         out["all but prior"] = replace(c, prior="")
     return out
 
 
-def training_prior(train: WindowSet, floor: float) -> TrackPrior:
+def training_prior(train: WindowSet, floor: float, bandwidth: float = 0.5) -> TrackPrior:
     """Where the training bags' rider went: each training window's current position (windows
     are one step apart, so these are the drives' tracks), bag by bag."""
-    return TrackPrior.from_tracks(train.tracks("bag"), PriorConfig(floor=floor))
+    return TrackPrior.from_tracks(train.tracks("bag"), PriorConfig(floor=floor, bandwidth=bandwidth))
 
 
 def fuse_in_time_order(
@@ -201,7 +206,7 @@ def run_options(
     if next(iter(chosen)) != "paper":
         raise ValueError("the first option must be the paper's rule")
     outside = out_of_view(windows, scene)
-    priors: dict[float, TrackPrior] = {}
+    priors: dict[tuple[float, float], TrackPrior] = {}
     rows: dict[str, dict[str, Any]] = {}
     kept: dict[str, np.ndarray] = {}
     paper_truth = np.zeros(0)
@@ -211,9 +216,10 @@ def run_options(
         )
         prior = None
         if o.prior:
-            if o.prior_floor not in priors:
-                priors[o.prior_floor] = training_prior(train, o.prior_floor)
-            prior = priors[o.prior_floor]
+            key = (o.prior_floor, o.prior_bandwidth)
+            if key not in priors:
+                priors[key] = training_prior(train, *key)
+            prior = priors[key]
         samples, acceptance, truth = fuse_in_time_order(
             est, windows, scene, seed, GroundMemory() if o.memory else None, prior
         )

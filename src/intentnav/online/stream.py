@@ -63,7 +63,7 @@ class OnlineConfig:
     path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only)
     beta: float = 1.0  # accept with probability L^beta (1: the paper's rule)
     prior: str = ""  # a TrackPrior .npz (`intentnav prior`) of where riders went, in the odometry frame
-    prior_combine: str = "product"  # how the prior meets the segmentation in view: fallback, max or product
+    prior_combine: str = "fallback"  # how the prior meets the segmentation in view: fallback, max or product
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "dt": (0.001, 60.0),
