@@ -52,6 +52,10 @@ def run_pieces(
             bar.write(f"{label(rec)} done")
             bar.update(1)
             done.append(rec)
+        # Let the workers exit before the pool is torn down: terminating a maxtasksperchild
+        # pool while it replaces a worker was seen to hang (the parent waiting forever).
+        pool.close()
+        pool.join()
     return done
 
 
