@@ -67,10 +67,16 @@ class Option:
         )
 
 
-# Chosen on the validation bag (`benchmark scene-options --split val`,
-# benchmarks/results/scene_options_val.md):
+# Chosen on the validation bag (`benchmark scene-options --split val`, seeds 0 and 1,
+# benchmarks/results/scene_options_val.md), by the rule: no selection (random, mean, min_k)
+# worse than the paper's rule, then the best min_k. Each option alone: path 0.25 m -0.3 % min_20
+# ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the validation bag
+# has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable readings), prior
+# fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5: -7.9 %, floor
+# 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's rule), and
+# beta 0.5 or 2 with everything on loses to beta 1.
 CHOSEN = Option(
-    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=0.5, prior="fallback", prior_floor=0.2
+    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=1.0, prior="fallback", prior_floor=0.5
 )
 
 
@@ -90,8 +96,9 @@ def options(split: str = "test") -> dict[str, Option]:
         "all": c,
     }
     if split == "val":
-        for m in (0.25, 1.0):
-            out[f"occlusion {m:g} m"] = Option(occlusion=True, occlusion_margin=m)
+        for m in (0.25, 0.5, 1.0):
+            out.setdefault(f"occlusion {m:g} m", Option(occlusion=True, occlusion_margin=m))
+        out.pop(f"prior {c.prior} floor {c.prior_floor:g}")  # in the grid below, in its order
         for mode in TraversabilityConfig.COMBINE:
             for floor in (0.2, 0.5, 0.8):
                 for bw in (0.5, 1.5):
