@@ -11,7 +11,7 @@ joystick-like noise (Ornstein-Uhlenbeck on speed and turn rate) and the vehicle'
 a step that would is not taken (the chair stops and turns towards its path). An obstacle
 standing on the centre line (``World.obstacles``) is passed on the block's side: the path
 bends ``detour`` metres sideways from ``detour_length`` metres before it to as far after
-(fully aside within ``detour_full`` of it).
+(fully aside within DETOUR_FULL metres of it).
 
 So the future is multi-modal, and the scene explains part of it: walls, buildings, benches
 and parked cars rule out some of the directions a motion model alone would propose.
@@ -24,6 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from intentnav.sim.world import World
+
+
+DETOUR_FULL = 2.5  # metres before (and after) an obstacle within which the path is fully aside
 
 
 @dataclass(frozen=True)
@@ -53,7 +56,6 @@ class RiderConfig:
     noise_tau: float = 0.8
     detour: float = 1.0  # metres sideways around an obstacle on the path
     detour_length: float = 5.0  # metres before (and after) an obstacle over which the path bends
-    detour_full: float = 2.5  # metres before (and after) an obstacle within which the path is fully aside
 
 
 @dataclass
@@ -132,8 +134,8 @@ class Rider:
             along = rel @ t
             across = np.abs(rel @ np.array([-t[1], t[0]]))
             on = (across < 0.5) & (along > -1.0) & (along < length + 1.0)
-            if on.any():  # full offset within detour_full of an obstacle, none beyond detour_length
-                span = max(self.cfg.detour_length - self.cfg.detour_full, 1e-6)
+            if on.any():  # full offset within DETOUR_FULL of an obstacle, none beyond detour_length
+                span = max(self.cfg.detour_length - DETOUR_FULL, 1e-6)
                 ramp = np.clip((self.cfg.detour_length - np.abs(s - along[on])) / span, 0, 1)
                 j = int(np.argmax(ramp))
                 point = point + self.cfg.detour * ramp[j] * obs[on][j, 2:]
