@@ -25,7 +25,6 @@ import numpy as np
 
 from intentnav.sim.world import World
 
-
 DETOUR_FULL = 2.5  # metres before (and after) an obstacle within which the path is fully aside
 
 
