@@ -151,7 +151,11 @@ def run(
     if split == "test" and Path(results).resolve() == Path("benchmarks/results").resolve():
         from intentnav.io import replace_block
 
-        head = "Measured by `intentnav benchmark scene-options` (`benchmarks/results/scene_options.md`); not typed."
+        head = (
+            "Measured by `intentnav benchmark scene-options` on `reproduce`'s test bag (its flow models, means "
+            f"over seeds {', '.join(map(str, seeds))}; k = {k}, per-agent min_k, changes against no scene; "
+            "`benchmarks/results/scene_options.md`); not typed."
+        )
         replace_block(Path("README.md"), "scene-options-results", head + "\n\n" + "\n".join(lines[4:]).strip())
     print("\n".join(lines))
     return table
