@@ -23,6 +23,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -57,7 +58,7 @@ def _stream(checkpoint: Path, threaded: bool, online: Any = None) -> Any:
 
 def all_options(cache: Path, folder: Path) -> Any:
     """The stream's config with every scene option on, as the ablation chose them; the prior
-    from the cache's training tracks, written to ``folder``."""
+    from the cache's training tracks, written to ``folder`` (a temporary one)."""
     from intentnav.data.rosbag import BagDataset
     from intentnav.evaluation.ablation import CHOSEN, training_prior
     from intentnav.online.stream import OnlineConfig
@@ -222,8 +223,8 @@ def run(
         "threads": 1,
     }
     out["end_to_end"] = end_to_end(bag, checkpoint)
-    Path(results).mkdir(parents=True, exist_ok=True)
-    out["end_to_end_all_options"] = end_to_end(bag, checkpoint, all_options(cache, Path(results)))
+    with tempfile.TemporaryDirectory() as tmp:  # the prior file lives as long as the run
+        out["end_to_end_all_options"] = end_to_end(bag, checkpoint, all_options(cache, Path(tmp)))
     out["ros2"] = through_ros2(bag, checkpoint, ros_seconds)
     out["soak"] = soak(bag, checkpoint, soak_seconds)
     e, r = out["end_to_end"], out["ros2"]
