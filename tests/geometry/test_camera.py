@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from intentnav.errors import DataError
-from intentnav.geometry.camera import Camera, look_at, project_ground
+from intentnav.geometry.camera import Camera, look_at, project_ground, unproject_ground
 
 
 def _random_camera(rng: np.random.Generator) -> Camera:
@@ -103,3 +103,17 @@ def test_project_ground_broadcasts_per_window_homographies():
         p, _, v = c.project(pts[i])
         np.testing.assert_allclose(np.nan_to_num(pix[i]), np.nan_to_num(p), atol=1e-9)
         np.testing.assert_array_equal(vis[i], v)
+
+
+def test_unproject_ground_inverts_the_projection_and_gives_its_depth():
+    K = np.array([[160.0, 0, 160], [0, 160, 120], [0, 0, 1]])
+    cam = Camera.from_matrices(K, *look_at([1.0, 2.0, 1.2], 0.4, 0.3), 320, 240)
+    g = cam.relative_to([1.0, 2.0])
+    pts = np.array([[3.0, 1.0], [6.0, 3.5], [2.0, -0.5]])
+    pix, depth, vis = project_ground(pts, g, 320, 240)
+    assert vis.all()
+    back, d = unproject_ground(pix, g)
+    np.testing.assert_allclose(back, pts, atol=1e-9)
+    np.testing.assert_allclose(d, depth, rtol=1e-12)
+    sky, d_sky = unproject_ground(np.array([[160.0, 0.0]]), g)  # above the horizon: no ground
+    assert np.isnan(sky).all() and np.isnan(d_sky).all()

@@ -29,12 +29,12 @@ PRIOR_COMBINE = "max"
 
 def mask_prior(adapter: Any, scene: Any, floor: float) -> Any:
     """A TrackPrior over the scene mask's world extent, holding the same-place recordings."""
+    from intentnav.geometry.camera import unproject_ground
     from intentnav.scene.prior import PriorConfig, TrackPrior
 
     cam = scene.cameras[0]
-    corners = np.array([[0, 0, 1], [cam.width, 0, 1], [0, cam.height, 1], [cam.width, cam.height, 1]], float)
-    world = np.linalg.solve(cam.ground_to_pixel, corners.T).T
-    world = world[:, :2] / world[:, 2:]
+    corners = np.array([[0, 0], [cam.width, 0], [0, cam.height], [cam.width, cam.height]], float)
+    world, _ = unproject_ground(corners, cam.ground_to_pixel)
     lo, hi = world.min(0), world.max(0)
     prior = TrackPrior((lo[0], lo[1], hi[0], hi[1]), PriorConfig(floor=floor))
     for track in adapter.place_tracks():
@@ -46,12 +46,13 @@ def prior_vs_mask(prior: Any, scene: Any, test: Any) -> dict[str, float]:
     """How the prior at the end of the test recording compares with the walkable mask: the
     share of the mask's walkable and blocked ground the prior rates above 0.5, and of the true
     test positions on blocked mask pixels, the share the prior rates above 0.5."""
+    from intentnav.geometry.camera import unproject_ground
+
     cam = scene.cameras[0]
     mask = scene.maps[0] > 0.5
     v, u = np.mgrid[0 : cam.height : 4, 0 : cam.width : 4]
-    pix = np.stack([u.ravel() + 0.5, v.ravel() + 0.5, np.ones(u.size)])
-    world = np.linalg.solve(cam.ground_to_pixel, pix).T
-    p = prior.lookup(world[:, :2] / world[:, 2:]) > 0.5
+    world, _ = unproject_ground(np.stack([u.ravel() + 0.5, v.ravel() + 0.5], axis=1), cam.ground_to_pixel)
+    p = prior.lookup(world) > 0.5
     m = mask[v.ravel(), u.ravel()]
     pts = np.concatenate([test.past.reshape(-1, 2), test.future.reshape(-1, 2)])
     pp, _, vis = cam.project(pts)

@@ -29,6 +29,7 @@ def depth_check(bag: Path, windows: Any, scene: Any) -> dict[str, Any]:
     from rosbags.highlevel import AnyReader
 
     from intentnav.data.rosmsgs import Topics, decode_image, typestore
+    from intentnav.geometry.camera import unproject_ground
 
     topics = Topics()
     stamps, depths = [], []
@@ -56,16 +57,11 @@ def depth_check(bag: Path, windows: Any, scene: Any) -> dict[str, Any]:
         if abs(stamps_a[j] - windows.extras["time"][i]) > 0.05:
             continue
         cam = scene.cameras[i]
-        ref = cam.t[:2]
-        g = cam.relative_to(ref)
         rows = scene.free_space[m]
         cols = np.flatnonzero(rows >= 0)
-        h = np.linalg.inv(g) @ np.stack([cols, rows[cols] + 0.5, np.ones(len(cols))])
-        ok = np.abs(h[2]) > 1e-12
-        ground = h[:2, ok] / h[2, ok]
-        z = g[2] @ np.vstack([ground, np.ones(ground.shape[1])])
-        front = z > 0.1
-        d_img = depths[j][rows[cols[ok][front]].astype(int), cols[ok][front]]
+        _, z = unproject_ground(np.stack([cols, rows[cols] + 0.5], axis=1), cam.relative_to(cam.t[:2]))
+        front = z > 0.1  # NaN (the ray misses the ground) compares False
+        d_img = depths[j][rows[cols[front]].astype(int), cols[front]]
         good = np.isfinite(d_img) & (d_img > 0)
         rel.append((z[front][good] - d_img[good]) / d_img[good])
         used += 1

@@ -217,6 +217,25 @@ def project_ground(
     return np.stack([u, v], axis=-1), w, visible
 
 
+def unproject_ground(pixels: np.ndarray, ground_to_pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ground points seen at pixels: the inverse of ``project_ground``.
+
+    pixels: (..., 2) float (u, v); ground_to_pixel: (3, 3). Returns points (..., 2) in the
+    homography's ground frame (metres for metric cameras), NaN where the pixel's ray misses the
+    ground in front of the camera, and their depth (...,), the third homogeneous component of
+    the projection (metres along the optical axis for metric cameras; NaN there too).
+    """
+    uv = np.asarray(pixels, dtype=np.float64)
+    if uv.shape[-1] != 2:
+        raise ValueError(f"pixels must be (..., 2), got {uv.shape}")
+    h = np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], axis=-1) @ np.linalg.inv(ground_to_pixel).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = 1.0 / h[..., 2]  # ground_to_pixel @ (x, y, 1) = depth * (u, v, 1)
+    front = depth > MIN_DEPTH
+    points = np.where(front[..., None], h[..., :2] * depth[..., None], np.nan)
+    return points, np.where(front, depth, np.nan)
+
+
 def look_at(position: Sequence[float], yaw: float, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Camera-to-world rotation and position of an optical frame at ``position`` (metres),
     heading ``yaw`` (radians, counter-clockwise from world +x) and pitched down by ``pitch``

@@ -41,13 +41,12 @@ import numpy as np
 
 from intentnav import checks
 from intentnav.data.rosmsgs import decode_image, quaternion_to_matrix
-from intentnav.errors import ConfigError, DataError, IntentNavError, one_line
+from intentnav.errors import DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
 from intentnav.scene.memory import GroundMemory
 from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import check_image
-from intentnav.scene.traversability import TraversabilityConfig
 
 
 @dataclass(frozen=True)
@@ -78,8 +77,6 @@ class OnlineConfig:
     def __post_init__(self) -> None:
         checks.in_ranges(self)
         checks.seed(self.seed)
-        if self.prior_combine not in TraversabilityConfig.COMBINE:
-            raise ConfigError(f"prior_combine must be one of {', '.join(TraversabilityConfig.COMBINE)}")
 
 
 @dataclass

@@ -55,17 +55,27 @@ class TrackPrior:
         x0, y0, x1, y1 = (float(v) for v in extent)
         if not (np.isfinite([x0, y0, x1, y1]).all() and x1 >= x0 and y1 >= y0):
             raise DataError(f"prior: bad extent {extent}")
-        self.cfg = cfg
         res = cfg.resolution
-        self.origin = np.array([x0 - cfg.margin, y0 - cfg.margin])
-        self.shape = (
+        shape = (
             int(np.ceil((y1 - y0 + 2 * cfg.margin) / res)) + 1,
             int(np.ceil((x1 - x0 + 2 * cfg.margin) / res)) + 1,
         )
-        if self.shape[0] * self.shape[1] > 64_000_000:
-            raise DataError(f"prior: a {self.shape} grid is too large (coarser resolution or a smaller extent)")
-        self.visits = np.zeros(self.shape)
-        self._r = int(np.ceil(3 * cfg.bandwidth / res))  # kernel half-width, cells
+        if shape[0] * shape[1] > 64_000_000:
+            raise DataError(f"prior: a {shape} grid is too large (coarser resolution or a smaller extent)")
+        self.cfg = cfg
+        self.origin = np.array([x0 - cfg.margin, y0 - cfg.margin])  # world position of cell (0, 0)'s corner
+        self.visits = np.zeros(shape)
+
+    @classmethod
+    def _of(cls, cfg: PriorConfig, origin: np.ndarray, visits: np.ndarray) -> TrackPrior:
+        prior = cls.__new__(cls)
+        prior.cfg, prior.origin, prior.visits = cfg, origin, visits
+        return prior
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(Gy, Gx) cells."""
+        return (int(self.visits.shape[0]), int(self.visits.shape[1]))
 
     @classmethod
     def from_tracks(cls, tracks: list[np.ndarray], cfg: PriorConfig = PriorConfig()) -> TrackPrior:
@@ -98,17 +108,11 @@ class TrackPrior:
             raise DataError(f"{path}: not an intentnav prior ({exc.__class__.__name__})") from exc
         if visits.ndim != 2 or origin.shape != (2,) or not np.isfinite(visits).all():
             raise DataError(f"{path}: not an intentnav prior (bad grid)")
-        prior = cls.__new__(cls)
-        prior.cfg, prior.origin, prior.shape, prior.visits = cfg, origin, visits.shape, visits
-        prior._r = int(np.ceil(3 * cfg.bandwidth / cfg.resolution))
-        return prior
+        return cls._of(cfg, origin, visits)
 
     def copy(self) -> TrackPrior:
         """An independent prior with the same grid and visits."""
-        out = TrackPrior.__new__(TrackPrior)
-        out.__dict__.update(self.__dict__)
-        out.visits = self.visits.copy()
-        return out
+        return self._of(self.cfg, self.origin.copy(), self.visits.copy())
 
     def add(self, points: np.ndarray) -> None:
         """Add visits at world points (P, 2) metres (points off the grid are ignored)."""
@@ -116,7 +120,8 @@ class TrackPrior:
         p = p[np.isfinite(p).all(1)]
         if not len(p):
             return
-        res, r = self.cfg.resolution, self._r
+        res = self.cfg.resolution
+        r = int(np.ceil(3 * self.cfg.bandwidth / res))  # kernel half-width, cells
         # each point's kernel, centred on its own position (not its cell's), sampled at cell centres
         cj = np.floor((p[:, 0] - self.origin[0]) / res).astype(np.int64)
         ci = np.floor((p[:, 1] - self.origin[1]) / res).astype(np.int64)
@@ -133,8 +138,11 @@ class TrackPrior:
 
     def values(self) -> np.ndarray:
         """(Gy, Gx) P(traversable) of every cell."""
+        return self._value(self.visits)
+
+    def _value(self, visits: np.ndarray) -> np.ndarray:
         f = self.cfg.floor
-        return f + (1.0 - f) * (1.0 - np.exp(-self.visits / self.cfg.saturation))
+        return f + (1.0 - f) * (1.0 - np.exp(-visits / self.cfg.saturation))
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """P(traversable) at world points (..., 2) metres (``floor`` off the grid)."""
@@ -144,5 +152,4 @@ class TrackPrior:
         inside = np.isfinite(i) & np.isfinite(j) & (i >= 0) & (i < self.shape[0]) & (j >= 0) & (j < self.shape[1])
         visits = np.zeros(p.shape[:-1])
         visits[inside] = self.visits[i[inside].astype(np.int64), j[inside].astype(np.int64)]
-        f = self.cfg.floor
-        return f + (1.0 - f) * (1.0 - np.exp(-visits / self.cfg.saturation))
+        return self._value(visits)

@@ -192,20 +192,18 @@ def waypoint_likelihood(
     out, state = score(points)
     out[state == FOOT] = 1.0
     unknown = (state == UNSEEN) | (state == OCCLUDED)
+    # world-frame waypoints, for the memory and the prior (which hold their own grids)
     world = None
-    if prior is not None and cfg.prior_combine != "fallback":
+    if origins is not None and (memory is not None or prior is not None):
         world = points + np.asarray(origins, dtype=np.float64)[:, None, None]
+    if prior is not None and world is not None and cfg.prior_combine != "fallback":
         seen = state == IN_VIEW
         p = prior.lookup(world[seen])
         out[seen] = np.maximum(out[seen], p) if cfg.prior_combine == "max" else out[seen] * p
     if unknown.any():
         value = np.full(int(unknown.sum()), cfg.outside_value)
-        if memory is not None or prior is not None:
-            at = (
-                (points + np.asarray(origins, dtype=np.float64)[:, None, None])[unknown]
-                if world is None
-                else world[unknown]
-            )
+        if world is not None:
+            at = world[unknown]
             if prior is not None:
                 value = prior.lookup(at)
             if memory is not None:
