@@ -43,6 +43,25 @@ def test_samples_move_with_the_world_frame():
     np.testing.assert_allclose(moved, sample_futures(model, past, 6, seed=1) @ rot.T + shift, atol=1e-4)
 
 
+@pytest.mark.parametrize("mix", ["window", "agent"])
+def test_agents_of_a_window_share_noise_only_with_window_mixing(mix):
+    """noise_mix window: windows of one group get the same k noise draws (identical pasts,
+    identical samples); other groups and agent mixing draw their own. Either way an agent's
+    samples are draws of the same model, so their statistics agree."""
+    torch.manual_seed(0)
+    model = FlowNet(CFG.replace(noise_mix=mix)).eval()
+    one = np.cumsum(np.full((4, 2), 0.4), axis=0)
+    past = np.repeat(one[None], 3, axis=0)
+    out = sample_futures(model, past, 5, seed=2, batch_size=2, group=np.array([7, 7, 9]))
+    assert np.array_equal(out[0], out[1]) == (mix == "window")
+    assert not np.array_equal(out[1], out[2])
+    many = np.repeat(one[None], 400, axis=0)
+    shared = sample_futures(model, many, 10, seed=3, group=np.arange(400) // 2)[::2].reshape(-1, 4, 2)
+    alone = sample_futures(model, many, 10, seed=4).reshape(-1, 4, 2)
+    bound = 5 * alone.std(0) / np.sqrt(len(shared))
+    assert np.all(np.abs(shared.mean(0) - alone.mean(0)) < bound)
+
+
 def test_flow_learns_straight_walking(tmp_path):
     train, val = _windows(512, 0, "train"), _windows(64, 1, "val")
     cfg = CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64)

@@ -77,10 +77,13 @@ def test_checkpoint_errors(tmp_path):
 def test_sgan_configuration_batches_windows_and_learns(tmp_path):
     train, val = _windows(256, 0, "train"), _windows(64, 1, "val")  # two agents per window
     cfg = GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=150, val_every=150)
-    assert cfg.loss == "sgan" and not cfg.augment_rotation and cfg.g_lr == 1e-3
+    assert cfg.loss == "sgan" and not cfg.augment_rotation and cfg.g_lr == 1e-3 and cfg.noise_mix == "window"
     t = make_trainer(cfg, train, val, tmp_path)
     past, _, seg = t._batch()  # type: ignore[attr-defined]
     assert int(seg[-1]) + 1 == 8 and past.shape[0] == 16  # 8 windows of 2 agents
+    noise = t._noise(seg, 3)  # type: ignore[attr-defined]
+    assert noise.shape == (16, 3, cfg.noise_dim)
+    assert torch.equal(noise[0], noise[1]) and not torch.equal(noise[1], noise[2])  # one draw per window
     labels = t._labels(5, real=True)  # type: ignore[attr-defined]
     assert torch.all(labels == labels[0]) and 0.7 <= float(labels[0]) <= 1.2
     assert torch.all(t._labels(5, real=False) == 0)  # type: ignore[attr-defined]

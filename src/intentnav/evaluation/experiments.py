@@ -50,7 +50,7 @@ def evaluate_model(
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Sample ``k`` futures per window without scene information and score them (with the
     calibration measures unless ``calibrate`` is False)."""
-    samples = sample_futures(model, windows.past, k, seed=seed)
+    samples = sample_futures(model, windows.past, k, seed=seed, group=windows.group)
     result = evaluate(samples, windows)
     if calibrate:
         result["calibration"] = calibration(model, windows, seed)

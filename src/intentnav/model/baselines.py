@@ -29,10 +29,14 @@ class ConstantVelocity:
     pred_len: int
     kind = "cv"
     deterministic = True
+    noise_mix = "agent"
 
-    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
+    def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
+        return torch.zeros(count, k, 0)
+
+    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
         one = constant_velocity(past - past[:, -1:], self.pred_len)
-        return np.repeat(one[:, None], k, axis=1)
+        return np.repeat(one[:, None], noise.shape[1], axis=1)
 
 
 @dataclass(frozen=True)
@@ -41,20 +45,25 @@ class NoisyConstantVelocity:
 
     angle_std_deg: std of the rotation of the last displacement, degrees.
     log_speed_std: std of the log of its speed factor.
+    noise_mix: ``window`` (agents observed together share their draws, as the flow's) or
+    ``agent``.
     """
 
     obs_len: int
     pred_len: int
     angle_std_deg: float = 15.0
     log_speed_std: float = 0.3
+    noise_mix: str = "window"
     kind = "noisy_cv"
     deterministic = False
 
-    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
-        b = past.shape[0]
-        noise = torch.randn(b, k, 2, generator=generator, dtype=torch.float64).numpy()
-        theta = math.radians(self.angle_std_deg) * noise[..., 0]
-        speed = np.exp(self.log_speed_std * noise[..., 1])
+    def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
+        return torch.randn(count, k, 2, generator=generator, dtype=torch.float64)
+
+    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        z = noise.numpy()
+        theta = math.radians(self.angle_std_deg) * z[..., 0]
+        speed = np.exp(self.log_speed_std * z[..., 1])
         step = past[:, -1] - past[:, -2]
         c, s = np.cos(theta), np.sin(theta)
         v = np.stack([c * step[:, None, 0] - s * step[:, None, 1], s * step[:, None, 0] + c * step[:, None, 1]], -1)
@@ -62,7 +71,7 @@ class NoisyConstantVelocity:
         return v[:, :, None] * np.arange(1, self.pred_len + 1)[None, None, :, None]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"angle_std_deg": self.angle_std_deg, "log_speed_std": self.log_speed_std}
+        return {"angle_std_deg": self.angle_std_deg, "log_speed_std": self.log_speed_std, "noise_mix": self.noise_mix}
 
 
 ANGLE_GRID_DEG = (2.0, 5.0, 8.0, 12.0, 16.0, 20.0, 25.0, 30.0, 40.0)

@@ -70,6 +70,9 @@ class GanConfig(ModelConfigMethods):
     # intentnav: variety loss on positions, per-element label smoothing; sgan: its train.py
     # (displacement errors summed over steps, one real label per batch, fake labels 0)
     loss: Literal["intentnav", "sgan"] = "intentnav"
+    # window: agents observed together share their noise, in training and sampling (sgan's
+    # default noise_mix_type 'global'); agent: each draws its own
+    noise_mix: Literal["agent", "window"] = "agent"
     augment_rotation: bool = True  # random rotation of each training window about its origin
     augment_scale: float = 0.7  # each training window scaled by exp(U(-a, a)): speed variety
     steps: int = 4000  # training steps
@@ -106,6 +109,8 @@ class GanConfig(ModelConfigMethods):
         in_ranges(self)
         if self.batch_unit not in ("agents", "windows") or self.loss not in ("intentnav", "sgan"):
             raise ConfigError(f"batch_unit {self.batch_unit!r} or loss {self.loss!r} is not a known choice")
+        if self.noise_mix not in ("agent", "window"):
+            raise ConfigError(f"noise_mix {self.noise_mix!r} is not a known choice")
         if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
 
@@ -113,13 +118,15 @@ class GanConfig(ModelConfigMethods):
     def sgan_20v_20(cls, **kw: Any) -> GanConfig:
         """Social-GAN's SGAN-20V-20 as published (Gupta et al. 2018; agrimgupta92/sgan): its
         loss, batches of 64 sequences, Adam at 1e-3 for both networks (the paper's and
-        scripts/run_traj.sh's), no augmentation, k = 20; ``kw`` overrides (e.g. lengths,
+        scripts/run_traj.sh's), one noise vector per sequence (train.py's default
+        noise_mix_type 'global'), no augmentation, k = 20; ``kw`` overrides (e.g. lengths,
         steps, seed). sgan trains 200 epochs, 200 x sequences / 64 / d_steps iterations: 3244
         to 4352 steps on the ETH/UCY leave-one-out training splits."""
         base = {
             "loss": "sgan",
             "batch_unit": "windows",
             "batch_size": 64,
+            "noise_mix": "window",
             "g_lr": 1e-3,
             "d_lr": 1e-3,
             "augment_rotation": False,

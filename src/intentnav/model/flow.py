@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 import torch
 from torch import nn
 
 from intentnav.checks import in_ranges
+from intentnav.errors import ConfigError
 from intentnav.model.config import ModelConfigMethods
 
 
@@ -41,6 +42,8 @@ class FlowConfig(ModelConfigMethods):
     val_every: int = 2000  # validate and checkpoint every n steps
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
     seed: int = 0  # seed of the initialisation, batches, augmentation and noise
+    # window: agents observed together share their k noise draws (sgan's 'global'); agent: each its own
+    noise_mix: Literal["agent", "window"] = "window"
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "obs_len": (2, 100),
@@ -60,6 +63,8 @@ class FlowConfig(ModelConfigMethods):
 
     def __post_init__(self) -> None:
         in_ranges(self)
+        if self.noise_mix not in ("agent", "window"):
+            raise ConfigError(f"noise_mix {self.noise_mix!r} is not a known choice")
 
 
 HEADING_MIN_STEP = 1e-3  # metres: below this the agent stands and the world's axes are kept
@@ -107,6 +112,10 @@ class FlowNet(nn.Module):
         return self.cfg.obs_len
 
     @property
+    def noise_mix(self) -> str:
+        return self.cfg.noise_mix
+
+    @property
     def pred_len(self) -> int:
         return self.cfg.pred_len
 
@@ -132,11 +141,15 @@ class FlowNet(nn.Module):
         xt = x0 + t[:, None] * (x1 - x0)
         return (self.velocity(xt, t, self.encode(past_c)) - (x1 - x0)).pow(2).mean()
 
-    def sample_canonical(self, past_c: torch.Tensor, k: int, generator: torch.Generator) -> torch.Tensor:
-        """k draws per window: (B, M, 2) canonical past -> (B, k, N, 2) canonical metres."""
-        b, n = past_c.shape[0], self.cfg.ode_steps
+    def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
+        """MotionModel: (count, k, 2N) N(0, I), the flow's starting points."""
+        return torch.randn(count, k, 2 * self.cfg.pred_len, generator=generator)
+
+    def sample_canonical(self, past_c: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """(B, M, 2) canonical past, noise (B, k, 2N) -> (B, k, N, 2) canonical metres."""
+        b, k, n = past_c.shape[0], noise.shape[1], self.cfg.ode_steps
         ctx = self.encode(past_c).repeat_interleave(k, 0)
-        x = torch.randn(b * k, 2 * self.cfg.pred_len, generator=generator)
+        x = noise.reshape(b * k, 2 * self.cfg.pred_len)
         dt = 1.0 / n
         for i in range(n):
             t = torch.full((b * k,), i * dt)
@@ -144,15 +157,15 @@ class FlowNet(nn.Module):
             x = x + dt * self.velocity(mid, t + 0.5 * dt, ctx)
         return (x * self.scale).reshape(b, k, self.cfg.pred_len, 2)
 
-    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
-        """MotionModel: (B, M, 2) float64 metres -> (B, k, N, 2) float64 offsets from the
-        current position, world axes (the frame change in float64)."""
+    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        """MotionModel: (B, M, 2) float64 metres, noise (B, k, 2N) -> (B, k, N, 2) float64
+        offsets from the current position, world axes (the frame change in float64)."""
         rot = canonical_rotation(past)
         past_c = to_canonical(past, past[:, -1], rot)
         was_training = self.training
         self.eval()
         try:
-            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), k, generator)
+            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise)
         finally:
             self.train(was_training)
         return np.einsum("bji,bktj->bkti", rot, fut_c.double().numpy())

@@ -98,16 +98,25 @@ class Generator(nn.Module):
         return self.cfg.obs_len
 
     @property
+    def noise_mix(self) -> str:
+        return self.cfg.noise_mix
+
+    @property
     def pred_len(self) -> int:
         return self.cfg.pred_len
 
-    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
-        """MotionModel: (B, M, 2) float64 metres -> (B, k, N, 2) float64 offsets from the
-        current position; the network sees displacements taken in float64."""
+    def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
+        """MotionModel: (count, k, noise_dim) N(0, I)."""
+        return torch.randn(count, k, self.cfg.noise_dim, generator=generator)
+
+    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        """MotionModel: (B, M, 2) float64 metres, noise (B, k, noise_dim) -> (B, k, N, 2)
+        float64 offsets from the current position; the network sees displacements taken in
+        float64."""
         was_training = self.training
         self.eval()
         try:
-            rel = self(torch.as_tensor(displacements(past), dtype=torch.float32), k, generator=generator)
+            rel = self(torch.as_tensor(displacements(past), dtype=torch.float32), noise.shape[1], noise=noise)
         finally:
             self.train(was_training)
         return torch.cumsum(rel, dim=2).double().numpy()

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from intentnav import checks
-from intentnav.errors import ConfigError
+from intentnav.errors import ConfigError, DataError
 
 
 @runtime_checkable
@@ -21,12 +21,19 @@ class MotionModel(Protocol):
     """What the estimator needs of a motion model.
 
     ``kind`` names the model (``gan``, ``flow``, ``cv``, ``noisy_cv``); ``deterministic``
-    models return k identical samples (no density to score). ``offsets`` returns i.i.d.
-    draws: every sample equally probable, so rejection sampling on them stays exact.
+    models return k identical samples (no density to score). A sample is a deterministic
+    function (``offsets``) of a noise draw (``noise``), so every sample is an i.i.d. draw,
+    equally probable, and rejection sampling on them stays exact. ``noise_mix`` says whether
+    agents observed together (one window group) share their k noise draws (``window``,
+    Social-GAN's ``noise_mix_type='global'``) or each draws its own (``agent``): a coupling of
+    the agents' samples that leaves every agent's own k draws i.i.d.
     """
 
     kind: str
     deterministic: bool
+
+    @property
+    def noise_mix(self) -> str: ...
 
     @property
     def obs_len(self) -> int: ...
@@ -34,9 +41,13 @@ class MotionModel(Protocol):
     @property
     def pred_len(self) -> int: ...
 
-    def offsets(self, past: np.ndarray, k: int, generator: torch.Generator) -> np.ndarray:
-        """past (B, M, 2) float64 metres, world frame -> (B, k, N, 2) float64 metres, the
-        future positions minus ``past[:, -1]`` (world axes). Draws only from ``generator``."""
+    def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
+        """(count, k, ...) noise for k samples of ``count`` windows, drawn from ``generator``."""
+        ...
+
+    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
+        """past (B, M, 2) float64 metres, world frame, noise (B, k, ...) from ``noise`` ->
+        (B, k, N, 2) float64 metres, the future positions minus ``past[:, -1]`` (world axes)."""
         ...
 
 
@@ -46,15 +57,18 @@ def sample_futures(
     k: int,
     seed: int | torch.Generator | None = 0,
     batch_size: int = 4096,
+    group: np.ndarray | None = None,
 ) -> np.ndarray:
     """k future trajectories for every window: the proposal distribution P(X~ | X).
 
-    past: (W, M, 2) float64, metres, world frame.
+    past: (W, M, 2) float64, metres, world frame. group: optional (W,) integers, windows
+    observed together (``WindowSet.group``); a model whose ``noise_mix`` is ``window`` gives
+    the windows of one group the same k noise draws.
     Returns (W, k, N, 2) float64, metres, world frame. Repeatable for a given seed; a
     ``torch.Generator`` continues its stream.
     """
     past = checks.positions(past, (None, model.obs_len, 2))
-    return sample_offsets(model, past, k, seed, batch_size) + past[:, -1][:, None, None, :]
+    return sample_offsets(model, past, k, seed, batch_size, group) + past[:, -1][:, None, None, :]
 
 
 def sample_offsets(
@@ -63,6 +77,7 @@ def sample_offsets(
     k: int,
     seed: int | torch.Generator | None = 0,
     batch_size: int = 4096,
+    group: np.ndarray | None = None,
 ) -> np.ndarray:
     """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
     (W, k, N, 2) float64 metres. Models see the past relative to its current position (taken
@@ -78,9 +93,19 @@ def sample_offsets(
     gen = seed if isinstance(seed, torch.Generator) else torch.Generator().manual_seed(checks.seed(seed or 0))
     out = np.empty((past.shape[0], k, model.pred_len, 2))
     local = past - past[:, -1:]
+    shared: tuple[np.ndarray, torch.Tensor] | None = None
+    if group is not None and model.noise_mix == "window":
+        group = np.asarray(group)
+        if group.shape != (past.shape[0],):
+            raise DataError(f"group must be ({past.shape[0]},) like the windows, got {group.shape}")
+        _, inverse = np.unique(group, return_inverse=True)
+        if inverse.max(initial=-1) + 1 < len(group):  # else nothing to share: draw as without groups
+            shared = (inverse, model.noise(int(inverse.max()) + 1, k, gen))
     with torch.inference_mode():
         for a in range(0, past.shape[0], batch_size):
-            out[a : a + batch_size] = model.offsets(local[a : a + batch_size], k, gen)
+            b = min(a + batch_size, past.shape[0])
+            noise = model.noise(b - a, k, gen) if shared is None else shared[1][torch.as_tensor(shared[0][a:b])]
+            out[a:b] = model.offsets(local[a:b], noise)
     return out
 
 

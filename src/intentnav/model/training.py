@@ -197,7 +197,7 @@ class Trainer:
     def validate(self) -> dict[str, float]:
         """Joint per-window min_k ADE/FDE on the validation subset, with fixed noise (per
         agent when every window holds one agent)."""
-        samples = sample_futures(self.model, self.val.past, self.cfg.k, seed=12345)
+        samples = sample_futures(self.model, self.val.past, self.cfg.k, seed=12345, group=self.val.group)
         ade, fde = sample_errors(samples, self.val.future)
         return {
             "val_ade": joint_min(ade, self.val.group),
@@ -342,10 +342,17 @@ class GanTrainer(Trainer):
         return (low + (high - low) * torch.rand(n, generator=self.rng)).to(self.device)
 
     # -- updates -------------------------------------------------------------------------
+    def _noise(self, seg: torch.Tensor, k: int) -> torch.Tensor | None:
+        """With ``noise_mix`` window, one (k, noise_dim) draw per window of the batch, given to
+        each of its agents (``seg``: each agent's window); None lets the generator draw per agent."""
+        if self.gcfg.noise_mix == "agent":
+            return None
+        return torch.randn(int(seg[-1]) + 1, k, self.gcfg.noise_dim, generator=self.rng)[seg.cpu()].to(self.device)
+
     def _d_step(self) -> float:
-        past, fut, _ = self._batch()
+        past, fut, seg = self._batch()
         with torch.no_grad():
-            fake = self.gen(past, 1, generator=self.rng)[:, 0]
+            fake = self.gen(past, 1, generator=self.rng, noise=self._noise(seg, 1))[:, 0]
         real_logit = self.disc(torch.cat([past, fut], 1))
         fake_logit = self.disc(torch.cat([past, fake], 1))
         n = past.shape[0]
@@ -360,7 +367,7 @@ class GanTrainer(Trainer):
     def _g_step(self) -> tuple[float, float]:
         cfg = self.gcfg
         past, fut, seg = self._batch()
-        fake = self.gen(past, cfg.k, generator=self.rng)  # (A, k, N, 2)
+        fake = self.gen(past, cfg.k, generator=self.rng, noise=self._noise(seg, cfg.k))  # (A, k, N, 2)
         b = past.shape[0]
         # Variety loss: per window, the squared errors summed over its agents, min over the k
         # samples. intentnav: of positions, mean over steps, per agent on average. sgan: of
