@@ -97,12 +97,15 @@ def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
     assert remove_stale_temporaries(tmp_path, ".other.tmp") == [other]
 
 
-def test_workers_die_with_their_parent(tmp_path):
+@pytest.mark.parametrize(
+    "run", ["with worker_pool(2) as pool:\n        pool.map(work, range(2))", "list(map_isolated(work, [0, 1], 2))"]
+)
+def test_workers_die_with_their_parent(tmp_path, run):
     """A SIGKILLed command leaves no worker behind (prctl PR_SET_PDEATHSIG)."""
     pids = tmp_path / "pids"
     script = f"""
 import os, time
-from intentnav.process import worker_pool
+from intentnav.process import map_isolated, worker_pool
 
 def work(_):
     with open({str(pids)!r}, "a") as f:
@@ -110,8 +113,7 @@ def work(_):
     time.sleep(60)
 
 if __name__ == "__main__":
-    with worker_pool(2) as pool:
-        pool.map(work, range(2))
+    {run}
 """
     (tmp_path / "parent.py").write_text(script)
     parent = subprocess.Popen([sys.executable, str(tmp_path / "parent.py")], cwd=tmp_path)

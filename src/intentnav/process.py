@@ -11,8 +11,11 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator
+from multiprocessing.connection import Connection, wait
 from multiprocessing.pool import Pool
-from typing import Any
+from typing import Any, cast
+
+from intentnav.errors import IntentNavError
 
 _PR_SET_PDEATHSIG = 1
 
@@ -53,6 +56,52 @@ def worker_pool(
         initargs=(os.getpid(), initializer, initargs),
         maxtasksperchild=maxtasksperchild,
     )
+
+
+def _isolated(conn: Any, parent: int, worker: Callable[[Any], Any], job: Any) -> None:
+    die_with_parent(parent)
+    try:
+        out: tuple[str, Any] = ("ok", worker(job))
+    except BaseException as err:  # noqa: BLE001 - handed to the parent, which raises it
+        out = ("error", err)
+    conn.send(out)
+    conn.close()
+
+
+def map_isolated(worker: Callable[[Any], Any], jobs: list[Any], processes: int) -> Iterator[Any]:
+    """``worker(job)`` for every job, each in a fresh spawned process (so its peak memory is its
+    own) that dies with this one, ``processes`` at a time; yields the results in completion
+    order and raises a worker's exception as its own. (A ``Pool`` with ``maxtasksperchild``
+    was seen to hang in ``join`` after its last task.)"""
+    ctx = mp.get_context("spawn")
+    pending = list(reversed(jobs))
+    running: dict[Connection, Any] = {}  # the receiving end of each worker's pipe -> its process
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, processes):
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_isolated, args=(send, os.getpid(), worker, pending.pop()), daemon=True)
+                proc.start()
+                send.close()
+                running[recv] = proc
+            for ready in wait(list(running)):
+                conn = cast(Connection, ready)
+                proc = running.pop(conn)
+                try:
+                    status, value = conn.recv()
+                except EOFError:
+                    proc.join()
+                    raise IntentNavError(f"a worker process died (exit code {proc.exitcode})") from None
+                finally:
+                    conn.close()
+                proc.join()
+                if status == "error":
+                    raise cast(BaseException, value)
+                yield value
+    finally:
+        for proc in running.values():
+            proc.kill()
+            proc.join()
 
 
 _counter: Any = None  # in a worker of map_with_progress: the shared count of work done

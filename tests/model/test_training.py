@@ -90,3 +90,43 @@ def test_sgan_configuration_batches_windows_and_learns(tmp_path):
     before = t.validate()["val_ade"]
     t.train()
     assert t.state.history[-1]["val_ade"] < 0.5 * before
+
+
+@pytest.mark.parametrize("cfg", [CFG, GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=6)])
+def test_generator_step_equals_backpropagating_through_all_k_samples(tmp_path, cfg):
+    """The variety loss's gradient flows only through each window's best sample, so the
+    generator step that re-runs just that sample (and the adversarial sample 0) must update the
+    weights as the textbook step through all k does."""
+    import copy
+
+    import torch.nn.functional as F
+
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    fast = make_trainer(cfg, train, val, tmp_path)
+    ref = copy.deepcopy(fast)
+    fast._g_step()  # type: ignore[attr-defined]
+
+    past, fut, seg = ref._batch()  # type: ignore[attr-defined]
+    b, windows = past.shape[0], int(seg[-1]) + 1
+    noise = ref._noise(seg, cfg.k)  # type: ignore[attr-defined]
+    if noise is None:
+        noise = torch.randn(b, cfg.k, cfg.noise_dim, generator=ref.rng)  # type: ignore[attr-defined]
+    fake = ref.gen(past, cfg.k, noise=noise)  # type: ignore[attr-defined]
+    per_window = ref._variety_errors(fake, fut, seg, windows).min(dim=1).values  # type: ignore[attr-defined]
+    if cfg.loss == "sgan":
+        l2 = (per_window / (torch.bincount(seg, minlength=windows) * cfg.pred_len)).sum()
+    else:
+        l2 = per_window.sum() / b
+    logits = ref.disc(torch.cat([past, fake[:, 0]], 1))  # type: ignore[attr-defined]
+    adv = F.binary_cross_entropy_with_logits(logits, ref._labels(b, real=True))  # type: ignore[attr-defined]
+    ref.opt_g.zero_grad()  # type: ignore[attr-defined]
+    (l2 + adv).backward()
+    torch.nn.utils.clip_grad_norm_(ref.gen.parameters(), cfg.clip)  # type: ignore[attr-defined]
+    ref.opt_g.step()  # type: ignore[attr-defined]
+    grads = [(p.grad, q.grad) for p, q in zip(fast.model.parameters(), ref.model.parameters(), strict=True)]
+    assert all(g is not None and h is not None for g, h in grads)
+    assert sum(float(g.abs().sum()) for g, _ in grads) > 0  # type: ignore[union-attr]
+    for g, h in grads:  # the clipped gradients the optimisers used
+        torch.testing.assert_close(g, h, rtol=1e-4, atol=1e-7)
+    for x, y in zip(_weights(fast.model), _weights(ref.model), strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.io import write_json, write_text
-from intentnav.process import worker_pool
+from intentnav.process import map_isolated
 
 Job = dict[str, Any]
 
@@ -44,18 +44,11 @@ def run_pieces(
     if not jobs:
         return []
     done = []
-    with (
-        worker_pool(processes, maxtasksperchild=1) as pool,
-        tqdm(total=len(jobs), desc=desc, unit="run") as bar,
-    ):
-        for rec in pool.imap_unordered(worker, jobs):
+    with tqdm(total=len(jobs), desc=desc, unit="run") as bar:
+        for rec in map_isolated(worker, jobs, processes):
             bar.write(f"{label(rec)} done")
             bar.update(1)
             done.append(rec)
-        # Let the workers exit before the pool is torn down: terminating a maxtasksperchild
-        # pool while it replaces a worker was seen to hang (the parent waiting forever).
-        pool.close()
-        pool.join()
     return done
 
 

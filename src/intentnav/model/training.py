@@ -364,28 +364,40 @@ class GanTrainer(Trainer):
         self.opt_d.step()
         return float(loss.detach())
 
-    def _g_step(self) -> tuple[float, float]:
-        cfg = self.gcfg
-        past, fut, seg = self._batch()
-        fake = self.gen(past, cfg.k, generator=self.rng, noise=self._noise(seg, cfg.k))  # (A, k, N, 2)
-        b = past.shape[0]
-        # Variety loss: per window, the squared errors summed over its agents, min over the k
-        # samples. intentnav: of positions, mean over steps, per agent on average. sgan: of
-        # displacements, summed over steps, divided per window by its agents x N and summed
-        # over windows. One agent per window (the wheelchair) makes it the per-agent best-of-k.
-        if cfg.loss == "sgan":
+    def _variety_errors(self, fake: torch.Tensor, fut: torch.Tensor, seg: torch.Tensor, windows: int) -> torch.Tensor:
+        """(windows, S) variety errors of S samples per agent (fake (A, S, N, 2) displacements):
+        per window, the squared errors summed over its agents. intentnav: of positions, mean over
+        steps. sgan: of displacements, summed over steps."""
+        if self.gcfg.loss == "sgan":
             err = (fake - fut[:, None]).pow(2).sum(-1).sum(-1)
         else:
             err = (torch.cumsum(fake, 2) - torch.cumsum(fut, 1)[:, None]).pow(2).sum(-1).mean(-1)
-        windows = int(seg[-1]) + 1
-        per_window = err.new_zeros(windows, cfg.k).index_add_(0, seg, err)
+        return err.new_zeros(windows, fake.shape[1]).index_add_(0, seg, err)
+
+    def _g_step(self) -> tuple[float, float]:
+        cfg = self.gcfg
+        past, fut, seg = self._batch()
+        b, windows = past.shape[0], int(seg[-1]) + 1
+        noise = self._noise(seg, cfg.k)
+        if noise is None:
+            noise = torch.randn(b, cfg.k, cfg.noise_dim, generator=self.rng).to(self.device)
+        # The variety loss (min over the k samples) has gradients only through each window's
+        # best sample: find it without gradients, then run the generator with gradients on
+        # that sample and on sample 0 (the adversarial one) only. The same loss and gradients
+        # as back-propagating through all k, for about a tenth of the backward pass.
+        with torch.no_grad():
+            best = self._variety_errors(self.gen(past, cfg.k, noise=noise), fut, seg, windows).argmin(dim=1)
+        agents = torch.arange(b, device=noise.device)
+        fake = self.gen(past, 2, noise=torch.stack([noise[agents, best[seg]], noise[:, 0]], 1))
+        per_window = self._variety_errors(fake[:, :1], fut, seg, windows)[:, 0]
+        # intentnav: per agent on average; sgan: divided per window by its agents x N, summed
+        # over windows. One agent per window (the wheelchair) makes it the per-agent best-of-k.
         if cfg.loss == "sgan":
-            agents = torch.bincount(seg, minlength=windows).to(err.dtype)
-            l2 = (per_window.min(dim=1).values / (agents * cfg.pred_len)).sum()
+            l2 = (per_window / (torch.bincount(seg, minlength=windows).to(per_window.dtype) * cfg.pred_len)).sum()
         else:
-            l2 = per_window.min(dim=1).values.sum() / b
+            l2 = per_window.sum() / b
         # Adversarial loss on one sample per window, as sgan: scoring all k costs k times more.
-        logits = self.disc(torch.cat([past, fake[:, 0]], 1))
+        logits = self.disc(torch.cat([past, fake[:, 1]], 1))
         adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, real=True))
         loss = cfg.l2_weight * l2 + cfg.adv_weight * adv
         self.opt_g.zero_grad(set_to_none=True)
