@@ -107,7 +107,10 @@ def run_suite(
 
 
 def checkpoint_path(job: Job) -> Path:
-    return Path(job["runs"]) / job["model"] / f"{job['scene']}_s{job['seed']}" / "best.pt"
+    """The checkpoint a piece is scored with: the best-validation one, but for ``sgan`` the
+    final one, as sgan's evaluate_model.py scores ``g_state`` (the last saved generator)."""
+    name = "last.pt" if job["model"] == "sgan" else "best.pt"
+    return Path(job["runs"]) / job["model"] / f"{job['scene']}_s{job['seed']}" / name
 
 
 def model_config(job: Job, train_groups: int) -> Any:
