@@ -98,11 +98,12 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
 
 
 def in_ranges(cfg: object) -> None:
-    """Check that bool, str and tuple fields hold those types, and every field named in
-    ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
+    """Check that bool, str and tuple fields hold those types, ``Literal`` fields one of their
+    choices, and every field named in ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
     whole numbers where the field's default is an int, finite reals otherwise; tuples element
     by element), raising ConfigError naming the first field out of range."""
     import dataclasses
+    import typing
 
     defaults = {
         f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
@@ -122,6 +123,10 @@ def in_ranges(cfg: object) -> None:
             and not all(isinstance(v, str) for v in value)
         ):
             raise ConfigError(f"{name} must be names, got {value!r}")
+    for name, hint in typing.get_type_hints(type(cfg)).items():
+        choices = typing.get_args(hint) if typing.get_origin(hint) is typing.Literal else None
+        if choices and name in defaults and getattr(cfg, name) not in choices:
+            raise ConfigError(f"{name} must be one of {', '.join(map(str, choices))}, got {getattr(cfg, name)!r}")
     for name, (low, high) in getattr(type(cfg), "RANGES", {}).items():
         value, default = getattr(cfg, name), defaults[name]
         integral = isinstance(default[0] if isinstance(default, tuple) else default, int)

@@ -46,7 +46,6 @@ def worker_pool(
     processes: int,
     initializer: Callable[..., None] | None = None,
     initargs: tuple[Any, ...] = (),
-    maxtasksperchild: int | None = None,
 ) -> Pool:
     """A spawn-context pool whose workers die with this process (even on SIGKILL)."""
     ctx = mp.get_context("spawn")
@@ -54,7 +53,6 @@ def worker_pool(
         max(1, processes),
         initializer=_init,
         initargs=(os.getpid(), initializer, initargs),
-        maxtasksperchild=maxtasksperchild,
     )
 
 

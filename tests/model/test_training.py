@@ -109,8 +109,6 @@ def test_generator_step_equals_backpropagating_through_all_k_samples(tmp_path, c
     past, fut, seg = ref._batch()  # type: ignore[attr-defined]
     b, windows = past.shape[0], int(seg[-1]) + 1
     noise = ref._noise(seg, cfg.k)  # type: ignore[attr-defined]
-    if noise is None:
-        noise = torch.randn(b, cfg.k, cfg.noise_dim, generator=ref.rng)  # type: ignore[attr-defined]
     fake = ref.gen(past, cfg.k, noise=noise)  # type: ignore[attr-defined]
     per_window = ref._variety_errors(fake, fut, seg, windows).min(dim=1).values  # type: ignore[attr-defined]
     if cfg.loss == "sgan":
@@ -130,3 +128,14 @@ def test_generator_step_equals_backpropagating_through_all_k_samples(tmp_path, c
         torch.testing.assert_close(g, h, rtol=1e-4, atol=1e-7)
     for x, y in zip(_weights(fast.model), _weights(ref.model), strict=True):
         torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("field", ["noise_mix", "loss", "batch_unit"])
+def test_configs_refuse_a_choice_their_literal_does_not_name(field):
+    from intentnav.errors import ConfigError
+    from intentnav.model.flow import FlowConfig
+
+    with pytest.raises(ConfigError, match=f"{field} must be one of"):
+        GanConfig(**{field: "nonsense"})
+    with pytest.raises(ConfigError, match="noise_mix must be one of agent, window"):
+        FlowConfig(noise_mix="global")  # type: ignore[arg-type]

@@ -107,10 +107,6 @@ class GanConfig(ModelConfigMethods):
 
     def __post_init__(self) -> None:
         in_ranges(self)
-        if self.batch_unit not in ("agents", "windows") or self.loss not in ("intentnav", "sgan"):
-            raise ConfigError(f"batch_unit {self.batch_unit!r} or loss {self.loss!r} is not a known choice")
-        if self.noise_mix not in ("agent", "window"):
-            raise ConfigError(f"noise_mix {self.noise_mix!r} is not a known choice")
         if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
 

@@ -19,7 +19,6 @@ import torch
 from torch import nn
 
 from intentnav.checks import in_ranges
-from intentnav.errors import ConfigError
 from intentnav.model.config import ModelConfigMethods
 
 
@@ -63,8 +62,6 @@ class FlowConfig(ModelConfigMethods):
 
     def __post_init__(self) -> None:
         in_ranges(self)
-        if self.noise_mix not in ("agent", "window"):
-            raise ConfigError(f"noise_mix {self.noise_mix!r} is not a known choice")
 
 
 HEADING_MIN_STEP = 1e-3  # metres: below this the agent stands and the world's axes are kept

@@ -342,17 +342,17 @@ class GanTrainer(Trainer):
         return (low + (high - low) * torch.rand(n, generator=self.rng)).to(self.device)
 
     # -- updates -------------------------------------------------------------------------
-    def _noise(self, seg: torch.Tensor, k: int) -> torch.Tensor | None:
-        """With ``noise_mix`` window, one (k, noise_dim) draw per window of the batch, given to
-        each of its agents (``seg``: each agent's window); None lets the generator draw per agent."""
+    def _noise(self, seg: torch.Tensor, k: int) -> torch.Tensor:
+        """(A, k, noise_dim) noise of the batch's agents (``seg``: each agent's window): one draw
+        per agent, or with ``noise_mix`` window one per window given to each of its agents."""
         if self.gcfg.noise_mix == "agent":
-            return None
-        return torch.randn(int(seg[-1]) + 1, k, self.gcfg.noise_dim, generator=self.rng)[seg.cpu()].to(self.device)
+            return self.gen.noise(seg.numel(), k, self.rng).to(self.device)
+        return self.gen.noise(int(seg[-1]) + 1, k, self.rng)[seg.cpu()].to(self.device)
 
     def _d_step(self) -> float:
         past, fut, seg = self._batch()
         with torch.no_grad():
-            fake = self.gen(past, 1, generator=self.rng, noise=self._noise(seg, 1))[:, 0]
+            fake = self.gen(past, 1, noise=self._noise(seg, 1))[:, 0]
         real_logit = self.disc(torch.cat([past, fut], 1))
         fake_logit = self.disc(torch.cat([past, fake], 1))
         n = past.shape[0]
@@ -379,8 +379,6 @@ class GanTrainer(Trainer):
         past, fut, seg = self._batch()
         b, windows = past.shape[0], int(seg[-1]) + 1
         noise = self._noise(seg, cfg.k)
-        if noise is None:
-            noise = torch.randn(b, cfg.k, cfg.noise_dim, generator=self.rng).to(self.device)
         # The variety loss (min over the k samples) has gradients only through each window's
         # best sample: find it without gradients, then run the generator with gradients on
         # that sample and on sample 0 (the adversarial one) only. The same loss and gradients
