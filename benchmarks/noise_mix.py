@@ -36,7 +36,7 @@ def main() -> None:
         "",
         "Joint min_20 ADE / FDE (Social-GAN's protocol) in metres on each leave-one-out training's "
         "validation split (never the test scene), seed-0 flow, noise seed 0. Written by "
-        "`python benchmarks/noise_mix.py`; not typed.",
+        "`python benchmarks/noise_mix.py --runs <runs>`; not typed.",
         "",
         "| held-out scene | model | per-agent noise | per-window noise | change of ADE |",
         "|---|---|---|---|---|",
