@@ -869,6 +869,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rescore", action="store_true", help="ETH/UCY: re-evaluate recorded runs from their checkpoints, no training"
     )
+    p.add_argument(
+        "--merge-only", action="store_true", help="ETH/UCY: only rebuild the tables from the run records on disk"
+    )
     p.add_argument("--cases", type=ranged(int, 1), default=10_000, help="fuzz: cases per input kind (default 10000)")
     p.add_argument("--kinds", nargs="+", default=None, help="fuzz: input kinds (default all)")
     p.add_argument("--minutes", type=ranged(int, 1, 1440), default=10, help="soak: minutes at 30 Hz (default 10)")

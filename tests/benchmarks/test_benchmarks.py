@@ -29,7 +29,11 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     # rescoring reads the recorded training and scores the checkpoint again: the same numbers
     again = eth_ucy.run_one({**job, "model": "flow", "rescore": True})
     assert again["test"] == flow["test"] and again["train_cpu_s"] == flow["train_cpu_s"]
-    table = eth_ucy.merge(tmp_path / "res")
+    # merge-only names pieces that were never run, and runs none of them
+    pieces = eth_ucy.Pieces(eth_ucy_root, ("eth", "zara1"), (0, 5), tmp_path / "res", tmp_path / "runs", merge_only=True)
+    assert pieces.todo(eth_ucy.SUITE) == []
+    table = eth_ucy.run(pieces)
+    assert sorted(table["scenes"]) == ["eth"]
     eth = table["scenes"]["eth"]
     runs = [json.loads((tmp_path / "res/eth_ucy/runs" / f"gan_eth_s{s}.json").read_text()) for s in (0, 1)]
     ade = [r["test"]["metrics"]["min_k_joint_window"]["ade"] for r in runs]

@@ -67,9 +67,13 @@ class Pieces:
     jobs: int = 1  # pieces in parallel, one thread each
     force: bool = False  # redo pieces that have a record
     rescore: bool = False  # re-evaluate recorded pieces from their checkpoints (no training)
+    merge_only: bool = False  # only merge the piece records on disk into the table (nothing trained)
 
     def todo(self, suite: str) -> list[Job]:
-        """The pieces of ``suite`` that still lack a result file (all if forced or rescored)."""
+        """The pieces of ``suite`` that still lack a result file (all if forced or rescored;
+        none with ``merge_only``)."""
+        if self.merge_only:
+            return []
         return [
             {
                 "data": str(self.data),
