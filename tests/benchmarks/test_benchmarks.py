@@ -30,7 +30,9 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     again = eth_ucy.run_one({**job, "model": "flow", "rescore": True})
     assert again["test"] == flow["test"] and again["train_cpu_s"] == flow["train_cpu_s"]
     # merge-only names pieces that were never run, and runs none of them
-    pieces = eth_ucy.Pieces(eth_ucy_root, ("eth", "zara1"), (0, 5), tmp_path / "res", tmp_path / "runs", merge_only=True)
+    pieces = eth_ucy.Pieces(
+        eth_ucy_root, ("eth", "zara1"), (0, 5), tmp_path / "res", tmp_path / "runs", merge_only=True
+    )
     assert pieces.todo(eth_ucy.SUITE) == []
     table = eth_ucy.run(pieces)
     assert sorted(table["scenes"]) == ["eth"]
