@@ -25,6 +25,8 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     for name in ("gan", "flow", "noisy_cv"):
         assert set(results["models"][name]["seeds"]) == {"0", "1", "2"}
     assert set(results["models"]["cv"]["seeds"]) == {"0"}
+    trained = json.loads((out / "train" / "stage.json").read_text())["outputs"]  # one pool, both models
+    assert {kind: set(trained[kind]) for kind in ("gan", "flow")} == {"gan": {"0", "1", "2"}, "flow": {"0", "1", "2"}}
     for part in ("intentnav's flow", "noisy constant velocity", "constant velocity (k = 1)", "KDE NLL"):
         assert part in text
     # The README's control-loop snippet runs as written on this run's outputs.
@@ -36,7 +38,9 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     # The soak benchmark, two 1-second "minutes" at 30 Hz on the same outputs.
     from intentnav.benchmarks import soak
 
-    s = soak.run(tmp_path / "res", out / "dataset" / "cache", out / "gan" / "seed0" / "best.pt", 2, minute_s=1.0)
+    s = soak.run(
+        tmp_path / "res", out / "dataset" / "cache", out / "train" / "gan" / "seed0" / "best.pt", 2, minute_s=1.0
+    )
     assert (
         s["minutes"] == 2
         and s["repeated_inputs"] >= 1
@@ -47,7 +51,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     # The online benchmark, shortened, on the same outputs (ROS 2 part: with the [ros2] extra).
     from intentnav.benchmarks import online
 
-    o = online.run(tmp_path / "res", out / "dataset" / "cache", out / "flow" / "seed0" / "best.pt", 4.0, 6.0)
+    o = online.run(tmp_path / "res", out / "dataset" / "cache", out / "train" / "flow" / "seed0" / "best.pt", 4.0, 6.0)
     assert o["end_to_end"]["estimates"] > 0 and o["end_to_end"]["trajectory_median_ms"] > 0
     assert o["end_to_end_all_options"]["estimates"] == o["end_to_end"]["estimates"]
     assert o["soak"]["estimates"] > 0 and o["soak"]["rss_minute_1_mb"] > 0
@@ -73,13 +77,13 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     capsys.readouterr()
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
-    assert capsys.readouterr().out.count("unchanged, reused") == 9
+    assert capsys.readouterr().out.count("unchanged, reused") == 8
     # A corrupt cache is detected and that stage (and what depends on it) is redone.
     (out / "dataset" / "cache" / "test.npz").write_bytes(b"corrupt")
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     log = capsys.readouterr().out
-    assert "[2/9] dataset: inputs changed or cache invalid, redoing" in log
-    assert "[1/9] simulate: unchanged, reused" in log
+    assert "[2/8] dataset: inputs changed or cache invalid, redoing" in log
+    assert "[1/8] simulate: unchanged, reused" in log
 
 
 def test_unwritable_output_is_a_clear_error(tmp_path, capsys):

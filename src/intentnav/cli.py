@@ -286,8 +286,8 @@ QUICKSTART_STEPS = 1500
 # Each benchmark's default motion model.
 CHECKPOINTS = {
     "inference": Path("runs/benchmark/flow/zara1_s0/best.pt"),
-    "soak": Path("runs/reproduce/gan/seed0/best.pt"),
-    "online": Path("runs/reproduce/flow/seed0/best.pt"),
+    "soak": Path("runs/reproduce/train/gan/seed0/best.pt"),
+    "online": Path("runs/reproduce/train/flow/seed0/best.pt"),
 }
 
 
@@ -628,7 +628,7 @@ def _online_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--checkpoint",
         type=Path,
-        default=Path("runs/reproduce/flow/seed0/best.pt"),
+        default=Path("runs/reproduce/train/flow/seed0/best.pt"),
         help="motion model (default: reproduce's flow, seed 0)",
     )
     p.add_argument(

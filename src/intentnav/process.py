@@ -110,7 +110,7 @@ def _set_counter(counter: Any) -> None:
     _counter = counter
 
 
-def report_progress(n: int = 1) -> None:
+def report_progress(n: float = 1) -> None:
     """In a worker of ``map_with_progress``: ``n`` more units done (elsewhere: nothing)."""
     if _counter is not None:
         with _counter.get_lock():
@@ -118,13 +118,13 @@ def report_progress(n: int = 1) -> None:
 
 
 def map_with_progress(
-    worker: Callable[[Any], Any], jobs: list[Any], processes: int, total: int, desc: str, unit: str
+    worker: Callable[[Any], Any], jobs: list[Any], processes: int, total: float, desc: str, unit: str
 ) -> list[Any]:
     """``worker`` over ``jobs`` in a ``worker_pool``, with one progress bar (and its ETA,
     measured from the work done so far) fed by ``report_progress`` calls in the workers."""
     from tqdm import tqdm
 
-    counter = mp.get_context("spawn").Value("q", 0)
+    counter = mp.get_context("spawn").Value("d", 0.0)
     with (
         worker_pool(min(processes, len(jobs)), initializer=_set_counter, initargs=(counter,)) as pool,
         tqdm(total=total, desc=desc, unit=unit) as bar,

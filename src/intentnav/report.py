@@ -160,14 +160,14 @@ def _mean_curves(results: dict[str, Any], model: str = "gan") -> dict[str, dict[
 def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
-    from intentnav.evaluation.experiments import fuse, scene_estimator
+    from intentnav.evaluation.experiments import fuse, reproduce_checkpoint, scene_estimator
     from intentnav.labels import CITYSCAPES_PALETTE
     from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter
 
     test = ds.load("test")
     scene = ds.scene_inputs("test", test, out / "segment" / "builtin")
-    est = scene_estimator(load_model(out / model / f"seed{seed}" / "best.pt"), scene, k=k, seed=seed)
+    est = scene_estimator(load_model(reproduce_checkpoint(out, model, seed)), scene, k=k, seed=seed)
     res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
     plain = est.propose(test.past, k, seed)

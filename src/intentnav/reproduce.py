@@ -6,15 +6,15 @@ stopped in, GAN training from its last checkpoint):
 
 1. simulate   six bags of the wheelchair driving the embedded city
 2. dataset    split 4/1/1 by bag, 0.5 s, M = N = 8
-3. gan        the paper's conditional GAN, one run per seed
-4. flow       intentnav's flow-matching motion model, one run per seed
-5. segmenter  the shipped weights (or trained with ``--train-segmenter``)
-6. segment    P(traversable) of the test images: built-in network and the oracle labels
-7. evaluate   Table 1 and the min_k curves, with and without scene information, per model
+3. train      the paper's conditional GAN and intentnav's flow-matching motion model, one
+              run per model and seed, all in one pool (``train/<model>/seed<s>/``)
+4. segmenter  the shipped weights (or trained with ``--train-segmenter``)
+5. segment    P(traversable) of the test images: built-in network and the oracle labels
+6. evaluate   Table 1 and the min_k curves, with and without scene information, per model
               and seed, and the two baselines (constant velocity, noisy constant velocity)
-8. ablation   the scene model's options beside the paper's rule (evaluation.ablation), for
+7. ablation   the scene model's options beside the paper's rule (evaluation.ablation), for
               the first flow seed, and the windows the pictures of recovered failures show
-9. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5, recovered failures)
+8. report     report.md, report.html and the figures (Figs. 1, 3, 4, 5, recovered failures)
 """
 
 from __future__ import annotations
@@ -39,6 +39,9 @@ if TYPE_CHECKING:
     from intentnav.sim.recorder import RecordConfig
 
 MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
+# Single-thread seconds per training step at the default configs on the bags (session 7's
+# reproduce): only their ratio matters, it orders the pool longest first and weighs the ETA.
+STEP_SECONDS = {"gan": 0.041, "flow": 0.0094}
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,7 @@ class Pipeline:
         self.cfg, self.force, self.log = cfg, force, log
         self.out = Path(cfg.out)
         self.stages: list[Stage] = []
-        self.total = 9
+        self.total = 8
 
     # -- bookkeeping ---------------------------------------------------------------------
     def _preflight(self) -> None:
@@ -151,6 +154,7 @@ class Pipeline:
     # -- stages --------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from intentnav.data.rosbag import BagDataset, BuildConfig
+        from intentnav.evaluation.experiments import reproduce_checkpoint
         from intentnav.model.config import GanConfig
         from intentnav.model.flow import FlowConfig
         from intentnav.sim.recorder import RecordConfig
@@ -186,15 +190,15 @@ class Pipeline:
                 for s in cfg.seeds
             },
         }
-        trained = {
-            kind: self._run(
-                kind,
-                {"data": _fingerprint(data.inputs), "configs": {s: c.to_dict() for s, c in cfgs[kind].items()}},
-                self._train(kind, cfgs[kind]),
-                valid=lambda p: all((p / f"seed{s}" / "best.pt").exists() for s in cfg.seeds),
-            )
-            for kind in MODELS
-        }
+        trained = self._run(
+            "train",
+            {
+                "data": _fingerprint(data.inputs),
+                "configs": {kind: {s: c.to_dict() for s, c in cfgs[kind].items()} for kind in MODELS},
+            },
+            self._train(cfgs),
+            valid=lambda p: all(reproduce_checkpoint(self.out, kind, s).exists() for kind in MODELS for s in cfg.seeds),
+        )
         seg = self._segmenter_stage(data)
         segd = self._run(
             "segment",
@@ -207,7 +211,7 @@ class Pipeline:
         ev = self._run(
             "evaluate",
             {
-                **{kind: _fingerprint(stage.inputs) for kind, stage in trained.items()},
+                "train": _fingerprint(trained.inputs),
                 "segment": _fingerprint(segd.inputs),
                 "k": cfg.k,
                 "calibration_windows": cfg.calibration_windows,
@@ -218,7 +222,7 @@ class Pipeline:
         abl = self._run(
             "ablation",
             {
-                "flow": _fingerprint(trained["flow"].inputs),
+                "train": _fingerprint(trained.inputs),
                 "segment": _fingerprint(segd.inputs),
                 "k": cfg.k,
                 "options": {name: asdict(o) for name, o in ablation_options().items()},
@@ -260,18 +264,28 @@ class Pipeline:
 
         return fn
 
-    def _train(self, kind: str, cfgs: dict[int, ModelConfig]) -> Callable[[Path], dict[str, Any]]:
+    def _train(self, cfgs: dict[str, dict[int, ModelConfig]]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.process import map_with_progress
 
+            # One pool for both models, longest runs first: two stages of five runs on two
+            # processes each left a core idle for a third of their last round.
+            runs = sorted(
+                ((kind, s, c) for kind in MODELS for s, c in cfgs[kind].items()),
+                key=lambda r: -r[2].steps * STEP_SECONDS[r[0]],
+            )
             jobs = [
-                (str(self.out / "dataset" / "cache"), str(folder / f"seed{s}"), kind, c.to_dict())
-                for s, c in cfgs.items()
+                (str(self.out / "dataset" / "cache"), str(folder / kind / f"seed{s}"), kind, c.to_dict())
+                for kind, s, c in runs
             ]
-            total = sum(c.steps for c in cfgs.values())
-            label = {"gan": "GANs", "flow": "flow models"}[kind]
-            results = map_with_progress(_train_model, jobs, self.cfg.jobs, total, f"train {len(jobs)} {label}", "step")
-            return {str(s): r for s, r in zip(cfgs, results, strict=True)}
+            total = sum(c.steps * STEP_SECONDS[kind] for kind, _, c in runs)
+            counts = {kind: len(cfgs[kind]) for kind in MODELS}
+            desc = f"train {counts['gan']} GANs and {counts['flow']} flow models (estimated CPU s)"
+            results = map_with_progress(_train_model, jobs, self.cfg.jobs, total, desc, "cpu-s")
+            out: dict[str, Any] = {kind: {} for kind in MODELS}
+            for (kind, s, _), r in zip(runs, results, strict=True):
+                out[kind][str(s)] = r
+            return out
 
         return fn
 
@@ -359,6 +373,7 @@ class Pipeline:
             from tqdm import tqdm
 
             from intentnav.evaluation import ablation
+            from intentnav.evaluation.experiments import reproduce_checkpoint
             from intentnav.io import atomic_path
             from intentnav.model.training import load_model
             from intentnav.sim.world import WorldConfig, build_world
@@ -370,7 +385,7 @@ class Pipeline:
             oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
             hidden = ablation.hidden_truth(test, oracle, ablation.CHOSEN.occlusion_margin)
             chosen = ablation_options()
-            motion = load_model(self.out / "flow" / f"seed{seed}" / "best.pt")
+            motion = load_model(reproduce_checkpoint(self.out, "flow", seed))
             with tqdm(
                 total=len(chosen), desc=f"ablation of the scene options (flow seed {seed})", unit="option"
             ) as bar:
@@ -455,10 +470,11 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     torch.set_num_threads(1)
     cache, out, kind, cfg_d = job
     ds = BagDataset(cache)
+    weight = STEP_SECONDS[kind]  # the progress bar counts estimated CPU seconds
 
     def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
-        report_progress(first_step)  # a resumed run has done these already
-        return lambda step, values: report_progress(1)
+        report_progress(first_step * weight)  # a resumed run has done these already
+        return lambda step, values: report_progress(weight)
 
     run = train_run(CONFIGS[kind].from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
@@ -473,7 +489,12 @@ def evaluate_seeds(
     Each also gets the calibration measures of its scene-free proposals."""
     from tqdm import tqdm
 
-    from intentnav.evaluation.experiments import calibration, evaluate_with_scene, scene_estimator
+    from intentnav.evaluation.experiments import (
+        calibration,
+        evaluate_with_scene,
+        reproduce_checkpoint,
+        scene_estimator,
+    )
     from intentnav.model.baselines import ConstantVelocity, fit_noisy_cv
     from intentnav.model.motion import MotionModel
     from intentnav.model.training import load_model
@@ -482,7 +503,7 @@ def evaluate_seeds(
     scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
     ncv = fit_noisy_cv(val, k)
     runs: list[tuple[str, int, MotionModel, int]] = [
-        (kind, seed, load_model(out / kind / f"seed{seed}" / "best.pt"), k) for kind in MODELS for seed in seeds
+        (kind, seed, load_model(reproduce_checkpoint(out, kind, seed)), k) for kind in MODELS for seed in seeds
     ]
     runs += [("noisy_cv", seed, ncv, k) for seed in seeds]
     runs.append(("cv", seeds[0], ConstantVelocity(test.obs_len, test.pred_len), 1))

@@ -85,6 +85,7 @@ def run(
 ) -> dict[str, Any]:
     from intentnav.data.rosbag import BagDataset
     from intentnav.evaluation import ablation
+    from intentnav.evaluation.experiments import reproduce_checkpoint
     from intentnav.metrics import scene_violations
     from intentnav.model.training import load_model
     from intentnav.sim.world import WorldConfig, build_world
@@ -122,7 +123,7 @@ def run(
     }
     rows: dict[str, list[dict[str, Any]]] = {}
     for seed in seeds:
-        motion = load_model(out / model / f"seed{seed}" / "best.pt")
+        motion = load_model(reproduce_checkpoint(out, model, seed))
 
         def say(line: str, s: int = seed) -> None:
             print(f"seed {s} {line}", flush=True)

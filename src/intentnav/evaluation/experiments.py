@@ -31,6 +31,12 @@ PREDICTION_KEYS = {
 }
 
 
+def reproduce_checkpoint(out: Path, kind: str, seed: int) -> Path:
+    """The best-validation checkpoint of model ``kind`` (gan, flow), seed ``seed``, in an
+    ``intentnav reproduce`` output folder ``out``."""
+    return Path(out) / "train" / kind / f"seed{seed}" / "best.pt"
+
+
 def evaluate(samples: np.ndarray, windows: WindowSet) -> dict[str, Any]:
     """Table-1 metrics and the min_k curve of ``samples`` (W, K, N, 2) against ``windows``."""
     return {
