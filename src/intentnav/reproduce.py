@@ -361,7 +361,7 @@ class Pipeline:
 
     def _evaluate(self, ds: BagDataset, seeds: tuple[int, ...]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            results = evaluate_seeds(ds, self.out, seeds, self.cfg.k, self.cfg.calibration_windows)
+            results = evaluate_seeds(ds, self.out, seeds, self.cfg.k, self.cfg.calibration_windows, self.cfg.jobs)
             write_json(results, folder / "results.json")
             return {"results": str(folder / "results.json")}
 
@@ -481,46 +481,67 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def evaluate_seeds(
-    ds: BagDataset, out: Path, seeds: tuple[int, ...], k: int, calibration_windows: int = 300
+    ds: BagDataset, out: Path, seeds: tuple[int, ...], k: int, calibration_windows: int = 300, jobs: int = 1
 ) -> dict[str, Any]:
     """Table 1 and min_k curves, without scene, with the built-in segmenter and with the
     oracle labels: per model and seed, and for the two baselines (noisy constant velocity
     fitted on the validation bag, its noise drawn with each seed; constant velocity once).
-    Each also gets the calibration measures of its scene-free proposals."""
-    from tqdm import tqdm
+    Each also gets the calibration measures of its scene-free proposals. Runs go to ``jobs``
+    processes; every run draws from its own seed, so the numbers do not depend on ``jobs``."""
+    from intentnav.model.baselines import fit_noisy_cv
+    from intentnav.process import map_with_progress
 
-    from intentnav.evaluation.experiments import (
-        calibration,
-        evaluate_with_scene,
-        reproduce_checkpoint,
-        scene_estimator,
-    )
-    from intentnav.model.baselines import ConstantVelocity, fit_noisy_cv
+    val = ds.load("val")
+    ncv = fit_noisy_cv(val, k)
+    runs: list[tuple[str, int, int]] = [(kind, seed, k) for kind in (*MODELS, "noisy_cv") for seed in seeds]
+    runs.append(("cv", seeds[0], 1))
+    jobs_ = [(str(ds.cache), str(out), name, seed, kk, calibration_windows, ncv.to_dict()) for name, seed, kk in runs]
+    entries = map_with_progress(_evaluate_run, jobs_, jobs, 3 * len(runs), "fuse and evaluate", "part")
+    models: dict[str, Any] = {}
+    for (name, seed, _), entry in zip(runs, entries, strict=True):
+        models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
+    models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
+    return {"k": k, "windows": len(ds.load("test")), "models": models}
+
+
+_EVAL_INPUTS: dict[tuple[str, str], Any] = {}  # per worker: the test windows and scenes, loaded once
+
+
+def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> dict[str, Any]:
+    """One model (or baseline) and seed of ``evaluate_seeds``, in a worker process: its
+    reports with each scene source and its calibration."""
+    import torch
+
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.experiments import calibration, evaluate_with_scene, reproduce_checkpoint, scene_estimator
+    from intentnav.model.baselines import ConstantVelocity, NoisyConstantVelocity
     from intentnav.model.motion import MotionModel
     from intentnav.model.training import load_model
+    from intentnav.process import report_progress
 
-    test, val = ds.load("test"), ds.load("val")
-    scenes = {source: ds.scene_inputs("test", test, out / "segment" / source) for source in ("builtin", "oracle")}
-    ncv = fit_noisy_cv(val, k)
-    runs: list[tuple[str, int, MotionModel, int]] = [
-        (kind, seed, load_model(reproduce_checkpoint(out, kind, seed)), k) for kind in MODELS for seed in seeds
-    ]
-    runs += [("noisy_cv", seed, ncv, k) for seed in seeds]
-    runs.append(("cv", seeds[0], ConstantVelocity(test.obs_len, test.pred_len), 1))
-    models: dict[str, Any] = {}
-    with tqdm(total=len(runs) * (len(scenes) + 1), desc="fuse and evaluate", unit="run") as bar:
-        for name, seed, model, kk in runs:
-            entry: dict[str, Any] = {}
-            for source, scene in scenes.items():
-                est = scene_estimator(model, scene, k=kk, seed=seed)
-                report, _, _ = evaluate_with_scene(est, test, scene, seed=seed)
-                entry[source] = report
-                bar.update(1)
-            entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
-            bar.update(1)
-            models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
-    models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
-    return {"k": k, "windows": len(test), "models": models}
+    torch.set_num_threads(1)
+    cache, out, name, seed, k, calibration_windows, ncv = job
+    if (cache, out) not in _EVAL_INPUTS:
+        ds = BagDataset(Path(cache))
+        test = ds.load("test")
+        scenes = {src: ds.scene_inputs("test", test, Path(out) / "segment" / src) for src in ("builtin", "oracle")}
+        _EVAL_INPUTS[cache, out] = (test, scenes)
+    test, scenes = _EVAL_INPUTS[cache, out]
+    model: MotionModel
+    if name in MODELS:
+        model = load_model(reproduce_checkpoint(Path(out), name, seed))
+    elif name == "noisy_cv":
+        model = NoisyConstantVelocity(test.obs_len, test.pred_len, **ncv)
+    else:
+        model = ConstantVelocity(test.obs_len, test.pred_len)
+    entry: dict[str, Any] = {}
+    for source, scene in scenes.items():
+        est = scene_estimator(model, scene, k=k, seed=seed)
+        entry[source], _, _ = evaluate_with_scene(est, test, scene, seed=seed)
+        report_progress()
+    entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
+    report_progress()
+    return entry
 
 
 def _versions() -> dict[str, str]:
