@@ -127,14 +127,14 @@ def map_with_progress(
     counter = mp.get_context("spawn").Value("d", 0.0)
     with (
         worker_pool(min(processes, len(jobs)), initializer=_set_counter, initargs=(counter,)) as pool,
-        tqdm(total=total, desc=desc, unit=unit) as bar,
+        tqdm(total=round(total), desc=desc, unit=unit) as bar,
     ):
         result = pool.map_async(worker, jobs, chunksize=1)
         while not result.ready():
             result.wait(0.5)
-            bar.update(counter.value - bar.n)
+            bar.update(round(counter.value) - bar.n)  # whole units: the bar counts 12/30, not 12.0/30
         out = result.get()
-        bar.update(counter.value - bar.n)
+        bar.update(round(counter.value) - bar.n)
     return list(out)
 
 

@@ -61,7 +61,7 @@ def test_piece_configs():
     assert cfg.loss == "sgan" and cfg.batch_unit == "windows" and cfg.steps == 3628 and cfg.seed == 3
     assert eth_ucy.model_config({**job, "steps": 10}, 2322).steps == 10
     flow = eth_ucy.model_config({**job, "model": "flow"}, 2322)
-    assert flow.pred_len == 12 and flow.steps == 30000
+    assert flow.pred_len == 12 and flow.steps == eth_ucy.FLOW_STEPS == 50_000
     job = {**job, "runs": "r", "scene": "eth"}  # sgan scores its final generator, as its evaluate_model.py
     assert str(eth_ucy.checkpoint_path(job)) == "r/sgan/eth_s3/last.pt"
     assert str(eth_ucy.checkpoint_path({**job, "model": "flow"})) == "r/flow/eth_s3/best.pt"

@@ -50,6 +50,10 @@ SGAN_STEPS = 10_000
 PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 
 
+# The flow's training steps on ETH/UCY: 30 000 (FlowConfig's default) -> 50 000 lowered per-agent
+# min_20 ADE by 1.8 / 2.2 % on eth's / zara1's validation splits within the 10 CPU-minute budget
+# (DEVELOPERS.md); the default stays for the smaller wheelchair bags and reproduce's budget.
+FLOW_STEPS = 50_000
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 
 
@@ -128,8 +132,9 @@ def model_config(job: Job, train_groups: int) -> Any:
         sgan = GanConfig.sgan_20v_20(**common)
         steps = job["steps"] or round(200 * train_groups / sgan.batch_size / sgan.d_steps)
         return sgan.replace(steps=steps, val_every=max(1, steps // 8))
-    cls = FlowConfig if job["model"] == "flow" else GanConfig
-    return cls(**common, **({"steps": job["steps"]} if job["steps"] else {}))
+    if job["model"] == "flow":
+        return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS)
+    return GanConfig(**common, **({"steps": job["steps"]} if job["steps"] else {}))
 
 
 def run_one(job: Job) -> dict[str, Any]:

@@ -1,0 +1,69 @@
+"""One flow training on an ETH/UCY leave-one-out scene's training split, scored on its
+*validation* split (never the test scene): how the flow's steps were chosen (DEVELOPERS.md).
+
+    python benchmarks/flow_val.py eth 50000 '{"batch_size": 512}' [--data ../shared/data/eth_ucy]
+
+Prints one JSON line: per-agent and joint min_20 ADE / FDE, random-sample and mean ADE on the
+validation windows, and the training's CPU seconds (one thread).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import torch
+
+from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
+from intentnav.metrics import evaluate_samples, sample_errors
+from intentnav.model.flow import FlowConfig
+from intentnav.model.motion import sample_futures
+from intentnav.model.training import FlowTrainer
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("scene")
+    p.add_argument("steps", type=int)
+    p.add_argument("overrides", nargs="?", default="{}", help="FlowConfig fields as JSON")
+    p.add_argument("--data", default=str(DEFAULT_ROOT))
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    adapter = EthUcy(a.data, a.scene, 8, 12)
+    train, val = adapter.load("train"), adapter.load("val")
+    extra = json.loads(a.overrides)
+    cfg = FlowConfig(pred_len=12, steps=a.steps, val_every=a.steps, **extra)
+    t0 = time.process_time()
+    with tempfile.TemporaryDirectory() as out:
+        trainer = FlowTrainer(cfg, train, val, out)
+        for _ in range(a.steps):
+            trainer.step()
+    cpu = time.process_time() - t0
+    model = trainer.net.eval()
+    samples = sample_futures(model, val.past, 20, seed=0, group=val.group)
+    r = evaluate_samples(samples, val.future, val.group)
+    ade, _ = sample_errors(samples, val.future)
+
+    def pair(proto: str) -> list[float]:
+        return [round(r[proto]["ade"], 3), round(r[proto]["fde"], 3)]
+
+    print(
+        json.dumps(
+            {
+                "scene": a.scene,
+                "steps": a.steps,
+                **extra,
+                "per_agent_min20": pair("min_k_per_agent"),
+                "joint_min20": pair("min_k_joint_window"),
+                "random_ade": round(float(ade.mean()), 3),
+                "mean_ade": round(r["mean"]["ade"], 3),
+                "train_cpu_s": round(cpu),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
