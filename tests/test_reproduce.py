@@ -13,7 +13,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     report = out / "report" / "report.md"
     text = report.read_text()
-    for part in ("Table 1", "Fig. 4", "Fig. 5", "Fig. 1", "Fig. 3", "acceptance rate", "paper: no scene"):
+    for part in ("Table 1", "Fig. 4", "Fig. 5", "Fig. 1", "Fig. 3", "acceptance rate", "paper: no scene", "**total**"):
         assert part in text
     for fig in ("fig1_first_person.png", "fig3_scene.png", "fig4_min_k.png", "fig5_examples.png"):
         assert (out / "report" / fig).stat().st_size > 10_000

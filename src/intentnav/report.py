@@ -394,11 +394,13 @@ def write_report(
         "",
         "## Run",
         "",
-        "| stage | wall time | |",
+        "| stage | wall time (when it ran) | this invocation |",
         "|---|---|---|",
     ]
     for st in info["stages"]:
-        lines.append(f"| {st['name']} | {st['wall_s']:.1f} s | {'cached' if st['cached'] else ''} |")
+        lines.append(f"| {st['name']} | {st['wall_s']:.1f} s | {'reused' if st['cached'] else 'ran'} |")
+    total = sum(st["wall_s"] for st in info["stages"])
+    lines.append(f"| **total** (before this report) | {total:.1f} s = {total / 60:.1f} min | |")
     lines += [
         "",
         "Configuration: `" + ", ".join(f"{a}={b}" for a, b in info["config"].items()) + "`",
