@@ -384,7 +384,7 @@ class Pipeline:
                 _ablation_part,
                 jobs,
                 self.cfg.jobs,
-                len(names),
+                len(names) + len(parts) - 1,  # every part runs the paper's rule
                 f"ablation of the scene options (flow seed {seed})",
                 "option",
             )
@@ -506,7 +506,7 @@ def _ablation_part(job: tuple[str, str, int, int, list[str], bool]) -> tuple[dic
         hidden,
         k,
         keep=("paper", "all") if first else ("all",),
-        progress=lambda line: report_progress() if first or not line.startswith("paper:") else None,
+        progress=lambda _: report_progress(),
     )
     if not first:
         rows.pop("paper")  # the first part's copy is the one kept
