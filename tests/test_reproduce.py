@@ -68,7 +68,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     assert t["options"]["no scene (beta 0)"]["truth_zero"] == 0.0  # every true waypoint scores 1 under L^0
     assert t["depth_check"]["available"] and t["depth_check"]["within_10pct"] > 0.5
     # occlusion awareness only lifts scores: it never zeroes a true waypoint the paper's rule keeps
-    aware = t["options"][f"occlusion {ablation.CHOSEN.occlusion_margin:g} m"]
+    aware = t["options"][f"occlusion {ablation.ALL.occlusion_margin:g} m"]
     assert aware["truth_zero"] <= t["options"]["paper"]["truth_zero"]
     # the report's ablation and its stage outputs
     abl = json.loads((out / "ablation" / "ablation.json").read_text())

@@ -394,7 +394,7 @@ class Pipeline:
             test = ds.load("test")
             scene = ds.scene_inputs("test", test, self.out / "segment" / "builtin")
             oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
-            hidden = ablation.hidden_truth(test, oracle, ablation.CHOSEN.occlusion_margin)
+            hidden = ablation.hidden_truth(test, oracle, ablation.ALL.occlusion_margin)
             cases = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
             with atomic_path(folder / "cases.npz") as tmp:
                 np.savez(tmp, index=cases, paper=kept["paper"][cases], all=kept["all"][cases])
@@ -493,7 +493,7 @@ def _ablation_part(job: tuple[str, str, int, int, list[str], bool]) -> tuple[dic
     test = ds.load("test")
     scene = ds.scene_inputs("test", test, Path(out) / "segment" / "builtin")
     oracle = ds.scene_inputs("test", test, Path(out) / "segment" / "oracle")
-    hidden = ablation.hidden_truth(test, oracle, ablation.CHOSEN.occlusion_margin)
+    hidden = ablation.hidden_truth(test, oracle, ablation.ALL.occlusion_margin)
     chosen = {name: o for name, o in ablation_options().items() if name in names}
     rows, kept = ablation.run_options(
         load_model(reproduce_checkpoint(Path(out), "flow", seed)),

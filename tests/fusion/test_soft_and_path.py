@@ -3,7 +3,7 @@ import pytest
 
 from intentnav.errors import ConfigError
 from intentnav.fusion.rejection import FusionConfig, rejection_sample
-from intentnav.geometry.camera import Camera, look_at
+from intentnav.geometry.camera import Camera, look_at, unproject_ground
 from intentnav.metrics import scene_violations
 from intentnav.scene.traversability import TraversabilityConfig, path_interior, waypoint_likelihood
 
@@ -66,3 +66,29 @@ def test_scene_violations_count_waypoints_and_segments():
     v = scene_violations(samples, np.zeros((1, 2)), wall, spacing=0.05)
     assert v["waypoints"] == pytest.approx(0.25)  # the second sample's last waypoint
     assert v["segments"] == pytest.approx(0.5)  # that one, and the first sample's wall crossing
+
+
+def test_footprint_keeps_the_vehicle_off_ground_its_centre_misses():
+    cam = _cam()
+    g = cam.relative_to([0.0, 0.0])
+    # Non-traversable ground for y < -0.5 and 3.5 < x < 4.5: a pillar's foot right of the axis.
+    v, u = np.mgrid[0:240, 0:320]
+    xy, z = unproject_ground(np.stack([u, v], -1).astype(float), g)  # pixel centres
+    with np.errstate(invalid="ignore"):
+        pillar = (xy[..., 1] < -0.5) & (xy[..., 0] > 3.5) & (xy[..., 0] < 4.5) & (z > 0)
+    trav = np.where(pillar, 0.0, 1.0).astype(np.float32)[None]
+    offsets = np.array([[[[4.0, 0.0], [4.0, -0.3]]]])  # 0.5 m and 0.2 m from the pillar
+    np.testing.assert_allclose(waypoint_likelihood(offsets, g, trav), 1.0)
+    wide = waypoint_likelihood(offsets, g, trav, cfg=TraversabilityConfig(footprint_radius=0.35))
+    np.testing.assert_allclose(wide[0, 0], [1.0, 0.0])
+    narrow = waypoint_likelihood(offsets, g, trav, cfg=TraversabilityConfig(footprint_radius=0.1))
+    np.testing.assert_allclose(narrow[0, 0], [1.0, 1.0])
+    # Passing the pillar 0.2 m off between waypoints clear of it: only the swept corridor (the
+    # path check's interior points, each with its footprint) sees it.
+    past = np.array([[[[2.0, -0.3], [6.0, -0.3]]]])
+    for cfg, want in [
+        (TraversabilityConfig(footprint_radius=0.35), 1.0),
+        (TraversabilityConfig(path_spacing=0.1), 1.0),
+        (TraversabilityConfig(footprint_radius=0.35, path_spacing=0.1), 0.0),
+    ]:
+        assert waypoint_likelihood(past, g, trav, cfg=cfg)[0, 0, 1] == want, cfg

@@ -5,7 +5,7 @@ Writes ``<results>/online.{json,md}``.
    (segmentation inside ``add_image``), latency from a frame's arrival to its intentions, and
    the trajectory part alone (resampling, proposals, fusion); once with the paper's rule and
    once with every scene option on (ground memory, occlusion awareness, the whole-path check,
-   the prior of the cache's training tracks; evaluation.ablation.CHOSEN).
+   the prior of the cache's training tracks; evaluation.ablation.ALL).
 2. Through ROS 2: ``intentnav ros2`` in its own process, the bag's messages published from a
    second node on loopback at real time for ``ros_seconds``; latency from publishing a frame to
    receiving the status of the intentions computed from it.
@@ -60,18 +60,20 @@ def all_options(cache: Path, folder: Path) -> Any:
     """The stream's config with every scene option on, as the ablation chose them; the prior
     from the cache's training tracks, written to ``folder`` (a temporary one)."""
     from intentnav.data.rosbag import BagDataset
-    from intentnav.evaluation.ablation import CHOSEN, training_prior
+    from intentnav.evaluation.ablation import ALL, training_prior
     from intentnav.online.stream import OnlineConfig
 
     train = BagDataset(cache).load("train")
-    prior = training_prior(train, CHOSEN.prior_floor, CHOSEN.prior_bandwidth).save(Path(folder) / "prior.npz")
+    prior = training_prior(train, ALL.prior_floor, ALL.prior_bandwidth).save(Path(folder) / "prior.npz")
     return OnlineConfig(
-        memory=CHOSEN.memory,
-        occlusion=CHOSEN.occlusion,
-        path_spacing=CHOSEN.path_spacing,
-        beta=CHOSEN.beta,
+        memory=ALL.memory,
+        occlusion=ALL.occlusion,
+        occlusion_margin=ALL.occlusion_margin,
+        footprint_radius=ALL.footprint,
+        path_spacing=ALL.path_spacing,
+        beta=ALL.beta,
         prior=str(prior),
-        prior_combine=CHOSEN.prior or "fallback",
+        prior_combine=ALL.prior or "fallback",
     )
 
 

@@ -106,7 +106,7 @@ def run(
     if scene.free_space is None or oracle.free_space is None:
         raise ConfigError(f"{seg}: no free-space rows (free_{split}.npy); re-run `intentnav segment` into it")
     train = ds.load("train")
-    hidden = ablation.hidden_truth(windows, oracle, ablation.CHOSEN.occlusion_margin)
+    hidden = ablation.hidden_truth(windows, oracle, ablation.ALL.occlusion_margin)
     meta = json.loads((out / "dataset" / "cache" / "meta.json").read_text())
     bag = out / "simulate" / "bags" / Path(meta["splits"][split]["bags"][0]["bag"]).name  # the split's bag, here
     k = 20
@@ -181,7 +181,7 @@ def _markdown(t: dict[str, Any]) -> list[str]:
         + "`.",
         "",
         f"The rider passes behind something (true waypoints hidden behind a non-ground object by the ground-truth "
-        f"labels, more than {ablation.CHOSEN.occlusion_margin:g} m beyond the occluder's foot): {hid['waypoints']:.2%} "
+        f"labels, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's foot): {hid['waypoints']:.2%} "
         f"of true waypoints, in {hid['windows']:.1%} of windows.",
     ]
     if dc.get("available"):

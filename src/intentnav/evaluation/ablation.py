@@ -5,6 +5,8 @@ Options (each against the paper's rule on the same windows, seeds and proposals)
 - ``path`` (``TraversabilityConfig.path_spacing``): each segment between waypoints checked too;
 - ``memory`` (``scene.memory.GroundMemory``): waypoints outside the view scored from what the
   earlier frames of the bag saw there;
+- ``footprint`` (``TraversabilityConfig.footprint_radius``): a circle as wide as the vehicle
+  checked around each point, not only the point;
 - ``occlusion`` (``TraversabilityConfig.occlusion``): waypoints behind the free-space boundary
   count as unseen, not blocked;
 - ``prior`` (``scene.prior.TrackPrior``): where the training bags' rider went, combined with
@@ -49,6 +51,7 @@ class Option:
     """What one row changes against the paper's rule."""
 
     path_spacing: float = 0.0
+    footprint: float = 0.0  # metres
     beta: float = 1.0
     memory: bool = False
     occlusion: bool = False
@@ -61,39 +64,56 @@ class Option:
         return TraversabilityConfig(
             blind_zone=blind_zone,
             path_spacing=self.path_spacing,
+            footprint_radius=self.footprint,
             occlusion=self.occlusion,
             occlusion_margin=self.occlusion_margin,
             prior_combine=self.prior or "fallback",
         )
 
 
-# Chosen on the validation bag (`benchmark scene-options --split val`, seeds 0 and 1,
-# benchmarks/results/scene_options_val.md), by the rule: no selection (random, mean, min_k)
-# worse than the paper's rule, then the best min_k. Each option alone: path 0.25 m -0.3 % min_20
-# ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the validation bag
-# has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable readings), prior
-# fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5: -7.9 %, floor
-# 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's rule), and
-# beta 0.5 or 2 with everything on loses to beta 1.
-CHOSEN = Option(
-    path_spacing=PATH_SPACING, memory=True, occlusion=True, occlusion_margin=1.0, prior="fallback", prior_floor=0.5
+# The simulated chair's half-width: the world inflates solid footprints by it (sim.world), so a
+# centre closer to a wall is a collision. 0.25 and 0.45 m lose to it on the validation bag.
+FOOTPRINT = 0.35  # metres
+
+# Each option's constants were chosen on the validation bag (`benchmark scene-options --split
+# val`, seeds 0 and 1, benchmarks/results/scene_options_val.md). Each option alone: path 0.25 m
+# -0.3 % min_20 ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the
+# validation bag has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable
+# readings), prior fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5:
+# -7.9 %, floor 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's
+# rule), and beta 0.5 or 2 with everything on loses to beta 1.
+ALL = Option(
+    path_spacing=PATH_SPACING,
+    footprint=FOOTPRINT,
+    memory=True,
+    occlusion=True,
+    occlusion_margin=1.0,
+    prior="fallback",
+    prior_floor=0.5,
 )
+# The combination chosen on the validation bag by the rule: no selection (random, mean, min_k)
+# worse than the paper's rule, then the best min_k. Every option on fails the rule (the memory
+# lets through turn-backs out of view: random +4 %, mean +2 % against the paper's rule).
+CHOSEN = Option(footprint=FOOTPRINT, prior="fallback", prior_floor=0.5)
 
 
 def options(split: str = "test") -> dict[str, Option]:
-    """Option name -> Option; "paper" is the paper's rule. The validation bag also gets the
-    grids the constants of CHOSEN are picked from."""
-    c = CHOSEN
+    """Option name -> Option; "paper" is the paper's rule, "all" every option on, "chosen" the
+    combination the validation bag picks. The validation bag also gets the grids the constants
+    and the combination are picked from."""
+    c = ALL
     out = {
         "paper": Option(),
         "no scene (beta 0)": Option(beta=0.0),
         "beta 0.5": Option(beta=0.5),
         "beta 2": Option(beta=2.0),
         f"path {PATH_SPACING:g} m": Option(path_spacing=PATH_SPACING),
+        f"footprint {FOOTPRINT:g} m": Option(footprint=FOOTPRINT),
         "memory": Option(memory=True),
         f"occlusion {c.occlusion_margin:g} m": Option(occlusion=True, occlusion_margin=c.occlusion_margin),
         f"prior {c.prior} floor {c.prior_floor:g}": Option(prior=c.prior, prior_floor=c.prior_floor),
         "all": c,
+        "chosen": CHOSEN,
     }
     if split == "val":
         for m in (0.25, 0.5, 1.0):
@@ -106,6 +126,15 @@ def options(split: str = "test") -> dict[str, Option]:
                         continue  # max and fallback: the floor only matters where nothing else is known
                     name = f"prior {mode} floor {floor:g}" + (f" bandwidth {bw:g} m" if bw != 0.5 else "")
                     out.setdefault(name, Option(prior=mode, prior_floor=floor, prior_bandwidth=bw))
+        for r in (0.25, 0.45):
+            out[f"footprint {r:g} m"] = Option(footprint=r)
+        fp = Option(footprint=FOOTPRINT)
+        out["footprint + path"] = replace(fp, path_spacing=PATH_SPACING)
+        out["footprint + memory"] = replace(fp, memory=True)
+        out["footprint + occlusion"] = replace(fp, occlusion=True, occlusion_margin=c.occlusion_margin)
+        out["footprint + prior"] = replace(fp, prior=c.prior, prior_floor=c.prior_floor)  # the chosen
+        out["footprint + prior + occlusion"] = replace(CHOSEN, occlusion=True, occlusion_margin=c.occlusion_margin)
+        out.pop("chosen")  # "footprint + prior" above
         out["all, beta 0.5"] = replace(c, beta=0.5)
         out["all, beta 2"] = replace(c, beta=2.0)
         out["all but prior"] = replace(c, prior="")

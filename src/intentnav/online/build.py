@@ -59,7 +59,11 @@ def build_stream(
 
     fusion = FusionConfig(k=k, max_proposals=max_proposals, grow=True, beta=online.beta)
     trav = TraversabilityConfig(
-        occlusion=online.occlusion, path_spacing=online.path_spacing, prior_combine=online.prior_combine
+        occlusion=online.occlusion,
+        occlusion_margin=online.occlusion_margin,
+        footprint_radius=online.footprint_radius,
+        path_spacing=online.path_spacing,
+        prior_combine=online.prior_combine,
     )
     est = IntentEstimator(load_model(checkpoint), make_segmenter(online_backend(segmenter), weights), trav, fusion)
     prior = TrackPrior.load(online.prior) if online.prior else None

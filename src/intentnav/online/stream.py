@@ -59,6 +59,8 @@ class OnlineConfig:
     seed: int = 0  # estimate i uses seed + i
     memory: bool = False  # score waypoints outside the view from what earlier frames saw (scene.memory)
     occlusion: bool = False  # waypoints behind an occluder are unseen, not blocked (scene.traversability)
+    occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
+    footprint_radius: float = 0.0  # metres: check a circle this wide around each point (the vehicle's half-width)
     path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only)
     beta: float = 1.0  # accept with probability L^beta (1: the paper's rule)
     prior: str = ""  # a TrackPrior .npz (`intentnav prior`) of where riders went, in the odometry frame
@@ -70,6 +72,8 @@ class OnlineConfig:
         "max_pose_gap": (0.001, 3600.0),
         "max_speed": (0.01, 1000.0),
         "pose_tolerance": (0.0, 60.0),
+        "occlusion_margin": (0.0, 100.0),
+        "footprint_radius": (0.0, 10.0),
         "path_spacing": (0.0, 100.0),
         "beta": (0.0, 100.0),
     }

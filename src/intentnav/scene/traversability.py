@@ -28,6 +28,14 @@ segment crosses ground the segmenter calls non-traversable, so a sample cutting 
 building's corner between two traversable waypoints is penalised. Interior points outside
 the view or at the foot count 1 there (no evidence); the waypoint itself keeps the 0.5.
 
+Vehicle footprint (``footprint_radius`` > 0, not the paper's): the paper checks the point
+where the vehicle's centre will be, but a chair is as wide as a person, so a centre 0.2 m from
+a wall is on traversable ground while the chair is in the wall. Each checked point (waypoint,
+and the path check's interior points) also reads ``FOOTPRINT_POINTS`` points on the ground
+circle of that radius around it, and its value is multiplied by the smallest of those that
+the image sees (circle points outside the view or at the foot count 1: no evidence). With
+both options on, the check covers the corridor the vehicle sweeps between waypoints.
+
 Occlusion awareness (``occlusion``, not the paper's): the paper assumes every pixel shows the
 ground, so a waypoint behind a pole or a person reads the pole's pixel and scores 0. Per image
 column the *free-space boundary* is the first non-ground pixel from the bottom
@@ -74,12 +82,14 @@ class TraversabilityConfig:
     ground: tuple[str, ...] = ("road", "sidewalk", "terrain")  # classes that are the ground plane itself
     occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
     prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
+    footprint_radius: float = 0.0  # metres: also check a circle this wide around each point (0: the point, the paper's)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "foot_radius": (0.0, 100.0),
         "outside_value": (0.0, 1.0),
         "path_spacing": (0.0, 100.0),
         "occlusion_margin": (0.0, 100.0),
+        "footprint_radius": (0.0, 10.0),
     }
     COMBINE: ClassVar[tuple[str, ...]] = ("fallback", "max", "product")
 
@@ -189,6 +199,13 @@ def waypoint_likelihood(
         )  # fmt: skip
         return out, state
 
+    def footprint(pts: np.ndarray) -> np.ndarray:
+        """(B, K, n, 2) -> (B, K, n): the smallest in-view value on each point's circle."""
+        ring = pts[:, :, :, None] + cfg.footprint_radius * FOOTPRINT_CIRCLE  # (B, K, n, P, 2)
+        b_, k_, n_, p_ = ring.shape[:4]
+        val, st = score(np.ascontiguousarray(ring.reshape(b_, k_, n_ * p_, 2)))
+        return np.where(st == IN_VIEW, val, 1.0).reshape(b_, k_, n_, p_).min(axis=3)
+
     out, state = score(points)
     out[state == FOOT] = 1.0
     unknown = (state == UNSEEN) | (state == OCCLUDED)
@@ -215,13 +232,23 @@ def waypoint_likelihood(
         interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
         if interior.shape[3]:
             b_, k_, n_, m_ = interior.shape[:4]
-            inner, inner_state = score(np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2)))
+            flat = np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2))
+            inner, inner_state = score(flat)
             inner = np.where(inner_state == IN_VIEW, inner, 1.0)  # no evidence off the visible ground
+            if cfg.footprint_radius > 0:
+                inner = inner * footprint(flat)
             out = out * inner.reshape(b_, k_, n_, m_).min(axis=3)
+    if cfg.footprint_radius > 0 and points.size:
+        out = out * footprint(points)
     return out
 
 
 MAX_INTERIOR = 32  # interior points per segment at most
+FOOTPRINT_POINTS = 8  # points on a footprint's circle, 45 degrees apart (0.27 m at a 0.35 m radius)
+FOOTPRINT_CIRCLE = np.stack(
+    [np.cos(2 * np.pi * np.arange(FOOTPRINT_POINTS) / FOOTPRINT_POINTS),
+     np.sin(2 * np.pi * np.arange(FOOTPRINT_POINTS) / FOOTPRINT_POINTS)], axis=1,
+)  # fmt: skip
 
 
 def path_interior(offsets: np.ndarray, spacing: float) -> np.ndarray:
