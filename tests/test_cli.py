@@ -72,6 +72,8 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert len(err.splitlines()) == 1
     assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "no such folder" in capsys.readouterr().err
+    assert main(["benchmark", "scene-options", "--models", "sgan", "--reproduce-out", str(tmp_path)]) == 2
+    assert "one of reproduce's models" in capsys.readouterr().err
 
 
 def test_module_entry_point():

@@ -70,6 +70,13 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     # occlusion awareness only lifts scores: it never zeroes a true waypoint the paper's rule keeps
     aware = t["options"][f"occlusion {ablation.ALL.occlusion_margin:g} m"]
     assert aware["truth_zero"] <= t["options"]["paper"]["truth_zero"]
+    # the footprint only lowers scores: it accepts fewer proposals than the paper's rule
+    assert (
+        t["options"][f"footprint {ablation.FOOTPRINT:g} m"]["acceptance_rate"]
+        <= t["options"]["paper"]["acceptance_rate"]
+    )
+    g = scene_options.run(tmp_path / "res", out, seeds=(0,), model="gan")
+    assert g["model"] == "gan" and (tmp_path / "res" / "scene_options_gan.md").is_file()
     # the report's ablation and its stage outputs
     abl = json.loads((out / "ablation" / "ablation.json").read_text())
     assert set(abl["options"]) == set(ablation.options("test"))

@@ -312,6 +312,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         simulation,
         soak,
     )
+    from intentnav.errors import ConfigError
 
     _threads(args)
     if args.suite in ("eth-ucy", "eth-ucy-scene"):
@@ -330,8 +331,15 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["soak"], args.minutes)
     elif args.suite == "scene-options":
+        if len(args.models) != 1 or args.models[0] == "sgan":
+            raise ConfigError("scene-options takes one of reproduce's models: --models flow or --models gan")
         scene_options.run(
-            args.results, args.reproduce_out, tuple(args.seeds), split=args.split, segmentation=args.segmentation
+            args.results,
+            args.reproduce_out,
+            tuple(args.seeds),
+            args.models[0],
+            split=args.split,
+            segmentation=args.segmentation,
         )
     elif args.suite == "online":
         online.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["online"], args.ros_seconds)
@@ -863,7 +871,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         choices=BENCHMARK_MODELS,
         default=["flow"],
-        help="ETH/UCY: motion models (default flow; sgan: Social-GAN's configuration)",
+        help="ETH/UCY: motion models (default flow; sgan: Social-GAN's configuration); scene-options: one of flow, gan",
     )
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument(

@@ -215,6 +215,7 @@ def write_report(
     info: dict[str, Any],
     examples: int,
 ) -> Path:
+    from intentnav.evaluation import ablation
     from intentnav.evaluation.ablation import table_markdown as ablation_table
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
@@ -349,12 +350,15 @@ def write_report(
         f"intentnav's flow (seed {abl['seed']}) on the {abl['windows']} test windows, fused one by one in time "
         f"order with seeds shared by every row (paired), k = {k}, min_k per agent; {abl['out_of_view_windows']} "
         "windows' true futures leave the camera's view. Options: the whole path checked every 0.25 m, the "
-        "ground memory of earlier frames for waypoints out of view, occlusion awareness (waypoints behind the "
+        f"vehicle's footprint (a {ablation.FOOTPRINT:g} m circle checked around each waypoint), the ground "
+        "memory of earlier frames for waypoints out of view, occlusion awareness (waypoints behind the "
         "free-space boundary are unseen, not blocked), the prior of where the training bags' rider went, soft "
         "acceptance L^beta; *all*: every one on (constants chosen on the validation bag, `intentnav benchmark "
-        "scene-options --split val`). Violations: accepted waypoints / segments on ground the simulated world "
-        "calls not traversable. Truth scored 0: true waypoints the option scores 0; recovered: of those the "
-        "paper's rule scores 0, the share now above 0 (all / behind an occluder). The simulated rider's true "
+        "scene-options --split val`); *chosen*: the combination the validation bag picks "
+        f"({ablation.CHOSEN.describe()}: no selection worse than the paper's rule, then the best min_k). "
+        "Violations: accepted waypoints / segments on ground the simulated world calls not traversable. Truth "
+        "scored 0: true waypoints the option scores 0; recovered: of those the paper's rule scores 0, the share "
+        "now above 0 (all / behind an occluder). The simulated rider's true "
         f"waypoints lie hidden behind something {abl['hidden_truth_waypoints']:.2%} of the time, in "
         f"{abl['hidden_truth_windows']:.1%} of windows. `intentnav benchmark scene-options` repeats this over "
         "five seeds.",

@@ -92,3 +92,13 @@ def test_footprint_keeps_the_vehicle_off_ground_its_centre_misses():
         (TraversabilityConfig(footprint_radius=0.35, path_spacing=0.1), 0.0),
     ]:
         assert waypoint_likelihood(past, g, trav, cfg=cfg)[0, 0, 1] == want, cfg
+
+
+def test_an_option_says_what_it_turns_on():
+    from intentnav.evaluation.ablation import Option
+
+    assert Option().describe() == "the paper's rule"
+    assert Option(footprint=0.35, prior="fallback", prior_floor=0.5).describe() == (
+        "footprint 0.35 m + prior fallback floor 0.5"
+    )
+    assert Option(beta=2.0, occlusion=True, occlusion_margin=1.0).describe() == "occlusion 1 m + beta 2"

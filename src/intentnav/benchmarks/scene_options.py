@@ -1,8 +1,8 @@
 """``intentnav benchmark scene-options``: the scene model's options beside the paper's rule
 (``evaluation.ablation``: what each option is and what is measured), on ``intentnav
 reproduce``'s test bag (or, with ``--split val``, its validation bag, where the options'
-constants are chosen), its models (seeds as given, means over them) and its built-in
-segmentation. Writes ``<results>/scene_options[_val].{json,md}``.
+constants are chosen), its flow or GAN models (seeds as given, means over them) and its
+built-in segmentation. Writes ``<results>/scene_options[_val][_gan].{json,md}``.
 
 Beside the table: how often the simulated rider passes behind something (true waypoints the
 ground-truth labels show hidden behind a non-ground object), and a check of the free-space
@@ -144,8 +144,9 @@ def run(
             rows.setdefault(name, []).append(row)
     table["options"] = {name: ablation.summary(r) for name, r in rows.items()}
     lines = _markdown(table)
-    write_table(results, "scene_options" + ("_val" if split == "val" else ""), table, "\n".join(lines))
-    if split == "test" and Path(results).resolve() == Path("benchmarks/results").resolve():
+    name = "scene_options" + ("_val" if split == "val" else "") + ("" if model == "flow" else f"_{model}")
+    write_table(results, name, table, "\n".join(lines))
+    if split == "test" and model == "flow" and Path(results).resolve() == Path("benchmarks/results").resolve():
         from intentnav.io import replace_block
 
         head = (

@@ -60,6 +60,18 @@ class Option:
     prior_floor: float = 0.2
     prior_bandwidth: float = 0.5  # metres
 
+    def describe(self) -> str:
+        """What the option turns on, e.g. "footprint 0.35 m + prior fallback floor 0.5"."""
+        parts = [
+            f"path {self.path_spacing:g} m" if self.path_spacing else "",
+            f"footprint {self.footprint:g} m" if self.footprint else "",
+            "memory" if self.memory else "",
+            f"occlusion {self.occlusion_margin:g} m" if self.occlusion else "",
+            f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "",
+            f"beta {self.beta:g}" if self.beta != 1.0 else "",
+        ]
+        return " + ".join(p for p in parts if p) or "the paper's rule"
+
     def traversability(self, blind_zone: bool) -> TraversabilityConfig:
         return TraversabilityConfig(
             blind_zone=blind_zone,
