@@ -84,7 +84,8 @@ class Option:
 
 
 # The simulated chair's half-width: the world inflates solid footprints by it (sim.world), so a
-# centre closer to a wall is a collision. 0.25 and 0.45 m lose to it on the validation bag.
+# centre closer to a wall is a collision. On the validation bag 0.25 m gains 0.001 min_20 ADE over
+# it and lets 1.10 % of waypoints violate (0.35 m: 0.81 %), 0.45 m 0.75 % with a worse random sample.
 FOOTPRINT = 0.35  # metres
 
 # Each option's constants were chosen on the validation bag (`benchmark scene-options --split
@@ -104,8 +105,10 @@ ALL = Option(
     prior_floor=0.5,
 )
 # The combination chosen on the validation bag by the rule: no selection (random, mean, min_k)
-# worse than the paper's rule, then the best min_k. Every option on fails the rule (the memory
-# lets through turn-backs out of view: random +4 %, mean +2 % against the paper's rule).
+# worse than the paper's rule, then the best min_k: footprint and prior, min_20 ADE 0.304 against
+# the paper's 0.312, 0.80 % violations against 2.27 %. Every option on fails the rule (the memory
+# lets turn-backs out of view through: random +5 %, mean +4 % against the paper's rule), and so
+# does the footprint with the path check (min_20 +3 %).
 CHOSEN = Option(footprint=FOOTPRINT, prior="fallback", prior_floor=0.5)
 
 
