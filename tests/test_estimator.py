@@ -107,3 +107,23 @@ def test_inputs_are_checked_at_the_boundary():
         est.estimate_batch(np.zeros((0, 8, 2)), trav[None], [])
     with pytest.raises(DataError, match="k must hold 9 numbers"):
         Camera.from_camera_info({"k": [1, 0, 0, 1], "width": 320, "height": 240}, np.eye(4))
+
+
+def test_batch_estimates_give_a_social_model_the_whole_batch_as_neighbours():
+    from intentnav.model.flow import FlowConfig, FlowNet
+
+    _, cam, _, past = _setup()
+    torch.manual_seed(0)
+    flow = FlowNet(FlowConfig(obs_len=8, pred_len=8, hidden_dim=16, layers=1, neighbours=2))
+    est = IntentEstimator(flow, None, TraversabilityConfig(foot_radius=0.3), FusionConfig(k=5, seed=0))
+    pasts = np.stack([past, past + [0.0, 1.0], past + [0.0, -2.0]])
+    maps = np.ones((1, 240, 320), np.float32)  # everything traversable: the proposals are accepted as drawn
+
+    def run(group):
+        return est.estimate_batch(pasts, maps, [cam] * 3, np.zeros(3, int), seed=1, group=group).samples
+
+    alone = run(None)
+    np.testing.assert_array_equal(run(np.arange(3)), alone)  # a group of one has no neighbours
+    together = run(np.zeros(3, int))
+    assert not np.allclose(together, alone)  # the network sees the other two
+    np.testing.assert_array_equal(est.propose(pasts, 5, 1, np.arange(3)), est.propose(pasts, 5, 1))

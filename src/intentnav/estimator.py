@@ -21,7 +21,7 @@ from intentnav import checks
 from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
-from intentnav.model.motion import MotionModel, sample_futures, sample_offsets
+from intentnav.model.motion import MotionModel, neighbour_features, sample_futures, sample_offsets
 from intentnav.scene.memory import GroundMemory
 from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
@@ -107,9 +107,12 @@ class IntentEstimator:
         trav = checks.traversability(sums[0])
         return trav, None if self.ground_idx is None else free_space_rows(sums[1])
 
-    def propose(self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0) -> np.ndarray:
-        """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres."""
-        return sample_futures(self.motion, past, k, seed)
+    def propose(
+        self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0, group: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres; ``group``
+        (B,) as in ``sample_futures``."""
+        return sample_futures(self.motion, past, k, seed, group=group)
 
     def estimate(
         self,
@@ -176,6 +179,7 @@ class IntentEstimator:
         memory: GroundMemory | None = None,
         free_space: np.ndarray | None = None,
         prior: TrackPrior | None = None,
+        group: np.ndarray | None = None,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
@@ -185,7 +189,9 @@ class IntentEstimator:
         does not depend on where the world frame's origin lies. ``memory``: waypoints outside
         the view are scored from what it remembers there (0.5 only where it knows nothing);
         ``free_space`` (T, W): the maps' free-space rows, needed with occlusion awareness;
-        ``prior``: a TrackPrior (see scene.traversability for how each is used).
+        ``prior``: a TrackPrior (see scene.traversability for how each is used); ``group``
+        (B,): windows observed together, the neighbours of a model that takes them (each
+        window's proposals are still its own draws).
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -201,8 +207,12 @@ class IntentEstimator:
         if self.trav_cfg.occlusion and free_space is None:
             raise DataError("occlusion awareness needs the maps' free-space rows (re-run `intentnav segment`)")
 
+        feats = neighbour_features(past, group, self.motion.neighbours) if self.motion.neighbours else None
+
         def propose(active: np.ndarray, n: int) -> np.ndarray:
-            return sample_offsets(self.motion, past[active], n, gen)
+            return sample_offsets(
+                self.motion, past[active], n, gen, neighbours=None if feats is None else feats[active]
+            )
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:
             wl = waypoint_likelihood(

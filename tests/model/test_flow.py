@@ -9,7 +9,7 @@ from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError, Interrupted
 from intentnav.model.config import GanConfig
 from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation
-from intentnav.model.motion import sample_futures
+from intentnav.model.motion import neighbour_features, sample_futures
 from intentnav.model.training import load_model, make_trainer, train_run
 
 CFG = FlowConfig(obs_len=4, pred_len=4, hidden_dim=32, layers=2, ode_steps=4, batch_size=16, k=4, steps=6, val_every=3)
@@ -31,16 +31,57 @@ def test_canonical_rotation_turns_the_heading_to_x():
     np.testing.assert_allclose(rot[1], np.eye(2))  # standing: world axes kept
 
 
-def test_samples_move_with_the_world_frame():
-    """Rotating and translating the world rotates and translates the samples (same noise)."""
+@pytest.mark.parametrize("neighbours", [0, 2])
+def test_samples_move_with_the_world_frame(neighbours):
+    """Rotating and translating the world rotates and translates the samples (same noise),
+    with the neighbours' features too."""
     torch.manual_seed(0)
-    model = FlowNet(CFG).eval()
+    model = FlowNet(CFG.replace(neighbours=neighbours)).eval()
     past = np.cumsum(np.random.default_rng(0).normal(0.3, 0.1, (5, 4, 2)), axis=1)
+    group = np.array([0, 0, 0, 1, 1])
     a = 0.7
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     shift = np.array([1e5, -3e4])
-    moved = sample_futures(model, past @ rot.T + shift, 6, seed=1)
-    np.testing.assert_allclose(moved, sample_futures(model, past, 6, seed=1) @ rot.T + shift, atol=1e-4)
+    moved = sample_futures(model, past @ rot.T + shift, 6, seed=1, group=group)
+    np.testing.assert_allclose(moved, sample_futures(model, past, 6, seed=1, group=group) @ rot.T + shift, atol=1e-4)
+
+
+def test_neighbour_features_are_the_nearest_of_the_group():
+    cur = np.array([[0.0, 0.0], [3.0, 0.0], [1.0, 0.0], [0.5, 0.0], [9.0, 9.0]])
+    past = np.stack([cur - [0.1, 0.0], cur], axis=1)  # everyone stepping 0.1 m along +x
+    f = neighbour_features(past, np.array([4, 4, 4, 5, 6]), 3)
+    assert f.shape == (5, 3, 5)
+    np.testing.assert_allclose(f[0, :, :2], [[1.0, 0.0], [3.0, 0.0], [0.0, 0.0]])  # nearest first, padded
+    np.testing.assert_allclose(f[0, :, 4], [1.0, 1.0, 0.0])
+    np.testing.assert_allclose(f[1, 0, :4], [-2.0, 0.0, 0.1, 0.0])  # relative position, their step
+    assert not f[3].any() and not f[4].any()  # alone in their groups
+    assert not neighbour_features(past, None, 3).any()
+
+
+def test_flow_uses_its_neighbours(tmp_path):
+    """Pairs: one agent stands, another arrives 2 m away in a random direction and stops; the
+    first then walks to it. Only a model that sees its neighbour can know where it goes."""
+
+    def pairs(n: int, seed: int) -> WindowSet:
+        rng = np.random.default_rng(seed)
+        a = rng.uniform(0, 2 * np.pi, n)
+        other = 2.0 * np.stack([np.cos(a), np.sin(a)], 1)
+        walker = np.concatenate([np.zeros((n, 4, 2)), other[:, None] * np.arange(1, 5)[None, :, None] / 5], 1)
+        arrive = np.concatenate([np.arange(-3.0, 1.0), np.zeros(4)])[None, :, None] * 0.3  # then it stands
+        stander = other[:, None] + arrive * np.stack([-other[:, 1], other[:, 0]], 1)[:, None] / 2.0
+        traj = np.stack([walker, stander], 1).reshape(2 * n, 8, 2) + rng.normal(0, 0.01, (2 * n, 8, 2))
+        return WindowSet(traj[:, :4], traj[:, 4:], np.arange(2 * n) // 2, 0.4, f"pairs{seed}")
+
+    train, val = pairs(256, 0), pairs(32, 1)
+    errors = {}
+    for j in (0, 1):
+        cfg = CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64, neighbours=j)
+        train_run(cfg, train, val, tmp_path / f"run{j}")
+        model = load_model(tmp_path / f"run{j}" / "best.pt")
+        assert model.neighbours == j
+        walkers = sample_futures(model, val.past, 50, seed=0, group=val.group)[::2]
+        errors[j] = float(np.linalg.norm(walkers.mean(1) - val.future[::2], axis=-1).mean())
+    assert errors[1] < 0.5 * errors[0], errors
 
 
 @pytest.mark.parametrize("mix", ["window", "agent"])

@@ -54,6 +54,10 @@ PROTOCOL: dict[str, Any] = {"obs_len": 8, "pred_len": 12, "dt": 0.4, "k": 20}
 # min_20 ADE by 1.8 / 2.2 % on eth's / zara1's validation splits within the 10 CPU-minute budget
 # (DEVELOPERS.md); the default stays for the smaller wheelchair bags and reproduce's budget.
 FLOW_STEPS = 50_000
+# Its context holds the 4 nearest other agents of the window (FlowConfig.neighbours): per-agent
+# min_20 ADE / FDE -1.3 / -4.0 % on eth's validation split, -1.6 / -3.5 % on zara1's, at 15 000
+# steps and the same cost (DEVELOPERS.md). The wheelchair has no neighbours: its default is 0.
+FLOW_NEIGHBOURS = 4
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 
 
@@ -133,7 +137,7 @@ def model_config(job: Job, train_groups: int) -> Any:
         steps = job["steps"] or round(200 * train_groups / sgan.batch_size / sgan.d_steps)
         return sgan.replace(steps=steps, val_every=max(1, steps // 8))
     if job["model"] == "flow":
-        return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS)
+        return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS, neighbours=FLOW_NEIGHBOURS)
     return GanConfig(**common, **({"steps": job["steps"]} if job["steps"] else {}))
 
 

@@ -185,7 +185,7 @@ def evaluate_with_scene(
     Returns the report, the scene-free samples and the fusion result.
     """
     k = estimator.fusion.k
-    plain = estimator.propose(windows.past, k, seed)
+    plain = estimator.propose(windows.past, k, seed, windows.group)
     fused = fuse(estimator, windows, scene, seed)
     without, with_scene = evaluate(plain, windows), evaluate(fused.samples, windows)
     change = {
@@ -238,5 +238,11 @@ def fuse(
 ) -> FusionResult:
     """Rejection sampling for every window of ``windows`` with its scene inputs."""
     return estimator.estimate_batch(
-        windows.past, scene.maps, scene.cameras, scene.map_index, seed=seed, keep_rejected=keep_rejected
+        windows.past,
+        scene.maps,
+        scene.cameras,
+        scene.map_index,
+        seed=seed,
+        keep_rejected=keep_rejected,
+        group=windows.group,
     )

@@ -20,6 +20,7 @@ from torch import nn
 
 from intentnav.checks import in_ranges
 from intentnav.model.config import ModelConfigMethods
+from intentnav.model.motion import NEIGHBOUR_FEATURES
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,7 @@ class FlowConfig(ModelConfigMethods):
     seed: int = 0  # seed of the initialisation, batches, augmentation and noise
     # window: agents observed together share their k noise draws (sgan's 'global'); agent: each its own
     noise_mix: Literal["agent", "window"] = "window"
+    neighbours: int = 0  # nearest other agents of the window's group in the context (0: single-agent)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "obs_len": (2, 100),
@@ -57,8 +59,9 @@ class FlowConfig(ModelConfigMethods):
         "val_every": (1, 10_000_000),
         "val_windows": (0, math.inf),
         "seed": (0, 2**63 - 1),
+        "neighbours": (0, 64),
     }
-    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers")
+    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers", "neighbours")
 
     def __post_init__(self) -> None:
         in_ranges(self)
@@ -82,6 +85,15 @@ def to_canonical(points: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.
     return np.einsum("bij,btj->bti", rot, points - origin[:, None])
 
 
+def neighbours_canonical(feats: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(B, J, 5) ``neighbour_features`` (world axes) -> the same in each window's canonical axes
+    (rot (B, 2, 2)); float64."""
+    out = np.array(feats, dtype=np.float64)
+    out[..., 0:2] = np.einsum("bij,bnj->bni", rot, feats[..., 0:2])
+    out[..., 2:4] = np.einsum("bij,bnj->bni", rot, feats[..., 2:4])
+    return out
+
+
 class FlowNet(nn.Module):
     """The velocity field v(x, t | past): a residual MLP; the past enters every block's input
     through one embedding, t through sinusoidal features."""
@@ -96,7 +108,8 @@ class FlowNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         h, d = cfg.hidden_dim, 2 * cfg.pred_len
-        self.context = nn.Sequential(nn.Linear(2 * cfg.obs_len, h), nn.SiLU(), nn.Linear(h, h))
+        width = 2 * cfg.obs_len + NEIGHBOUR_FEATURES * cfg.neighbours
+        self.context = nn.Sequential(nn.Linear(width, h), nn.SiLU(), nn.Linear(h, h))
         self.inp = nn.Linear(d + 2 * self.TIME_FEATURES, h)
         self.blocks = nn.ModuleList(nn.Sequential(nn.SiLU(), nn.Linear(h, h)) for _ in range(cfg.layers))
         self.out = nn.Sequential(nn.SiLU(), nn.Linear(h, d))
@@ -116,9 +129,21 @@ class FlowNet(nn.Module):
     def pred_len(self) -> int:
         return self.cfg.pred_len
 
-    def encode(self, past_c: torch.Tensor) -> torch.Tensor:
-        """(B, M, 2) canonical past, metres -> (B, H) context."""
-        return self.context((past_c / self.scale).reshape(past_c.shape[0], -1))
+    @property
+    def neighbours(self) -> int:
+        return self.cfg.neighbours
+
+    def encode(self, past_c: torch.Tensor, neigh_c: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, M, 2) canonical past, metres, and (B, J, 5) canonical neighbour features (None:
+        none present) -> (B, H) context."""
+        x = (past_c / self.scale).reshape(past_c.shape[0], -1)
+        j = self.cfg.neighbours
+        if j:
+            if neigh_c is None:
+                neigh_c = torch.zeros(past_c.shape[0], j, NEIGHBOUR_FEATURES)
+            metric = neigh_c[..., :4] / self.scale  # positions and displacements in the network's unit
+            x = torch.cat([x, torch.cat([metric, neigh_c[..., 4:]], -1).reshape(past_c.shape[0], -1)], 1)
+        return self.context(x)
 
     def velocity(self, x: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         """x (B, 2N) scaled canonical future, t (B,) in [0, 1], ctx (B, H) -> (B, 2N)."""
@@ -128,24 +153,34 @@ class FlowNet(nn.Module):
             h = h + block(h)
         return self.out(h)
 
-    def loss(self, past_c: torch.Tensor, fut_c: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres."""
+    def loss(
+        self,
+        past_c: torch.Tensor,
+        fut_c: torch.Tensor,
+        generator: torch.Generator,
+        neigh_c: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres;
+        neighbours (B, J, 5) canonical or None."""
         x1 = (fut_c / self.scale).reshape(fut_c.shape[0], -1)
         x0 = torch.randn(x1.shape, generator=generator)
         # Times from a logit-normal: more training where the path bends (mid-way), which is
         # what few integration steps need (Esser et al. 2024; better on ETH/UCY validation).
         t = torch.sigmoid(torch.randn(x1.shape[0], generator=generator))
         xt = x0 + t[:, None] * (x1 - x0)
-        return (self.velocity(xt, t, self.encode(past_c)) - (x1 - x0)).pow(2).mean()
+        return (self.velocity(xt, t, self.encode(past_c, neigh_c)) - (x1 - x0)).pow(2).mean()
 
     def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
         """MotionModel: (count, k, 2N) N(0, I), the flow's starting points."""
         return torch.randn(count, k, 2 * self.cfg.pred_len, generator=generator)
 
-    def sample_canonical(self, past_c: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """(B, M, 2) canonical past, noise (B, k, 2N) -> (B, k, N, 2) canonical metres."""
+    def sample_canonical(
+        self, past_c: torch.Tensor, noise: torch.Tensor, neigh_c: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, M, 2) canonical past, noise (B, k, 2N), neighbours (B, J, 5) canonical or None ->
+        (B, k, N, 2) canonical metres."""
         b, k, n = past_c.shape[0], noise.shape[1], self.cfg.ode_steps
-        ctx = self.encode(past_c).repeat_interleave(k, 0)
+        ctx = self.encode(past_c, neigh_c).repeat_interleave(k, 0)
         x = noise.reshape(b * k, 2 * self.cfg.pred_len)
         dt = 1.0 / n
         for i in range(n):
@@ -154,15 +189,19 @@ class FlowNet(nn.Module):
             x = x + dt * self.velocity(mid, t + 0.5 * dt, ctx)
         return (x * self.scale).reshape(b, k, self.cfg.pred_len, 2)
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
-        """MotionModel: (B, M, 2) float64 metres, noise (B, k, 2N) -> (B, k, N, 2) float64
-        offsets from the current position, world axes (the frame change in float64)."""
+    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+        """MotionModel: (B, M, 2) float64 metres, noise (B, k, 2N), neighbours (B, J, 5) world
+        axes or None -> (B, k, N, 2) float64 offsets from the current position, world axes
+        (the frame change in float64)."""
         rot = canonical_rotation(past)
         past_c = to_canonical(past, past[:, -1], rot)
+        neigh_c = None
+        if self.cfg.neighbours and neighbours is not None:
+            neigh_c = torch.as_tensor(neighbours_canonical(neighbours, rot), dtype=torch.float32)
         was_training = self.training
         self.eval()
         try:
-            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise)
+            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise, neigh_c)
         finally:
             self.train(was_training)
         return np.einsum("bji,bktj->bkti", rot, fut_c.double().numpy())

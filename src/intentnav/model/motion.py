@@ -26,11 +26,16 @@ class MotionModel(Protocol):
     equally probable, and rejection sampling on them stays exact. ``noise_mix`` says whether
     agents observed together (one window group) share their k noise draws (``window``,
     Social-GAN's ``noise_mix_type='global'``) or each draws its own (``agent``): a coupling of
-    the agents' samples that leaves every agent's own k draws i.i.d.
+    the agents' samples that leaves every agent's own k draws i.i.d. ``neighbours`` is how many
+    other agents of the window's group (``neighbour_features``) ``offsets`` takes, 0 for a
+    single-agent model, which then gets None.
     """
 
     kind: str
     deterministic: bool
+
+    @property
+    def neighbours(self) -> int: ...
 
     @property
     def noise_mix(self) -> str: ...
@@ -45,10 +50,47 @@ class MotionModel(Protocol):
         """(count, k, ...) noise for k samples of ``count`` windows, drawn from ``generator``."""
         ...
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor) -> np.ndarray:
-        """past (B, M, 2) float64 metres, world frame, noise (B, k, ...) from ``noise`` ->
+    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+        """past (B, M, 2) float64 metres, world frame, noise (B, k, ...) from ``noise``,
+        neighbours (B, J, 5) from ``neighbour_features`` (J = ``self.neighbours``) or None ->
         (B, k, N, 2) float64 metres, the future positions minus ``past[:, -1]`` (world axes)."""
         ...
+
+
+NEIGHBOUR_FEATURES = 5  # relative position (2), last displacement (2), present (1)
+
+
+def neighbour_features(past: np.ndarray, group: np.ndarray | None, count: int) -> np.ndarray:
+    """The ``count`` nearest other agents of each window's group at its current step.
+
+    past: (W, M, 2) float64 metres, world frame (windows of one group share their time steps);
+    group: (W,) or None (no window has neighbours). Returns (W, count, 5) float64: per
+    neighbour, nearest first, its current position minus the window's (metres, world axes), its
+    last displacement (metres per step, world axes) and 1; rows of zeros where the group has
+    fewer.
+    """
+    w = past.shape[0]
+    out = np.zeros((w, count, NEIGHBOUR_FEATURES))
+    if group is None or count == 0 or w < 2:
+        return out
+    pos, step = past[:, -1], past[:, -1] - past[:, -2]
+    order = np.argsort(np.asarray(group), kind="stable")
+    g = np.asarray(group)[order]
+    bounds = np.flatnonzero(np.r_[True, g[1:] != g[:-1], True])
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        if b - a < 2:
+            continue
+        idx = order[a:b]
+        rel = pos[idx][None, :] - pos[idx][:, None]  # (n, n, 2): agent j seen from agent i
+        dist = np.sqrt((rel**2).sum(-1))
+        np.fill_diagonal(dist, np.inf)
+        near = np.argsort(dist, axis=1, kind="stable")[:, : min(count, b - a - 1)]  # (n, c)
+        rows = np.arange(b - a)[:, None]
+        c = near.shape[1]
+        out[idx, :c, :2] = rel[rows, near]
+        out[idx, :c, 2:4] = step[idx][near]
+        out[idx, :c, 4] = 1.0
+    return out
 
 
 def sample_futures(
@@ -63,7 +105,8 @@ def sample_futures(
 
     past: (W, M, 2) float64, metres, world frame. group: optional (W,) integers, windows
     observed together (``WindowSet.group``); a model whose ``noise_mix`` is ``window`` gives
-    the windows of one group the same k noise draws.
+    the windows of one group the same k noise draws, and one with ``neighbours`` sees the
+    group's other agents.
     Returns (W, k, N, 2) float64, metres, world frame. Repeatable for a given seed; a
     ``torch.Generator`` continues its stream.
     """
@@ -78,10 +121,13 @@ def sample_offsets(
     seed: int | torch.Generator | None = 0,
     batch_size: int = 4096,
     group: np.ndarray | None = None,
+    neighbours: np.ndarray | None = None,
 ) -> np.ndarray:
     """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
     (W, k, N, 2) float64 metres. Models see the past relative to its current position (taken
-    in float64), so samples do not depend on where the world frame's origin lies."""
+    in float64), so samples do not depend on where the world frame's origin lies.
+    ``neighbours`` (W, J, 5): the windows' ``neighbour_features`` when they were taken from a
+    larger set than ``past`` (default: from ``past`` and ``group``)."""
     past = checks.positions(past, (None, model.obs_len, 2))
     k = checks.whole(k, "k")
     need = 4 * past.shape[0] * k * model.pred_len * 2 * 8  # bytes: the output and torch's copies
@@ -101,11 +147,14 @@ def sample_offsets(
         _, inverse = np.unique(group, return_inverse=True)
         if inverse.max(initial=-1) + 1 < len(group):  # else nothing to share: draw as without groups
             shared = (inverse, model.noise(int(inverse.max()) + 1, k, gen))
+    feats = neighbours
+    if feats is None and model.neighbours:
+        feats = neighbour_features(past, group, model.neighbours)
     with torch.inference_mode():
         for a in range(0, past.shape[0], batch_size):
             b = min(a + batch_size, past.shape[0])
             noise = model.noise(b - a, k, gen) if shared is None else shared[1][torch.as_tensor(shared[0][a:b])]
-            out[a:b] = model.offsets(local[a:b], noise)
+            out[a:b] = model.offsets(local[a:b], noise, None if feats is None else feats[a:b])
     return out
 
 

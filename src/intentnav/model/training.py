@@ -27,9 +27,9 @@ from intentnav.io import atomic_path, claim_folder, require_free, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation, to_canonical
+from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation, neighbours_canonical, to_canonical
 from intentnav.model.generator import Generator, displacements
-from intentnav.model.motion import sample_futures
+from intentnav.model.motion import neighbour_features, sample_futures
 from intentnav.process import deferred_interrupts
 
 CHECKPOINT_VERSION = 1
@@ -447,12 +447,18 @@ class FlowTrainer(Trainer):
         self.net = FlowNet(cfg).to(self.device)
         self.model = self.net
         full = np.concatenate([train.past, train.future], axis=1)
-        if cfg.reverse:
+        group = train.group
+        if cfg.reverse:  # a reversed window's neighbours are its group's reversed windows
             full = np.concatenate([full, full[:, ::-1]])
+            group = np.concatenate([group, group + group.max(initial=0) + 1 - group.min(initial=0)])
         past, fut = full[:, : cfg.obs_len], full[:, cfg.obs_len :]
         rot = canonical_rotation(past)
         self.past_c = torch.as_tensor(to_canonical(past, past[:, -1], rot), dtype=torch.float32)
         self.fut_c = torch.as_tensor(to_canonical(fut, past[:, -1], rot), dtype=torch.float32)
+        self.neigh_c = None
+        if cfg.neighbours:
+            feats = neighbours_canonical(neighbour_features(past, group, cfg.neighbours), rot)
+            self.neigh_c = torch.as_tensor(feats, dtype=torch.float32)
         # The network's unit: the RMS of the canonical future coordinates (metres).
         self.net.scale.fill_(max(float(self.fut_c.pow(2).mean().sqrt()), 1e-3))
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
@@ -462,11 +468,17 @@ class FlowTrainer(Trainer):
     def step(self) -> dict[str, float]:
         idx = torch.randint(self.past_c.shape[0], (self.fcfg.batch_size,), generator=self.rng)
         past, fut = self.past_c[idx], self.fut_c[idx]
+        neigh = None if self.neigh_c is None else self.neigh_c[idx]
         if self.fcfg.flip:  # mirror a random half across the heading (canonical y -> -y)
             sign = torch.where(torch.rand(idx.numel(), generator=self.rng) < 0.5, -1.0, 1.0)
             flip = torch.stack([torch.ones_like(sign), sign], -1)[:, None]
             past, fut = past * flip, fut * flip
-        loss = self.net.loss(past.to(self.device), fut.to(self.device), self.rng)
+            if neigh is not None:  # positions and displacements; the presence flag stays
+                ones = torch.ones_like(sign)
+                neigh = neigh * torch.stack([ones, sign, ones, sign, ones], -1)[:, None]
+        loss = self.net.loss(
+            past.to(self.device), fut.to(self.device), self.rng, None if neigh is None else neigh.to(self.device)
+        )
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
