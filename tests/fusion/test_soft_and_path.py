@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -102,3 +104,29 @@ def test_an_option_says_what_it_turns_on():
         "footprint 0.35 m + prior fallback floor 0.5"
     )
     assert Option(beta=2.0, occlusion=True, occlusion_margin=1.0).describe() == "occlusion 1 m + beta 2"
+
+
+def test_the_footprint_kernel_equals_scoring_each_circle_point():
+    from intentnav.scene import traversability as tr
+
+    cam = _cam()
+    g = cam.relative_to([0.0, 0.0])
+    rng = np.random.default_rng(0)
+    trav = rng.uniform(0, 1, (1, 240, 320)).astype(np.float32)
+    free = rng.integers(-1, 240, (1, 320)).astype(np.float32)
+    offsets = rng.normal(0, 3, (2, 16, 5, 2)) + [4.0, 0.0]
+    for occlusion in (False, True):
+        cfg = TraversabilityConfig(occlusion=occlusion, footprint_radius=0.35)
+        got = waypoint_likelihood(offsets, g, trav, np.zeros(2, int), cfg, free_space=free)
+        plain = waypoint_likelihood(
+            offsets, g, trav, np.zeros(2, int), replace(cfg, footprint_radius=0.0), free_space=free
+        )
+        ring = np.ascontiguousarray((offsets[:, :, :, None] + 0.35 * tr.FOOTPRINT_CIRCLE).reshape(2, 16, -1, 2))
+        val, st = np.empty(ring.shape[:3]), np.empty(ring.shape[:3], np.int8)
+        gg = np.ascontiguousarray(np.broadcast_to(g, (2, 3, 3)))
+        tr._likelihood_kernel(
+            ring, gg, np.linalg.inv(gg), trav, 1.0, np.zeros(2, np.int64), cfg.foot_radius**2, True,
+            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, cfg.occlusion_margin, val, st,
+        )  # fmt: skip
+        low = np.where(st == tr.IN_VIEW, val, 1.0).reshape(2, 16, 5, -1).min(-1)
+        np.testing.assert_array_equal(got, plain * low)

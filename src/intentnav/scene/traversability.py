@@ -199,12 +199,15 @@ def waypoint_likelihood(
         )  # fmt: skip
         return out, state
 
-    def footprint(pts: np.ndarray) -> np.ndarray:
-        """(B, K, n, 2) -> (B, K, n): the smallest in-view value on each point's circle."""
-        ring = pts[:, :, :, None] + cfg.footprint_radius * FOOTPRINT_CIRCLE  # (B, K, n, P, 2)
-        b_, k_, n_, p_ = ring.shape[:4]
-        val, st = score(np.ascontiguousarray(ring.reshape(b_, k_, n_ * p_, 2)))
-        return np.where(st == IN_VIEW, val, 1.0).reshape(b_, k_, n_, p_).min(axis=3)
+    def footprint(pts: np.ndarray, need: np.ndarray) -> np.ndarray:
+        """(B, K, n, 2) -> (B, K, n): the smallest in-view value on each point's circle, where
+        ``need`` (B, K, n) (elsewhere 1: a value it multiplies is 0 already)."""
+        low = np.empty(pts.shape[:3])
+        _footprint_kernel(
+            pts, np.ascontiguousarray(need), FOOTPRINT_CIRCLE, cfg.footprint_radius, g, ginv, maps, scale, idx,
+            cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin, low,
+        )  # fmt: skip
+        return low
 
     out, state = score(points)
     out[state == FOOT] = 1.0
@@ -236,10 +239,11 @@ def waypoint_likelihood(
             inner, inner_state = score(flat)
             inner = np.where(inner_state == IN_VIEW, inner, 1.0)  # no evidence off the visible ground
             if cfg.footprint_radius > 0:
-                inner = inner * footprint(flat)
+                need = (inner > 0) & np.repeat(out > 0, m_, axis=2)
+                inner = inner * footprint(flat, need)
             out = out * inner.reshape(b_, k_, n_, m_).min(axis=3)
     if cfg.footprint_radius > 0 and points.size:
-        out = out * footprint(points)
+        out = out * footprint(points, out > 0)
     return out
 
 
@@ -266,6 +270,49 @@ def path_interior(offsets: np.ndarray, spacing: float) -> np.ndarray:
     return start[..., None, :] + frac[:, None] * seg[..., None, :]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _score_point(  # one ground point of window b: (value, state), as waypoint_likelihood's kernel
+    x: float,
+    y: float,
+    b: int,
+    g: np.ndarray,
+    ginv: np.ndarray,
+    maps: np.ndarray,
+    scale: float,
+    m: int,
+    foot_r2: float,
+    blind: bool,
+    free: np.ndarray,
+    occlusion: bool,
+    margin: float,
+) -> tuple[float, int]:
+    height, width = maps.shape[1], maps.shape[2]
+    if x * x + y * y <= foot_r2:
+        return 0.0, FOOT
+    w = g[b, 2, 0] * x + g[b, 2, 1] * y + g[b, 2, 2]
+    if not w > MIN_DEPTH:  # behind the camera or at the horizon (or NaN)
+        return 0.0, UNSEEN
+    u = math.floor((g[b, 0, 0] * x + g[b, 0, 1] * y + g[b, 0, 2]) / w + 0.5)
+    v = math.floor((g[b, 1, 0] * x + g[b, 1, 1] * y + g[b, 1, 2]) / w + 0.5)
+    if u < 0 or u > width - 1 or v < 0:
+        return 0.0, UNSEEN
+    if v > height - 1:  # below the bottom edge, within the columns: the blind zone
+        return 0.0, FOOT if blind else UNSEEN
+    value = maps[m, int(v), int(u)] * scale
+    if occlusion:
+        row = free[m, int(u)]
+        if row >= 0 and v < row:  # above the column's first non-ground pixel
+            vf = row + 0.5  # that pixel's bottom edge: the occluder's foot
+            hw = ginv[b, 2, 0] * u + ginv[b, 2, 1] * vf + ginv[b, 2, 2]
+            if hw != 0.0:
+                fx = (ginv[b, 0, 0] * u + ginv[b, 0, 1] * vf + ginv[b, 0, 2]) / hw
+                fy = (ginv[b, 1, 0] * u + ginv[b, 1, 1] * vf + ginv[b, 1, 2]) / hw
+                foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
+                if foot > MIN_DEPTH and w > foot + margin:
+                    return value, OCCLUDED
+    return value, IN_VIEW
+
+
 @numba.njit(cache=True, nogil=True)
 def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
     points: np.ndarray,
@@ -282,41 +329,51 @@ def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
     out: np.ndarray,
     state: np.ndarray,
 ) -> None:
-    height, width = maps.shape[1], maps.shape[2]
     for b in range(points.shape[0]):
         m = map_index[b]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
-                out[b, k, n] = 0.0
-                x, y = points[b, k, n, 0], points[b, k, n, 1]
-                if x * x + y * y <= foot_r2:
-                    state[b, k, n] = FOOT
-                    continue
-                w = g[b, 2, 0] * x + g[b, 2, 1] * y + g[b, 2, 2]
-                if not w > MIN_DEPTH:  # behind the camera or at the horizon (or NaN)
-                    state[b, k, n] = UNSEEN
-                    continue
-                u = math.floor((g[b, 0, 0] * x + g[b, 0, 1] * y + g[b, 0, 2]) / w + 0.5)
-                v = math.floor((g[b, 1, 0] * x + g[b, 1, 1] * y + g[b, 1, 2]) / w + 0.5)
-                if u < 0 or u > width - 1 or v < 0:
-                    state[b, k, n] = UNSEEN
-                    continue
-                if v > height - 1:  # below the bottom edge, within the columns: the blind zone
-                    state[b, k, n] = FOOT if blind else UNSEEN
-                    continue
-                out[b, k, n] = maps[m, int(v), int(u)] * scale
-                state[b, k, n] = IN_VIEW
-                if occlusion:
-                    row = free[m, int(u)]
-                    if row >= 0 and v < row:  # above the column's first non-ground pixel
-                        vf = row + 0.5  # that pixel's bottom edge: the occluder's foot
-                        hw = ginv[b, 2, 0] * u + ginv[b, 2, 1] * vf + ginv[b, 2, 2]
-                        if hw != 0.0:
-                            fx = (ginv[b, 0, 0] * u + ginv[b, 0, 1] * vf + ginv[b, 0, 2]) / hw
-                            fy = (ginv[b, 1, 0] * u + ginv[b, 1, 1] * vf + ginv[b, 1, 2]) / hw
-                            foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
-                            if foot > MIN_DEPTH and w > foot + margin:
-                                state[b, k, n] = OCCLUDED
+                value, st = _score_point(
+                    points[b, k, n, 0], points[b, k, n, 1], b, g, ginv, maps, scale, m, foot_r2, blind, free,
+                    occlusion, margin,
+                )  # fmt: skip
+                out[b, k, n] = value
+                state[b, k, n] = st
+
+
+@numba.njit(cache=True, nogil=True)
+def _footprint_kernel(  # per needed point, the smallest in-view value on its circle (1 if none is in view)
+    points: np.ndarray,
+    need: np.ndarray,
+    circle: np.ndarray,
+    radius: float,
+    g: np.ndarray,
+    ginv: np.ndarray,
+    maps: np.ndarray,
+    scale: float,
+    map_index: np.ndarray,
+    foot_r2: float,
+    blind: bool,
+    free: np.ndarray,
+    occlusion: bool,
+    margin: float,
+    out: np.ndarray,
+) -> None:
+    for b in range(points.shape[0]):
+        m = map_index[b]
+        for k in range(points.shape[1]):
+            for n in range(points.shape[2]):
+                low = 1.0
+                for p in range(circle.shape[0] if need[b, k, n] else 0):
+                    value, st = _score_point(
+                        points[b, k, n, 0] + radius * circle[p, 0], points[b, k, n, 1] + radius * circle[p, 1], b,
+                        g, ginv, maps, scale, m, foot_r2, blind, free, occlusion, margin,
+                    )  # fmt: skip
+                    if st == IN_VIEW and value < low:
+                        low = value
+                        if low <= 0.0:  # nothing is lower
+                            break
+                out[b, k, n] = low
 
 
 def trajectory_likelihood(waypoints: np.ndarray) -> np.ndarray:
