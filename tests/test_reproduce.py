@@ -70,11 +70,9 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     # occlusion awareness only lifts scores: it never zeroes a true waypoint the paper's rule keeps
     aware = t["options"][f"occlusion {ablation.ALL.occlusion_margin:g} m"]
     assert aware["truth_zero"] <= t["options"]["paper"]["truth_zero"]
-    # the footprint only lowers scores: it accepts fewer proposals than the paper's rule
-    assert (
-        t["options"][f"footprint {ablation.FOOTPRINT:g} m"]["acceptance_rate"]
-        <= t["options"]["paper"]["acceptance_rate"]
-    )
+    # the footprint only lowers scores: it zeroes every true waypoint the paper's rule does, and maybe more
+    fp = t["options"][f"footprint {ablation.FOOTPRINT:g} m"]
+    assert fp["truth_zero"] >= t["options"]["paper"]["truth_zero"]
     g = scene_options.run(tmp_path / "res", out, seeds=(0,), model="gan")
     assert g["model"] == "gan" and (tmp_path / "res" / "scene_options_gan.md").is_file()
     # the report's ablation and its stage outputs
