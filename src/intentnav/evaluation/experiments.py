@@ -13,7 +13,7 @@ from intentnav.fusion.rejection import FusionConfig, FusionResult
 from intentnav.io import atomic_path
 from intentnav.metrics import PROTOCOLS, evaluate_samples, kde_nll, min_k_curve, share_backwards
 from intentnav.model.baselines import ConstantVelocity, fit_noisy_cv
-from intentnav.model.motion import MotionModel, sample_futures
+from intentnav.model.motion import MotionModel, neighbour_features, sample_futures, sample_offsets
 from intentnav.scene.traversability import TraversabilityConfig
 
 PREDICTION_KEYS = {
@@ -85,7 +85,10 @@ def calibration(
     if len(windows) > max_windows:
         pick = np.sort(np.random.default_rng(seed).choice(len(windows), max_windows, replace=False))
     sub = windows.subset(pick)
-    draws = sample_futures(model, sub.past, 1 if model.deterministic else samples, seed=seed + 1)
+    # neighbours from the whole set: the subset would drop most of them
+    near = neighbour_features(windows.past, windows.group, model.neighbours)[pick] if model.neighbours else None
+    n = 1 if model.deterministic else samples
+    draws = sample_offsets(model, sub.past, n, seed=seed + 1, neighbours=near) + sub.past[:, -1][:, None, None]
     return {
         "kde_nll": None if model.deterministic else kde_nll(draws, sub.future),
         "backwards_share": share_backwards(draws, sub.past),
