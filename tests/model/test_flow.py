@@ -144,3 +144,16 @@ def test_a_gan_checkpoint_is_not_resumed_as_a_flow(tmp_path):
         make_trainer(CFG, train, val, tmp_path).resume(tmp_path / "last.pt")
     with pytest.raises(CheckpointError, match="holds a gan model, not a flow"):
         load_model(tmp_path / "last.pt", expect=CFG)
+
+
+def test_calibration_draws_see_the_neighbours_of_the_whole_set():
+    from intentnav.evaluation.experiments import calibration
+
+    torch.manual_seed(0)
+    model = FlowNet(CFG.replace(neighbours=2))
+    t = np.cumsum(np.random.default_rng(0).normal(0.3, 0.1, (40, 8, 2)), axis=1)
+    grouped = WindowSet(t[:, :4], t[:, 4:], np.arange(40) // 4, 0.4)
+    alone = WindowSet(t[:, :4], t[:, 4:], np.arange(40), 0.4)
+    # 10 of 40 windows: most of each one's group is outside the subset, and still counts
+    a, b = calibration(model, grouped, 0, 50, 10), calibration(model, alone, 0, 50, 10)
+    assert a["windows"] == b["windows"] == 10 and a["kde_nll"] != b["kde_nll"]
