@@ -171,6 +171,11 @@ def test_benchmark_eth_ucy_piece_from_the_cli(tmp_path, eth_ucy_root, capsys):
     assert (res / "eth_ucy" / "runs" / "gan_eth_s0.json").is_file() and "| eth | GAN (paper) | 1 |" in md
     assert main(["benchmark", "eth-ucy-scene", *args]) == 0  # reuses the checkpoint
     assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["gan"]["windows"] == 181
+    flow = [a if a != "gan" else "flow" for a in args]
+    assert main(["benchmark", "eth-ucy", *flow, "--steps", "2"]) == 0
+    rec = json.loads((res / "eth_ucy" / "runs" / "flow_eth_s0.json").read_text())
+    assert rec["config"]["neighbours"] == 4  # ETH/UCY's flow sees its window's other agents
+    assert "the 4 nearest other agents" in (res / "eth_ucy.md").read_text()
 
 
 def test_train_and_evaluate_the_flow(tmp_path, eth_ucy_root, capsys):

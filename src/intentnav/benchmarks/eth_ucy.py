@@ -223,6 +223,8 @@ def merge(results: Path) -> dict[str, Any]:
             for key in ("train_wall_s", "train_cpu_s", "seconds_per_step", "peak_rss_mb"):
                 entry[model][key] = stats([r[key] for r in mine])
             entry[model]["steps"] = sorted({r["config"]["steps"] for r in mine})
+            if model == "flow":
+                entry[model]["neighbours"] = sorted({r["config"].get("neighbours", 0) for r in mine})
         with_baselines = [r for r in rs if "baselines" in r]
         for name in ("noisy_cv", "cv"):
             if with_baselines:
@@ -332,6 +334,17 @@ def markdown(table: dict[str, Any]) -> str:
             continue
         cells = " | ".join(f"{e[p]['ade']:.3f} / {e[p]['fde']:.3f}" for p in COLUMNS)
         lines.append(f"| **average** | {LABELS[name]} | | {cells} | | | | |")
+    flow = [e["flow"] for e in table["scenes"].values() if "flow" in e]
+    if flow:
+        steps = sorted({x for e in flow for x in e["steps"]})
+        near = sorted({x for e in flow for x in e.get("neighbours", [0])})
+        lines += [
+            "",
+            f"intentnav's flow: {' / '.join(f'{x:,}' for x in steps)} training steps; "
+            + ("single-agent" if near == [0] else f"the {' / '.join(map(str, near))} nearest other agents of "
+               "its window in its context (`FlowConfig.neighbours`)")
+            + ".",
+        ]  # fmt: skip
     lines += [
         "",
         "Joint min_20 is Social-GAN's protocol (errors summed over a window's agents per sample, best "
