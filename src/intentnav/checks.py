@@ -9,7 +9,10 @@ steps: faster is not a person or a wheelchair); seeds in [0, 2^63).
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
+import typing
+from typing import Any
 
 import numpy as np
 
@@ -97,18 +100,32 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
     return a.astype(np.float32, copy=False)
 
 
+_FIELDS: dict[type, tuple[dict[str, Any], dict[str, tuple[Any, ...]]]] = {}
+
+
+def _fields(cls: type) -> tuple[dict[str, Any], dict[str, tuple[Any, ...]]]:
+    """A config class's field defaults and its ``Literal`` fields' choices, once per class:
+    resolving type hints costs half a millisecond, and configs are built per estimate."""
+    if cls not in _FIELDS:
+        defaults = {
+            f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
+            for f in dataclasses.fields(cls)
+        }
+        literals = {
+            name: typing.get_args(hint)
+            for name, hint in typing.get_type_hints(cls).items()
+            if typing.get_origin(hint) is typing.Literal and name in defaults
+        }
+        _FIELDS[cls] = defaults, literals
+    return _FIELDS[cls]
+
+
 def in_ranges(cfg: object) -> None:
     """Check that bool, str and tuple fields hold those types, ``Literal`` fields one of their
     choices, and every field named in ``type(cfg).RANGES`` ({field: (low, high)}, inclusive;
     whole numbers where the field's default is an int, finite reals otherwise; tuples element
     by element), raising ConfigError naming the first field out of range."""
-    import dataclasses
-    import typing
-
-    defaults = {
-        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
-        for f in dataclasses.fields(cfg)  # type: ignore[arg-type]
-    }
+    defaults, literals = _fields(type(cfg))
     for name, default in defaults.items():  # flags, names, tuples and nested configs keep their type
         value = getattr(cfg, name)
         if dataclasses.is_dataclass(default) and not isinstance(value, type(default)):
@@ -123,9 +140,8 @@ def in_ranges(cfg: object) -> None:
             and not all(isinstance(v, str) for v in value)
         ):
             raise ConfigError(f"{name} must be names, got {value!r}")
-    for name, hint in typing.get_type_hints(type(cfg)).items():
-        choices = typing.get_args(hint) if typing.get_origin(hint) is typing.Literal else None
-        if choices and name in defaults and getattr(cfg, name) not in choices:
+    for name, choices in literals.items():
+        if getattr(cfg, name) not in choices:
             raise ConfigError(f"{name} must be one of {', '.join(map(str, choices))}, got {getattr(cfg, name)!r}")
     for name, (low, high) in getattr(type(cfg), "RANGES", {}).items():
         value, default = getattr(cfg, name), defaults[name]

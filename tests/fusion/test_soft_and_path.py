@@ -7,7 +7,7 @@ from intentnav.errors import ConfigError
 from intentnav.fusion.rejection import FusionConfig, rejection_sample
 from intentnav.geometry.camera import Camera, look_at, unproject_ground
 from intentnav.metrics import scene_violations
-from intentnav.scene.traversability import TraversabilityConfig, path_interior, waypoint_likelihood
+from intentnav.scene.traversability import TraversabilityConfig, waypoint_likelihood
 
 
 def test_soft_acceptance_targets_the_tempered_likelihood():
@@ -55,8 +55,11 @@ def test_whole_path_check_catches_a_corner_cut():
         0.9 * 0.9,
         rtol=1e-6,
     )
-    pts = path_interior(offsets, 0.5)
-    assert pts.shape == (1, 1, 3, 3, 2)  # the longest segment (2 m) needs 3 interior points
+    # Each segment has its own count: a trajectory scores the same beside a wild one.
+    wild = np.concatenate([offsets, [[[[1.0, 0.0], [30.0, 0.0], [60.0, 0.0]]]]], axis=1)
+    cfg = TraversabilityConfig(path_spacing=0.3)
+    alone = waypoint_likelihood(offsets, g, trav * 0.9 + 0.05, cfg=cfg)
+    np.testing.assert_array_equal(waypoint_likelihood(wild, g, trav * 0.9 + 0.05, cfg=cfg)[:, :1], alone)
 
 
 def test_scene_violations_count_waypoints_and_segments():
@@ -130,3 +133,48 @@ def test_the_footprint_kernel_equals_scoring_each_circle_point():
         )  # fmt: skip
         low = np.where(st == tr.IN_VIEW, val, 1.0).reshape(2, 16, 5, -1).min(-1)
         np.testing.assert_array_equal(got, plain * low)
+
+
+def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
+    from intentnav.scene import traversability as tr
+
+    cam = _cam()
+    g = cam.relative_to([0.0, 0.0])
+    gg = np.ascontiguousarray(np.broadcast_to(g, (2, 3, 3)))
+    rng = np.random.default_rng(1)
+    trav = rng.uniform(0, 1, (1, 240, 320)).astype(np.float32)
+    trav[trav < 0.1] = 0.0
+    free = rng.integers(-1, 240, (1, 320)).astype(np.float32)
+    offsets = rng.normal(0, 1.5, (2, 16, 5, 2)).cumsum(2) + [1.0, 0.0]
+
+    def score(pts, occlusion):  # (P, 2) points of window 0 -> value where in view, else 1
+        pts = np.ascontiguousarray(np.asarray(pts, float).reshape(1, 1, -1, 2))
+        val, st = np.empty(pts.shape[:3]), np.empty(pts.shape[:3], np.int8)
+        tr._likelihood_kernel(
+            pts, gg[:1], np.linalg.inv(gg[:1]), trav, 1.0, np.zeros(1, np.int64), 0.25, True,
+            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5, val, st,
+        )  # fmt: skip
+        return np.where(st == tr.IN_VIEW, val, 1.0).ravel()
+
+    for occlusion, radius in [(False, 0.0), (True, 0.0), (False, 0.35), (True, 0.35)]:
+        cfg = TraversabilityConfig(occlusion=occlusion, footprint_radius=radius, path_spacing=0.3)
+        got = waypoint_likelihood(offsets, g, trav, np.zeros(2, int), cfg, free_space=free)
+        without = waypoint_likelihood(
+            offsets, g, trav, np.zeros(2, int), replace(cfg, path_spacing=0.0), free_space=free
+        )
+        low = np.ones(offsets.shape[:3])
+        for b, k, n in np.ndindex(*offsets.shape[:3]):
+            start = offsets[b, k, n - 1] if n else np.zeros(2)
+            seg = offsets[b, k, n] - start
+            length = float(np.hypot(*seg))
+            count = min(tr.MAX_INTERIOR, max(0, int(np.ceil(length / 0.3)) - 1))
+            pts = start + np.arange(1, count + 1)[:, None] / (count + 1) * seg
+            if not count:
+                continue
+            value = score(pts, occlusion)
+            if radius:
+                side = np.array([-seg[1], seg[0]]) * radius / length
+                value = value * np.minimum(score(pts + side, occlusion), score(pts - side, occlusion))
+            low[b, k, n] = value.min()
+        np.testing.assert_allclose(got, without * low, rtol=1e-12, atol=0)
+        assert (low < 1).any() and (low == 0).any()  # the check did bite

@@ -20,7 +20,7 @@ from torch import nn
 
 from intentnav.checks import in_ranges
 from intentnav.model.config import ModelConfigMethods
-from intentnav.model.motion import NEIGHBOUR_FEATURES
+from intentnav.model.motion import NEIGHBOUR_FEATURES, evaluating
 
 
 @dataclass(frozen=True)
@@ -198,10 +198,6 @@ class FlowNet(nn.Module):
         neigh_c = None
         if self.cfg.neighbours and neighbours is not None:
             neigh_c = torch.as_tensor(neighbours_canonical(neighbours, rot), dtype=torch.float32)
-        was_training = self.training
-        self.eval()
-        try:
+        with evaluating(self):
             fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise, neigh_c)
-        finally:
-            self.train(was_training)
         return np.einsum("bji,bktj->bkti", rot, fut_c.double().numpy())

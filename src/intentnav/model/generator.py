@@ -7,6 +7,7 @@ import torch
 from torch import nn
 
 from intentnav.model.config import GanConfig
+from intentnav.model.motion import evaluating
 
 
 def displacements(positions: np.ndarray) -> np.ndarray:
@@ -114,10 +115,6 @@ class Generator(nn.Module):
         """MotionModel: (B, M, 2) float64 metres, noise (B, k, noise_dim) -> (B, k, N, 2)
         float64 offsets from the current position; the network sees displacements taken in
         float64."""
-        was_training = self.training
-        self.eval()
-        try:
+        with evaluating(self):
             rel = self(torch.as_tensor(displacements(past), dtype=torch.float32), noise.shape[1], noise=noise)
-        finally:
-            self.train(was_training)
         return torch.cumsum(rel, dim=2).double().numpy()

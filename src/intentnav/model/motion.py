@@ -7,6 +7,8 @@ A motion model draws i.i.d. future trajectories given the past; everything above
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -14,6 +16,20 @@ import torch
 
 from intentnav import checks
 from intentnav.errors import ConfigError, DataError
+
+
+@contextmanager
+def evaluating(module: torch.nn.Module) -> Iterator[None]:
+    """Run a block with ``module`` in eval mode, restoring training mode after. A module that
+    is in eval mode already is left alone: walking its tree costs a millisecond a call online."""
+    if not module.training:
+        yield
+        return
+    module.eval()
+    try:
+        yield
+    finally:
+        module.train()
 
 
 @runtime_checkable

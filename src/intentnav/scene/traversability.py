@@ -21,20 +21,24 @@ Per waypoint:
 
 Whole-path check (``path_spacing`` > 0, not the paper's): the straight segment leading to
 each waypoint (from the current position for the first) is also checked at evenly spaced
-interior points, at most ``path_spacing`` metres apart, and waypoint n's value becomes
-L(x_n) x min over that segment's interior points. The minimum (not a product) keeps the
-likelihood's scale independent of how densely a segment is sampled: it asks whether the
-segment crosses ground the segmenter calls non-traversable, so a sample cutting a
-building's corner between two traversable waypoints is penalised. Interior points outside
-the view or at the foot count 1 there (no evidence); the waypoint itself keeps the 0.5.
+interior points, at most ``path_spacing`` metres apart on that segment (each segment its own
+count, at most ``MAX_INTERIOR``, so a trajectory's score never depends on the others scored
+with it), and waypoint n's value becomes L(x_n) x min over that segment's interior points.
+The minimum (not a product) keeps the likelihood's scale independent of how densely a segment
+is sampled: it asks whether the segment crosses ground the segmenter calls non-traversable, so
+a sample cutting a building's corner between two traversable waypoints is penalised. Interior
+points outside the view or at the foot count 1 there (no evidence); the waypoint itself keeps
+the 0.5.
 
 Vehicle footprint (``footprint_radius`` > 0, not the paper's): the paper checks the point
 where the vehicle's centre will be, but a chair is as wide as a person, so a centre 0.2 m from
-a wall is on traversable ground while the chair is in the wall. Each checked point (waypoint,
-and the path check's interior points) also reads ``FOOTPRINT_POINTS`` points on the ground
-circle of that radius around it, and its value is multiplied by the smallest of those that
-the image sees (circle points outside the view or at the foot count 1: no evidence). With
-both options on, the check covers the corridor the vehicle sweeps between waypoints.
+a wall is on traversable ground while the chair is in the wall. Each waypoint also reads
+``FOOTPRINT_POINTS`` points on the ground circle of that radius around it, and its value is
+multiplied by the smallest of those that the image sees (circle points outside the view or at
+the foot count 1: no evidence). With the path check on as well, each interior point also reads
+the two points that far either side of its segment, so the check covers the corridor the
+vehicle sweeps between waypoints (the disc swept along a segment is that corridor plus the
+discs at its ends) at a quarter of the cost of a circle per interior point.
 
 Occlusion awareness (``occlusion``, not the paper's): the paper assumes every pixel shows the
 ground, so a waypoint behind a pole or a person reads the pole's pixel and scores 0. Per image
@@ -232,16 +236,12 @@ def waypoint_likelihood(
         occluded = state[unknown] == OCCLUDED
         out[unknown] = np.where(occluded, np.maximum(out[unknown], value), value)
     if cfg.path_spacing > 0 and points.size:
-        interior = path_interior(points, cfg.path_spacing)  # (B, K, N, m, 2)
-        if interior.shape[3]:
-            b_, k_, n_, m_ = interior.shape[:4]
-            flat = np.ascontiguousarray(interior.reshape(b_, k_, n_ * m_, 2))
-            inner, inner_state = score(flat)
-            inner = np.where(inner_state == IN_VIEW, inner, 1.0)  # no evidence off the visible ground
-            if cfg.footprint_radius > 0:
-                need = (inner > 0) & np.repeat(out > 0, m_, axis=2)
-                inner = inner * footprint(flat, need)
-            out = out * inner.reshape(b_, k_, n_, m_).min(axis=3)
+        low = np.empty(points.shape[:3])
+        _path_kernel(
+            points, np.ascontiguousarray(out > 0), cfg.path_spacing, MAX_INTERIOR, cfg.footprint_radius, g, ginv,
+            maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin, low,
+        )  # fmt: skip
+        out = out * low
     if cfg.footprint_radius > 0 and points.size:
         out = out * footprint(points, out > 0)
     return out
@@ -253,21 +253,6 @@ FOOTPRINT_CIRCLE = np.stack(
     [np.cos(2 * np.pi * np.arange(FOOTPRINT_POINTS) / FOOTPRINT_POINTS),
      np.sin(2 * np.pi * np.arange(FOOTPRINT_POINTS) / FOOTPRINT_POINTS)], axis=1,
 )  # fmt: skip
-
-
-def path_interior(offsets: np.ndarray, spacing: float) -> np.ndarray:
-    """Interior points of each waypoint's incoming segment (from the origin for the first).
-
-    offsets: (B, K, N, 2) metres, relative to the current position. Returns (B, K, N, m, 2)
-    at fractions j / (m + 1), j = 1..m, with m the same for all segments: enough that the
-    longest segment's points lie at most ``spacing`` metres apart (at most MAX_INTERIOR).
-    """
-    start = np.concatenate([np.zeros_like(offsets[:, :, :1]), offsets[:, :, :-1]], axis=2)
-    seg = offsets - start
-    longest = float(np.sqrt((seg**2).sum(-1)).max()) if seg.size else 0.0
-    m = min(MAX_INTERIOR, max(0, math.ceil(longest / spacing) - 1)) if np.isfinite(longest) else 0
-    frac = np.arange(1, m + 1) / (m + 1)
-    return start[..., None, :] + frac[:, None] * seg[..., None, :]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -370,6 +355,67 @@ def _footprint_kernel(  # per needed point, the smallest in-view value on its ci
                         g, ginv, maps, scale, m, foot_r2, blind, free, occlusion, margin,
                     )  # fmt: skip
                     if st == IN_VIEW and value < low:
+                        low = value
+                        if low <= 0.0:  # nothing is lower
+                            break
+                out[b, k, n] = low
+
+
+@numba.njit(cache=True, nogil=True)
+def _path_kernel(  # per needed waypoint, the smallest value along its incoming segment (1 if none is in view)
+    points: np.ndarray,
+    need: np.ndarray,
+    spacing: float,
+    max_interior: int,
+    radius: float,
+    g: np.ndarray,
+    ginv: np.ndarray,
+    maps: np.ndarray,
+    scale: float,
+    map_index: np.ndarray,
+    foot_r2: float,
+    blind: bool,
+    free: np.ndarray,
+    occlusion: bool,
+    margin: float,
+    out: np.ndarray,
+) -> None:
+    for b in range(points.shape[0]):
+        m = map_index[b]
+        for k in range(points.shape[1]):
+            for n in range(points.shape[2]):
+                out[b, k, n] = 1.0
+                if not need[b, k, n]:
+                    continue
+                x0 = points[b, k, n - 1, 0] if n else 0.0
+                y0 = points[b, k, n - 1, 1] if n else 0.0
+                dx, dy = points[b, k, n, 0] - x0, points[b, k, n, 1] - y0
+                length = math.sqrt(dx * dx + dy * dy)
+                if not length < math.inf:
+                    continue
+                count = min(max_interior, max(0, math.ceil(length / spacing) - 1))
+                # the corridor's edges: radius metres either side, perpendicular to the segment
+                ex, ey = (-dy * radius / length, dx * radius / length) if radius > 0 and length > 0 else (0.0, 0.0)
+                low = 1.0
+                for j in range(1, count + 1):
+                    f = j / (count + 1)
+                    px, py = x0 + f * dx, y0 + f * dy
+                    value, st = _score_point(
+                        px, py, b, g, ginv, maps, scale, m, foot_r2, blind, free, occlusion, margin
+                    )
+                    if st != IN_VIEW:
+                        value = 1.0
+                    if value > 0.0 and radius > 0:
+                        edge = 1.0
+                        for side in (1.0, -1.0):
+                            v2, st2 = _score_point(
+                                px + side * ex, py + side * ey, b, g, ginv, maps, scale, m, foot_r2, blind, free,
+                                occlusion, margin,
+                            )  # fmt: skip
+                            if st2 == IN_VIEW and v2 < edge:
+                                edge = v2
+                        value *= edge
+                    if value < low:
                         low = value
                         if low <= 0.0:  # nothing is lower
                             break
