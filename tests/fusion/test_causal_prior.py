@@ -14,8 +14,8 @@ class _Recorder:
         self.fusion = SimpleNamespace(k=2)
         self.calls = []
 
-    def estimate_batch(self, past, maps, cameras, map_index, seed=None, prior=None):
-        self.calls.append((past.shape[0], float(prior.visits.sum()), seed))
+    def estimate_batch(self, past, maps, cameras, map_index, seed=None, prior=None, group=None):
+        self.calls.append((past.shape[0], float(prior.visits.sum()), seed, list(group)))
         return SimpleNamespace(samples=np.zeros((past.shape[0], 2, 1, 2)))
 
 
@@ -23,7 +23,7 @@ def test_a_causal_prior_holds_only_what_was_observed_up_to_each_present():
     # two files; windows at times 1, 1, 2 (file 0) and 5 (file 1)
     past = np.zeros((4, 2, 2))
     windows = WindowSet(
-        past, np.zeros((4, 1, 2)), np.arange(4), 0.4, "t",
+        past, np.zeros((4, 1, 2)), np.array([7, 7, 8, 9]), 0.4, "t",
         {"time": np.array([1.0, 1.0, 2.0, 5.0]), "file": np.array([0, 0, 0, 1])},
     )  # fmt: skip
     scene = SimpleNamespace(maps=np.ones((1, 2, 2)), cameras=[None] * 4, map_index=np.zeros(4, int))
@@ -41,4 +41,5 @@ def test_a_causal_prior_holds_only_what_was_observed_up_to_each_present():
     held = [round(c[1] / one) for c in est.calls]
     # time 1: base + 2 rows; time 2: base + 3; file 1 at time 5: base + 1 (its own rows only)
     assert sizes == [2, 1, 1] and held == [3, 4, 2]
+    assert [c[3] for c in est.calls] == [[7, 7], [8], [9]]  # a model with neighbours gets the windows' groups
     assert float(base.visits.sum()) == one  # the base prior itself is untouched

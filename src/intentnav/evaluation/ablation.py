@@ -397,6 +397,7 @@ def fuse_with_causal_prior(
                 scene.map_index[idx],
                 seed=seed * 100_003 + int(idx[0]),
                 prior=prior,
+                group=windows.group[idx],  # a model with neighbours sees the others of the moment
             )
             samples[idx] = res.samples
     return samples
