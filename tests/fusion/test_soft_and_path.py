@@ -127,10 +127,11 @@ def test_the_footprint_kernel_equals_scoring_each_circle_point():
         ring = np.ascontiguousarray((offsets[:, :, :, None] + 0.35 * tr.FOOTPRINT_CIRCLE).reshape(2, 16, -1, 2))
         val, st = np.empty(ring.shape[:3]), np.empty(ring.shape[:3], np.int8)
         gg = np.ascontiguousarray(np.broadcast_to(g, (2, 3, 3)))
-        tr._likelihood_kernel(
-            ring, gg, np.linalg.inv(gg), trav, 1.0, np.zeros(2, np.int64), cfg.foot_radius**2, True,
-            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, cfg.occlusion_margin, val, st,
+        view = (
+            gg, np.linalg.inv(gg), trav, 1.0, np.zeros(2, np.int64), cfg.foot_radius**2, True,
+            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, cfg.occlusion_margin,
         )  # fmt: skip
+        tr._likelihood_kernel(ring, view, val, st)
         low = np.where(st == tr.IN_VIEW, val, 1.0).reshape(2, 16, 5, -1).min(-1)
         np.testing.assert_array_equal(got, plain * low)
 
@@ -150,10 +151,11 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
     def score(pts, occlusion):  # (P, 2) points of window 0 -> value where in view, else 1
         pts = np.ascontiguousarray(np.asarray(pts, float).reshape(1, 1, -1, 2))
         val, st = np.empty(pts.shape[:3]), np.empty(pts.shape[:3], np.int8)
-        tr._likelihood_kernel(
-            pts, gg[:1], np.linalg.inv(gg[:1]), trav, 1.0, np.zeros(1, np.int64), 0.25, True,
-            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5, val, st,
+        view = (
+            gg[:1], np.linalg.inv(gg[:1]), trav, 1.0, np.zeros(1, np.int64), 0.25, True,
+            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5,
         )  # fmt: skip
+        tr._likelihood_kernel(pts, view, val, st)
         return np.where(st == tr.IN_VIEW, val, 1.0).ravel()
 
     for occlusion, radius in [(False, 0.0), (True, 0.0), (False, 0.35), (True, 0.35)]:

@@ -193,24 +193,19 @@ def waypoint_likelihood(
         free, ginv = np.full((1, 1), -1.0, dtype=np.float32), g
     if (memory is not None or prior is not None) and origins is None:
         raise ValueError("a memory or a prior needs the windows' origins")
+    view = (g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin)
 
     def score(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out = np.empty(pts.shape[:3])
         state = np.empty(pts.shape[:3], dtype=np.int8)
-        _likelihood_kernel(
-            pts, g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion,
-            cfg.occlusion_margin, out, state,
-        )  # fmt: skip
+        _likelihood_kernel(pts, view, out, state)
         return out, state
 
     def footprint(pts: np.ndarray, need: np.ndarray) -> np.ndarray:
         """(B, K, n, 2) -> (B, K, n): the smallest in-view value on each point's circle, where
         ``need`` (B, K, n) (elsewhere 1: a value it multiplies is 0 already)."""
         low = np.empty(pts.shape[:3])
-        _footprint_kernel(
-            pts, np.ascontiguousarray(need), FOOTPRINT_CIRCLE, cfg.footprint_radius, g, ginv, maps, scale, idx,
-            cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin, low,
-        )  # fmt: skip
+        _footprint_kernel(pts, np.ascontiguousarray(need), FOOTPRINT_CIRCLE, cfg.footprint_radius, view, low)
         return low
 
     out, state = score(points)
@@ -238,9 +233,8 @@ def waypoint_likelihood(
     if cfg.path_spacing > 0 and points.size:
         low = np.empty(points.shape[:3])
         _path_kernel(
-            points, np.ascontiguousarray(out > 0), cfg.path_spacing, MAX_INTERIOR, cfg.footprint_radius, g, ginv,
-            maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin, low,
-        )  # fmt: skip
+            points, np.ascontiguousarray(out > 0), cfg.path_spacing, MAX_INTERIOR, cfg.footprint_radius, view, low
+        )
         out = out * low
     if cfg.footprint_radius > 0 and points.size:
         out = out * footprint(points, out > 0)
@@ -255,22 +249,17 @@ FOOTPRINT_CIRCLE = np.stack(
 )  # fmt: skip
 
 
+# The kernels read the view through one tuple (homographies (B, 3, 3), their inverses, maps,
+# map scale, map index (B,), squared foot radius, blind zone, free-space rows, occlusion,
+# occlusion margin), built once per call by waypoint_likelihood.
+View = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, bool, np.ndarray, bool, float]
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
-def _score_point(  # one ground point of window b: (value, state), as waypoint_likelihood's kernel
-    x: float,
-    y: float,
-    b: int,
-    g: np.ndarray,
-    ginv: np.ndarray,
-    maps: np.ndarray,
-    scale: float,
-    m: int,
-    foot_r2: float,
-    blind: bool,
-    free: np.ndarray,
-    occlusion: bool,
-    margin: float,
-) -> tuple[float, int]:
+def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
+    """One ground point of window b: (value, state), as waypoint_likelihood scores it."""
+    g, ginv, maps, scale, map_index, foot_r2, blind, free, occlusion, margin = view
+    m = map_index[b]
     height, width = maps.shape[1], maps.shape[2]
     if x * x + y * y <= foot_r2:
         return 0.0, FOOT
@@ -299,61 +288,26 @@ def _score_point(  # one ground point of window b: (value, state), as waypoint_l
 
 
 @numba.njit(cache=True, nogil=True)
-def _likelihood_kernel(  # the arrays of waypoint_likelihood, after its checks
-    points: np.ndarray,
-    g: np.ndarray,
-    ginv: np.ndarray,
-    maps: np.ndarray,
-    scale: float,
-    map_index: np.ndarray,
-    foot_r2: float,
-    blind: bool,
-    free: np.ndarray,
-    occlusion: bool,
-    margin: float,
-    out: np.ndarray,
-    state: np.ndarray,
-) -> None:
+def _likelihood_kernel(points: np.ndarray, view: View, out: np.ndarray, state: np.ndarray) -> None:
+    """(B, K, n, 2) points -> out, state (B, K, n): each point's value and state."""
     for b in range(points.shape[0]):
-        m = map_index[b]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
-                value, st = _score_point(
-                    points[b, k, n, 0], points[b, k, n, 1], b, g, ginv, maps, scale, m, foot_r2, blind, free,
-                    occlusion, margin,
-                )  # fmt: skip
-                out[b, k, n] = value
-                state[b, k, n] = st
+                out[b, k, n], state[b, k, n] = _score_point(points[b, k, n, 0], points[b, k, n, 1], b, view)
 
 
 @numba.njit(cache=True, nogil=True)
-def _footprint_kernel(  # per needed point, the smallest in-view value on its circle (1 if none is in view)
-    points: np.ndarray,
-    need: np.ndarray,
-    circle: np.ndarray,
-    radius: float,
-    g: np.ndarray,
-    ginv: np.ndarray,
-    maps: np.ndarray,
-    scale: float,
-    map_index: np.ndarray,
-    foot_r2: float,
-    blind: bool,
-    free: np.ndarray,
-    occlusion: bool,
-    margin: float,
-    out: np.ndarray,
+def _footprint_kernel(
+    points: np.ndarray, need: np.ndarray, circle: np.ndarray, radius: float, view: View, out: np.ndarray
 ) -> None:
+    """Per needed point, the smallest in-view value on its circle (1 if none is in view)."""
     for b in range(points.shape[0]):
-        m = map_index[b]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
                 low = 1.0
                 for p in range(circle.shape[0] if need[b, k, n] else 0):
-                    value, st = _score_point(
-                        points[b, k, n, 0] + radius * circle[p, 0], points[b, k, n, 1] + radius * circle[p, 1], b,
-                        g, ginv, maps, scale, m, foot_r2, blind, free, occlusion, margin,
-                    )  # fmt: skip
+                    x, y = points[b, k, n, 0] + radius * circle[p, 0], points[b, k, n, 1] + radius * circle[p, 1]
+                    value, st = _score_point(x, y, b, view)
                     if st == IN_VIEW and value < low:
                         low = value
                         if low <= 0.0:  # nothing is lower
@@ -362,26 +316,17 @@ def _footprint_kernel(  # per needed point, the smallest in-view value on its ci
 
 
 @numba.njit(cache=True, nogil=True)
-def _path_kernel(  # per needed waypoint, the smallest value along its incoming segment (1 if none is in view)
+def _path_kernel(
     points: np.ndarray,
     need: np.ndarray,
     spacing: float,
     max_interior: int,
     radius: float,
-    g: np.ndarray,
-    ginv: np.ndarray,
-    maps: np.ndarray,
-    scale: float,
-    map_index: np.ndarray,
-    foot_r2: float,
-    blind: bool,
-    free: np.ndarray,
-    occlusion: bool,
-    margin: float,
+    view: View,
     out: np.ndarray,
 ) -> None:
+    """Per needed waypoint, the smallest value along its incoming segment (1 if none is in view)."""
     for b in range(points.shape[0]):
-        m = map_index[b]
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
                 out[b, k, n] = 1.0
@@ -400,18 +345,13 @@ def _path_kernel(  # per needed waypoint, the smallest value along its incoming 
                 for j in range(1, count + 1):
                     f = j / (count + 1)
                     px, py = x0 + f * dx, y0 + f * dy
-                    value, st = _score_point(
-                        px, py, b, g, ginv, maps, scale, m, foot_r2, blind, free, occlusion, margin
-                    )
+                    value, st = _score_point(px, py, b, view)
                     if st != IN_VIEW:
                         value = 1.0
                     if value > 0.0 and radius > 0:
                         edge = 1.0
                         for side in (1.0, -1.0):
-                            v2, st2 = _score_point(
-                                px + side * ex, py + side * ey, b, g, ginv, maps, scale, m, foot_r2, blind, free,
-                                occlusion, margin,
-                            )  # fmt: skip
+                            v2, st2 = _score_point(px + side * ex, py + side * ey, b, view)
                             if st2 == IN_VIEW and v2 < edge:
                                 edge = v2
                         value *= edge
