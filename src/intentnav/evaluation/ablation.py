@@ -90,11 +90,12 @@ FOOTPRINT = 0.35  # metres
 
 # Each option's constants were chosen on the validation bag (`benchmark scene-options --split
 # val`, seeds 0 and 1, benchmarks/results/scene_options_val.md). Each option alone: path 0.25 m
-# -0.3 % min_20 ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the
+# -0.1 % min_20 ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the
 # validation bag has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable
 # readings), prior fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5:
 # -7.9 %, floor 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's
-# rule), and beta 0.5 or 2 with everything on loses to beta 1.
+# rule). With everything on, beta 0.5 beats beta 1 on every selection (random / mean / min_20
+# ADE 0.872 / 0.689 / 0.305 against 0.880 / 0.694 / 0.309) and beta 2 loses to both.
 ALL = Option(
     path_spacing=PATH_SPACING,
     footprint=FOOTPRINT,
@@ -103,12 +104,13 @@ ALL = Option(
     occlusion_margin=1.0,
     prior="fallback",
     prior_floor=0.5,
+    beta=0.5,
 )
 # The combination chosen on the validation bag by the rule: no selection (random, mean, min_k)
 # worse than the paper's rule, then the best min_k: footprint and prior, min_20 ADE 0.304 against
 # the paper's 0.312, 0.80 % violations against 2.27 %. Every option on fails the rule (the memory
-# lets turn-backs out of view through: random +5 %, mean +4 % against the paper's rule), and so
-# does the footprint with the path check (min_20 +3 %).
+# lets turn-backs out of view through: random +4 %, mean +3 % against the paper's rule), and the
+# footprint with the path check passes it with a worse min_k (0.311).
 CHOSEN = Option(footprint=FOOTPRINT, prior="fallback", prior_floor=0.5)
 
 
@@ -150,8 +152,9 @@ def options(split: str = "test") -> dict[str, Option]:
         out["footprint + prior"] = replace(fp, prior=c.prior, prior_floor=c.prior_floor)  # the chosen
         out["footprint + prior + occlusion"] = replace(CHOSEN, occlusion=True, occlusion_margin=c.occlusion_margin)
         out.pop("chosen")  # "footprint + prior" above
-        out["all, beta 0.5"] = replace(c, beta=0.5)
-        out["all, beta 2"] = replace(c, beta=2.0)
+        for beta in (0.5, 1.0, 2.0):
+            if beta != c.beta:
+                out[f"all, beta {beta:g}"] = replace(c, beta=beta)
         out["all but prior"] = replace(c, prior="")
     return out
 
