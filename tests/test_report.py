@@ -44,3 +44,26 @@ def test_table_html_and_readme_block(tmp_path):
     text = readme.read_text()
     assert "old" not in text and "| FDE (m) |" in text and text.startswith("intro") and text.endswith("rest\n")
     assert "| the paper's GAN | 2 | no |" in text and "| intentnav's flow | 2 | no |" in text
+
+
+def test_a_resumed_stage_says_its_time_misses_the_interrupted_part(tmp_path):
+    import json
+
+    from intentnav.report import run_table
+    from intentnav.reproduce import Pipeline, ReproduceConfig
+
+    pipe = Pipeline(ReproduceConfig(out=str(tmp_path)), log=lambda _: None)
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "last.pt").write_bytes(b"x")  # what an interrupted attempt left
+    resumed = pipe._run("train", {"a": 1}, lambda folder: {})
+    fresh = pipe._run("evaluate", {"a": 1}, lambda folder: {})
+    assert resumed.resumed and not fresh.resumed
+    assert json.loads((tmp_path / "train" / "stage.json").read_text())["resumed"] is True
+    again = Pipeline(ReproduceConfig(out=str(tmp_path)), log=lambda _: None)._run("train", {"a": 1}, lambda f: {})
+    assert again.cached and again.resumed  # reused: the marker keeps it
+    rows = run_table(
+        [{"name": s.name, "wall_s": 1.0, "cached": s.cached, "resumed": s.resumed} for s in (again, fresh)]
+    )
+    assert "resumed: the interrupted part not counted" in rows[2] and "reused" in rows[2]
+    assert "resumed" not in rows[3] and "without the interrupted parts" in rows[4]
+    assert "without" not in run_table([{"name": "x", "wall_s": 1.0, "cached": False}])[-1]

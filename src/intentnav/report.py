@@ -398,13 +398,8 @@ def write_report(
         "",
         "## Run",
         "",
-        "| stage | wall time (when it ran) | this invocation |",
-        "|---|---|---|",
     ]
-    for st in info["stages"]:
-        lines.append(f"| {st['name']} | {st['wall_s']:.1f} s | {'reused' if st['cached'] else 'ran'} |")
-    total = sum(st["wall_s"] for st in info["stages"])
-    lines.append(f"| **total** (before this report) | {total:.1f} s = {total / 60:.1f} min | |")
+    lines += run_table(info["stages"])
     lines += [
         "",
         "Configuration: `" + ", ".join(f"{a}={b}" for a, b in info["config"].items()) + "`",
@@ -416,6 +411,19 @@ def write_report(
     write_text(md, folder / "report.md")
     write_text(markdown_to_html(md), folder / "report.html")
     return folder / "report.md"
+
+
+def run_table(stages: list[dict[str, Any]]) -> list[str]:
+    """The report's Run table: each stage's wall time and whether this invocation ran it. A
+    stage that continued an interrupted attempt says so: its time misses that attempt's."""
+    lines = ["| stage | wall time (when it ran) | this invocation |", "|---|---|---|"]
+    for st in stages:
+        note = " (resumed: the interrupted part not counted)" if st.get("resumed") else ""
+        lines.append(f"| {st['name']} | {st['wall_s']:.1f} s{note} | {'reused' if st['cached'] else 'ran'} |")
+    total = sum(st["wall_s"] for st in stages)
+    partial = " (without the interrupted parts of resumed stages)" if any(st.get("resumed") for st in stages) else ""
+    lines.append(f"| **total** (before this report){partial} | {total:.1f} s = {total / 60:.1f} min | |")
+    return lines
 
 
 def markdown_to_html(md: str) -> str:

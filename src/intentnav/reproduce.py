@@ -92,6 +92,7 @@ class Stage:
     outputs: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     cached: bool = False
+    resumed: bool = False  # it continued an interrupted attempt: wall_s misses that attempt's time
 
 
 class Pipeline:
@@ -125,11 +126,8 @@ class Pipeline:
             try:
                 done = json.loads(marker.read_text())
                 if done["fingerprint"] == fp and valid(folder):
-                    stage.outputs, stage.wall_s, stage.cached = (
-                        done["outputs"],
-                        done["wall_s"],
-                        True,
-                    )
+                    stage.outputs, stage.wall_s, stage.cached = done["outputs"], done["wall_s"], True
+                    stage.resumed = bool(done.get("resumed", False))
                     self.log(f"[{n}/{self.total}] {name}: unchanged, reused ({folder})")
                     self.stages.append(stage)
                     return stage
@@ -142,11 +140,21 @@ class Pipeline:
             # output folder). Without a marker the stage was interrupted, and what it left
             # (e.g. the GAN's last.pt) lets it resume.
             shutil.rmtree(folder, ignore_errors=True)
+        stage.resumed = folder.is_dir() and any(folder.iterdir())
         folder.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         stage.outputs = fn(folder)
         stage.wall_s = time.perf_counter() - t0
-        write_json({"fingerprint": fp, "inputs": inputs, "outputs": stage.outputs, "wall_s": stage.wall_s}, marker)
+        write_json(
+            {
+                "fingerprint": fp,
+                "inputs": inputs,
+                "outputs": stage.outputs,
+                "wall_s": stage.wall_s,
+                "resumed": stage.resumed,
+            },
+            marker,
+        )
         self.log(f"[{n}/{self.total}] {name}: done in {_fmt_s(stage.wall_s)}")
         self.stages.append(stage)
         return stage
@@ -417,7 +425,9 @@ class Pipeline:
             from intentnav.report import write_report
 
             results = json.loads((self.out / "evaluate" / "results.json").read_text())
-            stages = [{"name": s.name, "wall_s": s.wall_s, "cached": s.cached} for s in self.stages]
+            stages = [
+                {"name": s.name, "wall_s": s.wall_s, "cached": s.cached, "resumed": s.resumed} for s in self.stages
+            ]
             info = {
                 "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(self.cfg).items()},
                 "stages": stages,
