@@ -360,8 +360,8 @@ def write_report(
         "scored 0: true waypoints the option scores 0; recovered: of those the paper's rule scores 0, the share "
         "now above 0 (all / behind an occluder). The simulated rider's true "
         f"waypoints lie hidden behind something {abl['hidden_truth_waypoints']:.2%} of the time, in "
-        f"{abl['hidden_truth_windows']:.1%} of windows. `intentnav benchmark scene-options` repeats this over "
-        "five seeds.",
+        f"{abl['hidden_truth_windows']:.1%} of windows. `intentnav benchmark scene-options --seeds 0 1 2 3 4` "
+        "repeats this over five seeds (`benchmarks/results/scene_options.md`).",
         "",
         *ablation_table(abl["options"], k),
         "",
