@@ -201,13 +201,6 @@ def waypoint_likelihood(
         _likelihood_kernel(pts, view, out, state)
         return out, state
 
-    def footprint(pts: np.ndarray, need: np.ndarray) -> np.ndarray:
-        """(B, K, n, 2) -> (B, K, n): the smallest in-view value on each point's circle, where
-        ``need`` (B, K, n) (elsewhere 1: a value it multiplies is 0 already)."""
-        low = np.empty(pts.shape[:3])
-        _footprint_kernel(pts, np.ascontiguousarray(need), FOOTPRINT_CIRCLE, cfg.footprint_radius, view, low)
-        return low
-
     out, state = score(points)
     out[state == FOOT] = 1.0
     unknown = (state == UNSEEN) | (state == OCCLUDED)
@@ -230,14 +223,14 @@ def waypoint_likelihood(
                 value = np.where(known, np.clip(remembered, 0.0, 1.0), value)
         occluded = state[unknown] == OCCLUDED
         out[unknown] = np.where(occluded, np.maximum(out[unknown], value), value)
+    # Both checks skip points already at 0 (``out > 0``): what they return multiplies them.
+    low = np.empty(points.shape[:3])
     if cfg.path_spacing > 0 and points.size:
-        low = np.empty(points.shape[:3])
-        _path_kernel(
-            points, np.ascontiguousarray(out > 0), cfg.path_spacing, MAX_INTERIOR, cfg.footprint_radius, view, low
-        )
+        _path_kernel(points, np.ascontiguousarray(out > 0), cfg.path_spacing, cfg.footprint_radius, view, low)
         out = out * low
     if cfg.footprint_radius > 0 and points.size:
-        out = out * footprint(points, out > 0)
+        _footprint_kernel(points, np.ascontiguousarray(out > 0), FOOTPRINT_CIRCLE, cfg.footprint_radius, view, low)
+        out = out * low
     return out
 
 
@@ -320,7 +313,6 @@ def _path_kernel(
     points: np.ndarray,
     need: np.ndarray,
     spacing: float,
-    max_interior: int,
     radius: float,
     view: View,
     out: np.ndarray,
@@ -338,7 +330,7 @@ def _path_kernel(
                 length = math.sqrt(dx * dx + dy * dy)
                 if not length < math.inf:
                     continue
-                count = min(max_interior, max(0, math.ceil(length / spacing) - 1))
+                count = min(MAX_INTERIOR, max(0, math.ceil(length / spacing) - 1))
                 # the corridor's edges: radius metres either side, perpendicular to the segment
                 ex, ey = (-dy * radius / length, dx * radius / length) if radius > 0 and length > 0 else (0.0, 0.0)
                 low = 1.0
