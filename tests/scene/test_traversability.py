@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -104,6 +106,10 @@ def test_occlusion_lifts_waypoints_behind_an_occluder_to_unknown():
 
     remembered = waypoint_likelihood(pts, g, trav, cfg=cfg, free_space=free, memory=Seen(), origins=np.zeros((1, 2)))
     np.testing.assert_allclose(remembered[0, 0], [0.9, 0.0, 1.0])
+    # a partly trusted memory lies between what it saw and the unseen value
+    half = replace(cfg, memory_trust=0.25)
+    blended = waypoint_likelihood(pts, g, trav, cfg=half, free_space=free, memory=Seen(), origins=np.zeros((1, 2)))
+    np.testing.assert_allclose(blended[0, 0], [0.25 * 0.9 + 0.75 * 0.5, 0.0, 1.0])
     with pytest.raises(ValueError, match="free-space"):
         waypoint_likelihood(pts, g, trav, cfg=cfg)
 

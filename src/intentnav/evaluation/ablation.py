@@ -54,6 +54,7 @@ class Option:
     footprint: float = 0.0  # metres
     beta: float = 1.0
     memory: bool = False
+    memory_trust: float = 1.0
     occlusion: bool = False
     occlusion_margin: float = 0.5
     prior: str = ""  # "" (none) or TraversabilityConfig.prior_combine
@@ -65,7 +66,7 @@ class Option:
         parts = [
             f"path {self.path_spacing:g} m" if self.path_spacing else "",
             f"footprint {self.footprint:g} m" if self.footprint else "",
-            "memory" if self.memory else "",
+            ("memory" + (f" trust {self.memory_trust:g}" if self.memory_trust != 1.0 else "")) if self.memory else "",
             f"occlusion {self.occlusion_margin:g} m" if self.occlusion else "",
             f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "",
             f"beta {self.beta:g}" if self.beta != 1.0 else "",
@@ -80,6 +81,7 @@ class Option:
             occlusion=self.occlusion,
             occlusion_margin=self.occlusion_margin,
             prior_combine=self.prior or "fallback",
+            memory_trust=self.memory_trust,
         )
 
 

@@ -51,10 +51,12 @@ pixel says (max of the two: a low obstacle the ground shows beyond keeps its rea
 
 Unknown waypoints (outside the view, or occluded) take, in order: the ground memory's value
 (``scene.memory``) where it saw that ground, the learned prior's (``scene.prior``) where one is
-given, else ``outside_value``. A prior may also be combined with the segmentation where the
-image does see the ground (``prior_combine``): "fallback" only for unknown waypoints, "max"
-takes the larger of the two (ground people walked counts even where the segmentation says
-otherwise, e.g. shop doors on ETH/UCY's masks), "product" multiplies them.
+given, else ``outside_value``. ``memory_trust`` below 1 blends the memory's value with the value
+the waypoint would have without it (what the memory saw may have changed, and a rider mostly goes
+where they look). A prior may also be combined with the segmentation where the image does see
+the ground (``prior_combine``): "fallback" only for unknown waypoints, "max" takes the larger of
+the two (ground people walked counts even where the segmentation says otherwise, e.g. shop doors
+on ETH/UCY's masks), "product" multiplies them.
 """
 
 from __future__ import annotations
@@ -87,6 +89,7 @@ class TraversabilityConfig:
     occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
     prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
     footprint_radius: float = 0.0  # metres: also check a circle this wide around each point (0: the point, the paper's)
+    memory_trust: float = 1.0  # weight of the ground memory's value against the unseen value (0: memory ignored)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "foot_radius": (0.0, 100.0),
@@ -94,6 +97,7 @@ class TraversabilityConfig:
         "path_spacing": (0.0, 100.0),
         "occlusion_margin": (0.0, 100.0),
         "footprint_radius": (0.0, 10.0),
+        "memory_trust": (0.0, 1.0),
     }
     COMBINE: ClassVar[tuple[str, ...]] = ("fallback", "max", "product")
 
@@ -220,7 +224,8 @@ def waypoint_likelihood(
                 value = prior.lookup(at)
             if memory is not None:
                 remembered, known = memory.lookup(at)
-                value = np.where(known, np.clip(remembered, 0.0, 1.0), value)
+                trust = cfg.memory_trust
+                value = np.where(known, trust * np.clip(remembered, 0.0, 1.0) + (1.0 - trust) * value, value)
         occluded = state[unknown] == OCCLUDED
         out[unknown] = np.where(occluded, np.maximum(out[unknown], value), value)
     # Both checks skip points already at 0 (``out > 0``): what they return multiplies them.
