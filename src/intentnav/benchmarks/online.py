@@ -67,6 +67,7 @@ def all_options(cache: Path, folder: Path) -> Any:
     prior = training_prior(train, ALL.prior_floor, ALL.prior_bandwidth).save(Path(folder) / "prior.npz")
     return OnlineConfig(
         memory=ALL.memory,
+        memory_trust=ALL.memory_trust,
         occlusion=ALL.occlusion,
         occlusion_margin=ALL.occlusion_margin,
         footprint_radius=ALL.footprint,

@@ -96,29 +96,28 @@ FOOTPRINT = 0.35  # metres
 # validation bag has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable
 # readings), prior fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5:
 # -7.9 %, floor 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's
-# rule). With everything on, beta 0.5 beats beta 1 on every selection (random / mean / min_20
-# ADE 0.872 / 0.689 / 0.305 against 0.880 / 0.694 / 0.309) and beta 2 loses to both.
+# rule). Everything on, the constants follow the rule "no selection (random, mean, min_k) worse
+# than the paper's rule, then the best min_k": a fully trusted memory lets turn-backs out of view
+# through (random +4 %), so the memory counts a tenth against the unseen 0.5; the path check
+# every 0.25 m costs min_k beside the footprint, so only segments longer than 1 m are checked
+# inside; beta 1 (soft acceptance at 0.5 worsens the random sample). That combination also wins
+# the rule over every partial one (footprint + prior: min_20 ADE 0.304 against its 0.302).
 ALL = Option(
-    path_spacing=PATH_SPACING,
+    path_spacing=1.0,
     footprint=FOOTPRINT,
     memory=True,
+    memory_trust=0.1,
     occlusion=True,
     occlusion_margin=1.0,
     prior="fallback",
     prior_floor=0.5,
-    beta=0.5,
+    beta=1.0,
 )
-# The combination chosen on the validation bag by the rule: no selection (random, mean, min_k)
-# worse than the paper's rule, then the best min_k: footprint and prior, min_20 ADE 0.304 against
-# the paper's 0.312, 0.80 % violations against 2.27 %. Every option on fails the rule (the memory
-# lets turn-backs out of view through: random +4 %, mean +3 % against the paper's rule), and the
-# footprint with the path check passes it with a worse min_k (0.311).
-CHOSEN = Option(footprint=FOOTPRINT, prior="fallback", prior_floor=0.5)
 
 
 def options(split: str = "test") -> dict[str, Option]:
-    """Option name -> Option; "paper" is the paper's rule, "all" every option on, "chosen" the
-    combination the validation bag picks. The validation bag also gets the grids the constants
+    """Option name -> Option; "paper" is the paper's rule, "all" every option on (the
+    combination the validation bag picks). The validation bag also gets the grids the constants
     and the combination are picked from."""
     c = ALL
     out = {
@@ -132,7 +131,6 @@ def options(split: str = "test") -> dict[str, Option]:
         f"occlusion {c.occlusion_margin:g} m": Option(occlusion=True, occlusion_margin=c.occlusion_margin),
         f"prior {c.prior} floor {c.prior_floor:g}": Option(prior=c.prior, prior_floor=c.prior_floor),
         "all": c,
-        "chosen": CHOSEN,
     }
     if split == "val":
         for m in (0.25, 0.5, 1.0):
@@ -151,12 +149,17 @@ def options(split: str = "test") -> dict[str, Option]:
         out["footprint + path"] = replace(fp, path_spacing=PATH_SPACING)
         out["footprint + memory"] = replace(fp, memory=True)
         out["footprint + occlusion"] = replace(fp, occlusion=True, occlusion_margin=c.occlusion_margin)
-        out["footprint + prior"] = replace(fp, prior=c.prior, prior_floor=c.prior_floor)  # the chosen
-        out["footprint + prior + occlusion"] = replace(CHOSEN, occlusion=True, occlusion_margin=c.occlusion_margin)
-        out.pop("chosen")  # "footprint + prior" above
+        out["footprint + prior"] = replace(fp, prior=c.prior, prior_floor=c.prior_floor)
+        out["footprint + prior + occlusion"] = replace(
+            out["footprint + prior"], occlusion=True, occlusion_margin=c.occlusion_margin
+        )
         for beta in (0.5, 1.0, 2.0):
             if beta != c.beta:
                 out[f"all, beta {beta:g}"] = replace(c, beta=beta)
+        for trust in (0.25, 0.5, 1.0):
+            out[f"all, memory trust {trust:g}"] = replace(c, memory_trust=trust)
+        for spacing in (PATH_SPACING, 0.5, 2.0):
+            out[f"all, path {spacing:g} m"] = replace(c, path_spacing=spacing)
         out["all but prior"] = replace(c, prior="")
     return out
 

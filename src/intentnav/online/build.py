@@ -64,6 +64,7 @@ def build_stream(
         footprint_radius=online.footprint_radius,
         path_spacing=online.path_spacing,
         prior_combine=online.prior_combine,
+        memory_trust=online.memory_trust,
     )
     est = IntentEstimator(load_model(checkpoint), make_segmenter(online_backend(segmenter), weights), trav, fusion)
     prior = TrackPrior.load(online.prior) if online.prior else None
