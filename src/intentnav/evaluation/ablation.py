@@ -153,13 +153,16 @@ def options(split: str = "test") -> dict[str, Option]:
         out["footprint + prior + occlusion"] = replace(
             out["footprint + prior"], occlusion=True, occlusion_margin=c.occlusion_margin
         )
+        # every option on, one constant moved at a time (its own value is the "all" row)
         for beta in (0.5, 1.0, 2.0):
             if beta != c.beta:
                 out[f"all, beta {beta:g}"] = replace(c, beta=beta)
-        for trust in (0.25, 0.5, 1.0):
-            out[f"all, memory trust {trust:g}"] = replace(c, memory_trust=trust)
-        for spacing in (PATH_SPACING, 0.5, 2.0):
-            out[f"all, path {spacing:g} m"] = replace(c, path_spacing=spacing)
+        for trust in (0.1, 0.25, 0.5, 1.0):
+            if trust != c.memory_trust:
+                out[f"all, memory trust {trust:g}"] = replace(c, memory_trust=trust)
+        for spacing in (PATH_SPACING, 0.5, 1.0, 2.0):
+            if spacing != c.path_spacing:
+                out[f"all, path {spacing:g} m"] = replace(c, path_spacing=spacing)
         out["all but prior"] = replace(c, prior="")
     return out
 

@@ -58,7 +58,7 @@ class OnlineConfig:
     pose_tolerance: float = 0.1  # s an image may lie beyond the odometry's ends and still get a pose
     seed: int = 0  # estimate i uses seed + i
     memory: bool = False  # score waypoints outside the view from what earlier frames saw (scene.memory)
-    memory_trust: float = 1.0  # weight of the memory's value against the unseen value 0.5 (scene.traversability)
+    memory_trust: float = 1.0  # weight of the memory's value against what unseen ground scores (scene.traversability)
     occlusion: bool = False  # waypoints behind an occluder are unseen, not blocked (scene.traversability)
     occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
     footprint_radius: float = 0.0  # metres: check a circle this wide around each point (the vehicle's half-width)
