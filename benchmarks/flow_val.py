@@ -3,6 +3,11 @@
 
     python benchmarks/flow_val.py eth 50000 '{"batch_size": 512}' [--data ../shared/data/eth_ucy]
 
+With ``--place hotel|zara|univ`` the flow trains on the fold's training files of the other
+places only and is scored on that place's validation files: leave-one-place-out inside the
+fold's own data, the same kind of shift (speeds, layouts) that separates a test scene from the
+training scenes, which the fold's validation split (the same recordings as training) cannot show.
+
 Prints one JSON line: per-agent and joint min_20 ADE / FDE, random-sample and mean ADE on the
 validation windows, and the training's CPU seconds (one thread).
 """
@@ -14,13 +19,26 @@ import json
 import tempfile
 import time
 
+import numpy as np
 import torch
 
 from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
+from intentnav.data.windows import WindowSet
 from intentnav.metrics import evaluate_samples, sample_errors
 from intentnav.model.flow import FlowConfig
 from intentnav.model.motion import sample_futures
 from intentnav.model.training import FlowTrainer
+
+PLACES = {"hotel": ("biwi_hotel",), "zara": ("crowds_zara",), "univ": ("students", "uni_examples")}
+
+
+def at_place(adapter: EthUcy, split: str, windows: WindowSet, place: str) -> np.ndarray:
+    """(W,) bool: the windows of ``split`` recorded at ``place``."""
+    names = [f.name for f in adapter.files(split)]
+    inside = np.array([n.startswith(PLACES[place]) for n in names])
+    if not inside.any():
+        raise SystemExit(f"{adapter.name}/{split} has no recording at {place}")
+    return inside[windows.extras["file"]]
 
 
 def main() -> None:
@@ -29,10 +47,14 @@ def main() -> None:
     p.add_argument("steps", type=int)
     p.add_argument("overrides", nargs="?", default="{}", help="FlowConfig fields as JSON")
     p.add_argument("--data", default=str(DEFAULT_ROOT))
+    p.add_argument("--place", choices=sorted(PLACES), help="hold this place out of training, score on it")
     a = p.parse_args()
     torch.set_num_threads(1)
     adapter = EthUcy(a.data, a.scene, 8, 12)
     train, val = adapter.load("train"), adapter.load("val")
+    if a.place:
+        train = train.subset(~at_place(adapter, "train", train, a.place))
+        val = val.subset(at_place(adapter, "val", val, a.place))
     extra = json.loads(a.overrides)
     cfg = FlowConfig(pred_len=12, steps=a.steps, val_every=a.steps, **extra)
     t0 = time.process_time()
@@ -53,6 +75,7 @@ def main() -> None:
         json.dumps(
             {
                 "scene": a.scene,
+                "place": a.place,
                 "steps": a.steps,
                 **extra,
                 "per_agent_min20": pair("min_k_per_agent"),

@@ -15,11 +15,11 @@ from intentnav.model.training import load_model, make_trainer, train_run
 CFG = FlowConfig(obs_len=4, pred_len=4, hidden_dim=32, layers=2, ode_steps=4, batch_size=16, k=4, steps=6, val_every=3)
 
 
-def _windows(n: int, seed: int, name: str) -> WindowSet:
-    """Agents walking straight at 1 m/s (0.4 s steps) in random directions."""
+def _windows(n: int, seed: int, name: str, speed: float = 1.0) -> WindowSet:
+    """Agents walking straight at ``speed`` m/s (0.4 s steps) in random directions."""
     rng = np.random.default_rng(seed)
     heading = rng.uniform(0, 2 * np.pi, n)
-    v = np.stack([np.cos(heading), np.sin(heading)], 1)[:, None] * 0.4
+    v = np.stack([np.cos(heading), np.sin(heading)], 1)[:, None] * 0.4 * speed
     traj = np.cumsum(np.repeat(v, 8, axis=1) + rng.normal(0, 0.01, (n, 8, 2)), axis=1) + rng.normal(0, 50, (n, 1, 2))
     return WindowSet(traj[:, :4], traj[:, 4:], np.arange(n), 0.4, name)
 
@@ -114,6 +114,19 @@ def test_flow_learns_straight_walking(tmp_path):
     err = np.linalg.norm(samples.mean(axis=1) - val.future, axis=-1).mean()
     assert err < 0.15, err
     assert run.state.history[-1]["val_ade"] < 0.2
+
+
+def test_scale_augmentation_carries_the_flow_to_speeds_it_never_saw(tmp_path):
+    """Trained on walkers at 1 m/s only, asked about walkers at 1.8 m/s: without augmentation
+    the flow keeps near its training speed, with exp(U(-0.7, 0.7)) scaling it follows the new one."""
+    train, val = _windows(512, 0, "train"), _windows(64, 1, "val", speed=1.8)
+    errors = {}
+    for a in (0.0, 0.7):
+        cfg = CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64, augment_scale=a)
+        train_run(cfg, train, val, tmp_path / f"run{a}")
+        samples = sample_futures(load_model(tmp_path / f"run{a}" / "best.pt"), val.past, 50, seed=0)
+        errors[a] = float(np.linalg.norm(samples.mean(axis=1) - val.future, axis=-1).mean())
+    assert errors[0.7] < 0.5 * errors[0.0], errors
 
 
 def test_flow_resume_equals_uninterrupted(tmp_path):

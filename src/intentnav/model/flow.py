@@ -38,6 +38,7 @@ class FlowConfig(ModelConfigMethods):
     lr: float = 1e-3  # peak Adam learning rate (one-cycle schedule)
     flip: bool = True  # mirror training windows across the heading (left-right symmetry)
     reverse: bool = True  # add every training window played backwards (time reversal)
+    augment_scale: float = 0.0  # each training window scaled by exp(U(-a, a)): speed variety (0 = off)
     steps: int = 30000  # training steps
     val_every: int = 2000  # validate and checkpoint every n steps
     val_windows: int = 2000  # agents in the validation subset of whole windows (0 = all)
@@ -55,6 +56,7 @@ class FlowConfig(ModelConfigMethods):
         "k": (1, 1000),
         "batch_size": (1, 100_000),
         "lr": (1e-9, 1.0),
+        "augment_scale": (0.0, 3.0),
         "steps": (1, 10_000_000),
         "val_every": (1, 10_000_000),
         "val_windows": (0, math.inf),

@@ -476,6 +476,12 @@ class FlowTrainer(Trainer):
             if neigh is not None:  # positions and displacements; the presence flag stays
                 ones = torch.ones_like(sign)
                 neigh = neigh * torch.stack([ones, sign, ones, sign, ones], -1)[:, None]
+        if self.fcfg.augment_scale > 0:  # positions and displacements scale; the presence flag stays
+            a = self.fcfg.augment_scale
+            scale = torch.exp(a * (2 * torch.rand(idx.numel(), 1, 1, generator=self.rng) - 1))
+            past, fut = past * scale, fut * scale
+            if neigh is not None:
+                neigh = torch.cat([neigh[..., :4] * scale, neigh[..., 4:]], -1)
         loss = self.net.loss(
             past.to(self.device), fut.to(self.device), self.rng, None if neigh is None else neigh.to(self.device)
         )
