@@ -2,6 +2,9 @@
 *validation* split (never the test scene): how the flow's steps were chosen (DEVELOPERS.md).
 
     python benchmarks/flow_val.py eth 50000 '{"batch_size": 512}' [--data ../shared/data/eth_ucy]
+    python benchmarks/flow_val.py bags 30000 '{}' --data <reproduce out>/dataset/cache
+
+``bags`` scores the wheelchair's validation bag of an `intentnav dataset build` cache instead.
 
 With ``--place hotel|zara|univ`` the flow trains on the fold's training files of the other
 places only and is scored on that place's validation files: leave-one-place-out inside the
@@ -18,11 +21,13 @@ import argparse
 import json
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from intentnav.data.eth_ucy import DEFAULT_ROOT, EthUcy
+from intentnav.data.factory import make_adapter
 from intentnav.data.windows import WindowSet
 from intentnav.metrics import evaluate_samples, sample_errors
 from intentnav.model.flow import FlowConfig
@@ -50,13 +55,14 @@ def main() -> None:
     p.add_argument("--place", choices=sorted(PLACES), help="hold this place out of training, score on it")
     a = p.parse_args()
     torch.set_num_threads(1)
-    adapter = EthUcy(a.data, a.scene, 8, 12)
+    adapter = make_adapter("bags", Path(a.data)) if a.scene == "bags" else EthUcy(a.data, a.scene, 8, 12)
     train, val = adapter.load("train"), adapter.load("val")
     if a.place:
+        assert isinstance(adapter, EthUcy), "--place is for ETH/UCY folds"
         train = train.subset(~at_place(adapter, "train", train, a.place))
         val = val.subset(at_place(adapter, "val", val, a.place))
     extra = json.loads(a.overrides)
-    cfg = FlowConfig(pred_len=12, steps=a.steps, val_every=a.steps, **extra)
+    cfg = FlowConfig(obs_len=adapter.obs_len, pred_len=adapter.pred_len, steps=a.steps, val_every=a.steps, **extra)
     t0 = time.process_time()
     with tempfile.TemporaryDirectory() as out:
         trainer = FlowTrainer(cfg, train, val, out)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from intentnav.data.windows import WindowSet
-from intentnav.errors import CheckpointError, Interrupted
+from intentnav.errors import CheckpointError, ConfigError, Interrupted
 from intentnav.model.config import GanConfig
 from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation
 from intentnav.model.motion import neighbour_features, sample_futures
@@ -127,6 +127,34 @@ def test_scale_augmentation_carries_the_flow_to_speeds_it_never_saw(tmp_path):
         samples = sample_futures(load_model(tmp_path / f"run{a}" / "best.pt"), val.past, 50, seed=0)
         errors[a] = float(np.linalg.norm(samples.mean(axis=1) - val.future, axis=-1).mean())
     assert errors[0.7] < 0.5 * errors[0.0], errors
+
+
+def test_a_basis_of_all_coordinates_maps_futures_back_exactly_and_a_smaller_one_keeps_the_top_directions():
+    torch.manual_seed(0)
+    fut = torch.randn(200, 4, 2) @ torch.tensor([[3.0, 0.2], [0.0, 0.5]])  # most variance along x
+    full = FlowNet(CFG.replace(basis=8))
+    full.set_basis(fut)
+    assert torch.allclose(full.future(full.coefficients(fut)), fut, atol=1e-4)
+    c = full.coefficients(fut)  # unit variance per direction, like the flow's noise
+    assert torch.allclose(c.std(0), torch.ones(8), atol=1e-3)
+    top = FlowNet(CFG.replace(basis=4))
+    top.set_basis(fut)
+    back = top.future(top.coefficients(fut))
+    resid = (back - fut).pow(2).mean() / (fut - fut.mean(0)).pow(2).mean()
+    assert resid < 0.05  # the four x directions hold ~97 % of the variance
+    assert top.noise(3, 5, torch.Generator().manual_seed(0)).shape == (3, 5, 4)
+    with pytest.raises(ConfigError, match="basis 9"):
+        CFG.replace(basis=9)
+
+
+def test_flow_on_a_basis_learns_straight_walking(tmp_path):
+    train, val = _windows(512, 0, "train"), _windows(64, 1, "val")
+    train_run(CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64, basis=3), train, val, tmp_path / "run")
+    model = load_model(tmp_path / "run" / "best.pt")
+    samples = sample_futures(model, val.past, 50, seed=0)
+    assert samples.shape == (64, 50, 4, 2)
+    err = np.linalg.norm(samples.mean(axis=1) - val.future, axis=-1).mean()
+    assert err < 0.15, err
 
 
 def test_flow_resume_equals_uninterrupted(tmp_path):

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from intentnav.checks import in_ranges
+from intentnav.errors import ConfigError
 from intentnav.model.config import ModelConfigMethods
 from intentnav.model.motion import NEIGHBOUR_FEATURES, evaluating
 
@@ -46,6 +47,7 @@ class FlowConfig(ModelConfigMethods):
     # window: agents observed together share their k noise draws (sgan's 'global'); agent: each its own
     noise_mix: Literal["agent", "window"] = "window"
     neighbours: int = 0  # nearest other agents of the window's group in the context (0: single-agent)
+    basis: int = 0  # flow on this many principal components of the training futures (0: all 2N coordinates)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "obs_len": (2, 100),
@@ -62,11 +64,19 @@ class FlowConfig(ModelConfigMethods):
         "val_windows": (0, math.inf),
         "seed": (0, 2**63 - 1),
         "neighbours": (0, 64),
+        "basis": (0, 200),
     }
-    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers", "neighbours")
+    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers", "neighbours", "basis")
 
     def __post_init__(self) -> None:
         in_ranges(self)
+        if self.basis > 2 * self.pred_len:
+            raise ConfigError(f"basis {self.basis} > 2 * pred_len = {2 * self.pred_len} coordinates")
+
+    @property
+    def flow_dim(self) -> int:
+        """Dimensions the flow runs in: the principal components, or every coordinate."""
+        return self.basis or 2 * self.pred_len
 
 
 HEADING_MIN_STEP = 1e-3  # metres: below this the agent stands and the world's axes are kept
@@ -105,11 +115,13 @@ class FlowNet(nn.Module):
     TIME_FEATURES = 8
     scale: torch.Tensor
     freq: torch.Tensor
+    mean: torch.Tensor
+    components: torch.Tensor
 
     def __init__(self, cfg: FlowConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        h, d = cfg.hidden_dim, 2 * cfg.pred_len
+        h, d = cfg.hidden_dim, cfg.flow_dim
         width = 2 * cfg.obs_len + NEIGHBOUR_FEATURES * cfg.neighbours
         self.context = nn.Sequential(nn.Linear(width, h), nn.SiLU(), nn.Linear(h, h))
         self.inp = nn.Linear(d + 2 * self.TIME_FEATURES, h)
@@ -118,6 +130,12 @@ class FlowNet(nn.Module):
         self.register_buffer("freq", math.pi * 2.0 ** torch.arange(self.TIME_FEATURES, dtype=torch.float32))
         # metres per unit of the network's coordinates, set from the training data
         self.register_buffer("scale", torch.ones(()))
+        # basis: future = scale * (mean + coefficients @ components); components (r, 2N) are the
+        # training futures' principal directions times their standard deviations (set by
+        # set_basis), so the flow's coordinates have unit variance like its noise
+        if cfg.basis:  # only then: checkpoints without a basis keep their state's keys
+            self.register_buffer("mean", torch.zeros(2 * cfg.pred_len))
+            self.register_buffer("components", torch.eye(cfg.basis, 2 * cfg.pred_len))
 
     @property
     def obs_len(self) -> int:
@@ -147,8 +165,34 @@ class FlowNet(nn.Module):
             x = torch.cat([x, torch.cat([metric, neigh_c[..., 4:]], -1).reshape(past_c.shape[0], -1)], 1)
         return self.context(x)
 
+    def set_basis(self, fut_c: torch.Tensor) -> None:
+        """Fit the basis to (B, N, 2) canonical training futures in metres (after ``scale``):
+        their mean and top ``basis`` principal directions, each times its standard deviation.
+        Without a basis the flow keeps the identity (every coordinate, no centring)."""
+        if not self.cfg.basis:
+            return
+        y = (fut_c / self.scale).reshape(fut_c.shape[0], -1).double()
+        mean = y.mean(0)
+        _, sv, vt = torch.linalg.svd(y - mean, full_matrices=False)
+        std = sv[: self.cfg.basis] / math.sqrt(max(y.shape[0] - 1, 1))
+        self.mean.copy_(mean.float())
+        self.components.copy_((vt[: self.cfg.basis] * std[:, None].clamp_min(1e-6)).float())
+
+    def coefficients(self, fut_c: torch.Tensor) -> torch.Tensor:
+        """(B, N, 2) canonical metres -> (B, r) the flow's coordinates (least squares on the basis)."""
+        y = (fut_c / self.scale).reshape(fut_c.shape[0], -1)
+        if not self.cfg.basis:
+            return y
+        c = self.components  # orthogonal rows: least squares is a division by their squared norms
+        return (y - self.mean) @ c.T / (c * c).sum(1)
+
+    def future(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, r) the flow's coordinates -> (B, N, 2) canonical metres."""
+        y = self.mean + x @ self.components if self.cfg.basis else x
+        return (y * self.scale).reshape(x.shape[0], self.cfg.pred_len, 2)
+
     def velocity(self, x: torch.Tensor, t: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
-        """x (B, 2N) scaled canonical future, t (B,) in [0, 1], ctx (B, H) -> (B, 2N)."""
+        """x (B, r) the flow's coordinates, t (B,) in [0, 1], ctx (B, H) -> (B, r)."""
         a = t[:, None] * self.freq
         h = self.inp(torch.cat([x, torch.sin(a), torch.cos(a)], 1)) + ctx
         for block in self.blocks:
@@ -164,7 +208,7 @@ class FlowNet(nn.Module):
     ) -> torch.Tensor:
         """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres;
         neighbours (B, J, 5) canonical or None."""
-        x1 = (fut_c / self.scale).reshape(fut_c.shape[0], -1)
+        x1 = self.coefficients(fut_c)
         x0 = torch.randn(x1.shape, generator=generator)
         # Times from a logit-normal: more training where the path bends (mid-way), which is
         # what few integration steps need (Esser et al. 2024; better on ETH/UCY validation).
@@ -173,26 +217,26 @@ class FlowNet(nn.Module):
         return (self.velocity(xt, t, self.encode(past_c, neigh_c)) - (x1 - x0)).pow(2).mean()
 
     def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
-        """MotionModel: (count, k, 2N) N(0, I), the flow's starting points."""
-        return torch.randn(count, k, 2 * self.cfg.pred_len, generator=generator)
+        """MotionModel: (count, k, r) N(0, I), the flow's starting points (r = FlowConfig.flow_dim)."""
+        return torch.randn(count, k, self.cfg.flow_dim, generator=generator)
 
     def sample_canonical(
         self, past_c: torch.Tensor, noise: torch.Tensor, neigh_c: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """(B, M, 2) canonical past, noise (B, k, 2N), neighbours (B, J, 5) canonical or None ->
+        """(B, M, 2) canonical past, noise (B, k, r), neighbours (B, J, 5) canonical or None ->
         (B, k, N, 2) canonical metres."""
         b, k, n = past_c.shape[0], noise.shape[1], self.cfg.ode_steps
         ctx = self.encode(past_c, neigh_c).repeat_interleave(k, 0)
-        x = noise.reshape(b * k, 2 * self.cfg.pred_len)
+        x = noise.reshape(b * k, self.cfg.flow_dim)
         dt = 1.0 / n
         for i in range(n):
             t = torch.full((b * k,), i * dt)
             mid = x + 0.5 * dt * self.velocity(x, t, ctx)
             x = x + dt * self.velocity(mid, t + 0.5 * dt, ctx)
-        return (x * self.scale).reshape(b, k, self.cfg.pred_len, 2)
+        return self.future(x).reshape(b, k, self.cfg.pred_len, 2)
 
     def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
-        """MotionModel: (B, M, 2) float64 metres, noise (B, k, 2N), neighbours (B, J, 5) world
+        """MotionModel: (B, M, 2) float64 metres, noise (B, k, r), neighbours (B, J, 5) world
         axes or None -> (B, k, N, 2) float64 offsets from the current position, world axes
         (the frame change in float64)."""
         rot = canonical_rotation(past)

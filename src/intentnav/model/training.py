@@ -461,6 +461,8 @@ class FlowTrainer(Trainer):
             self.neigh_c = torch.as_tensor(feats, dtype=torch.float32)
         # The network's unit: the RMS of the canonical future coordinates (metres).
         self.net.scale.fill_(max(float(self.fut_c.pow(2).mean().sqrt()), 1e-3))
+        mirrored = self.fut_c * torch.tensor([1.0, -1.0]) if cfg.flip else self.fut_c[:0]
+        self.net.set_basis(torch.cat([self.fut_c, mirrored]))  # symmetric under the flip augmentation
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.sched = torch.optim.lr_scheduler.OneCycleLR(self.opt, cfg.lr, total_steps=cfg.steps)
         self.rng = torch.Generator().manual_seed(cfg.seed)
