@@ -230,6 +230,7 @@ def merge(results: Path) -> dict[str, Any]:
             entry[model]["steps"] = sorted({r["config"]["steps"] for r in mine})
             if model == "flow":
                 entry[model]["neighbours"] = sorted({r["config"].get("neighbours", 0) for r in mine})
+                entry[model]["basis"] = sorted({r["config"].get("basis", 0) for r in mine})
         with_baselines = [r for r in rs if "baselines" in r]
         for name in ("noisy_cv", "cv"):
             if with_baselines:
@@ -343,11 +344,14 @@ def markdown(table: dict[str, Any]) -> str:
     if flow:
         steps = sorted({x for e in flow for x in e["steps"]})
         near = sorted({x for e in flow for x in e.get("neighbours", [0])})
+        basis = sorted({x for e in flow for x in e.get("basis", [0])})
         lines += [
             "",
             f"intentnav's flow: {' / '.join(f'{x:,}' for x in steps)} training steps; "
             + ("single-agent" if near == [0] else f"the {' / '.join(map(str, near))} nearest other agents of "
                "its window in its context (`FlowConfig.neighbours`)")
+            + ("" if basis == [0] else f"; sampled on the training futures' top {' / '.join(map(str, basis))} "
+               "principal components (`FlowConfig.basis`)")
             + ".",
         ]  # fmt: skip
     lines += [
