@@ -58,11 +58,6 @@ FLOW_STEPS = 50_000
 # min_20 ADE / FDE -1.3 / -4.0 % on eth's validation split, -1.6 / -3.5 % on zara1's, at 15 000
 # steps and the same cost (DEVELOPERS.md). The wheelchair has no neighbours: its default is 0.
 FLOW_NEIGHBOURS = 4
-# It flows on the top 8 principal components of the training futures (FlowConfig.basis): per-agent
-# min_20 ADE / FDE -2.3 / -0.3 % on eth's validation split, -4.0 / -2.5 % on zara1's, joint, random
-# and mean better too, at 15 000 steps (DEVELOPERS.md). On the wheelchair's validation bag a basis
-# cost min_20 (0.333 against 0.318 with 6 components): its default is 0.
-FLOW_BASIS = 8
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 
 
@@ -142,7 +137,7 @@ def model_config(job: Job, train_groups: int) -> Any:
         steps = job["steps"] or round(200 * train_groups / sgan.batch_size / sgan.d_steps)
         return sgan.replace(steps=steps, val_every=max(1, steps // 8))
     if job["model"] == "flow":
-        return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS, neighbours=FLOW_NEIGHBOURS, basis=FLOW_BASIS)
+        return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS, neighbours=FLOW_NEIGHBOURS)
     return GanConfig(**common, **({"steps": job["steps"]} if job["steps"] else {}))
 
 
