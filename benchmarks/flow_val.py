@@ -58,7 +58,8 @@ def main() -> None:
     adapter = make_adapter("bags", Path(a.data)) if a.scene == "bags" else EthUcy(a.data, a.scene, 8, 12)
     train, val = adapter.load("train"), adapter.load("val")
     if a.place:
-        assert isinstance(adapter, EthUcy), "--place is for ETH/UCY folds"
+        if not isinstance(adapter, EthUcy):
+            p.error("--place is for ETH/UCY folds, not bags")
         train = train.subset(~at_place(adapter, "train", train, a.place))
         val = val.subset(at_place(adapter, "val", val, a.place))
     extra = json.loads(a.overrides)

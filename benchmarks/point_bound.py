@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from intentnav.data.factory import make_adapter
+from intentnav.data.statistics import constant_velocity
 from intentnav.data.windows import WindowSet
 from intentnav.model.flow import canonical_rotation, to_canonical
 
@@ -74,9 +75,7 @@ def main() -> None:
         out = (net((vpast / scale).reshape(len(vpast), -1)).reshape(len(vpast), n, 2) * scale).double().numpy()
     pred = np.einsum("bji,btj->bti", vrot, out) + vorigin[:, None]
     e = np.linalg.norm(pred - val.future, axis=-1)
-    step = val.past[:, -1] - val.past[:, -2]  # constant velocity: the last displacement, repeated
-    cv_pred = val.past[:, -1, None] + step[:, None] * np.arange(1, n + 1)[None, :, None]
-    cv = np.linalg.norm(cv_pred - val.future, axis=-1)
+    cv = np.linalg.norm(constant_velocity(val.past, n) - val.future, axis=-1)
     print(
         json.dumps(
             {

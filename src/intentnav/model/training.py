@@ -103,6 +103,11 @@ def load_checkpoint(path: str | Path, expect: ModelConfig | None = None) -> dict
     return ckpt
 
 
+def speed_scale(n: int, a: float, generator: torch.Generator) -> torch.Tensor:
+    """(n, 1, 1) factors exp(U(-a, a)), one per training window: the speed-scale augmentation."""
+    return torch.exp(a * (2 * torch.rand(n, 1, 1, generator=generator) - 1))
+
+
 def build_model(cfg: ModelConfig) -> Generator | FlowNet:
     """An untrained sampler of the config's kind."""
     return FlowNet(cfg) if isinstance(cfg, FlowConfig) else Generator(cfg)
@@ -327,8 +332,7 @@ class GanTrainer(Trainer):
             past = past @ rot.transpose(1, 2)
             fut = fut @ rot.transpose(1, 2)
         if self.gcfg.augment_scale > 0:
-            a = self.gcfg.augment_scale
-            scale = torch.exp(a * (2 * torch.rand(b, 1, 1, generator=self.rng) - 1)).to(past.device)
+            scale = speed_scale(b, self.gcfg.augment_scale, self.rng).to(past.device)
             past, fut = past * scale, fut * scale
         return past.to(self.device), fut.to(self.device), seg.to(self.device)
 
@@ -479,8 +483,7 @@ class FlowTrainer(Trainer):
                 ones = torch.ones_like(sign)
                 neigh = neigh * torch.stack([ones, sign, ones, sign, ones], -1)[:, None]
         if self.fcfg.augment_scale > 0:  # positions and displacements scale; the presence flag stays
-            a = self.fcfg.augment_scale
-            scale = torch.exp(a * (2 * torch.rand(idx.numel(), 1, 1, generator=self.rng) - 1))
+            scale = speed_scale(idx.numel(), self.fcfg.augment_scale, self.rng)
             past, fut = past * scale, fut * scale
             if neigh is not None:
                 neigh = torch.cat([neigh[..., :4] * scale, neigh[..., 4:]], -1)
