@@ -71,7 +71,7 @@ def main() -> None:
             trainer.step()
     cpu = time.process_time() - t0
     model = trainer.net.eval()
-    samples = sample_futures(model, val.past, 20, seed=0, group=val.group)
+    samples = sample_futures(model, val.past, 20, seed=0, group=val.group, kinematics=val.kinematics)
     r = evaluate_samples(samples, val.future, val.group)
     ade, _ = sample_errors(samples, val.future)
 

@@ -271,7 +271,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     _threads(args)
     windows, model = _model_and_windows(args, args.checkpoint, args.split)
-    samples = sample_futures(model, windows.past, args.k, seed=args.seed, group=windows.group)
+    samples = sample_futures(
+        model, windows.past, args.k, seed=args.seed, group=windows.group, kinematics=windows.kinematics
+    )
     fused = None
     if args.with_scene:
         scene = _adapter(args, model.obs_len, model.pred_len).scene_inputs(args.split, windows, args.segmentation)

@@ -21,7 +21,13 @@ from intentnav import checks
 from intentnav.errors import DataError
 from intentnav.fusion.rejection import FusionConfig, FusionResult, rejection_sample
 from intentnav.geometry.camera import Camera
-from intentnav.model.motion import MotionModel, neighbour_features, sample_futures, sample_offsets
+from intentnav.model.motion import (
+    MotionModel,
+    neighbour_features,
+    require_kinematics,
+    sample_futures,
+    sample_offsets,
+)
 from intentnav.scene.memory import GroundMemory
 from intentnav.scene.prior import TrackPrior
 from intentnav.scene.segmenters import Segmenter, check_image, check_probs
@@ -108,11 +114,16 @@ class IntentEstimator:
         return trav, None if self.ground_idx is None else free_space_rows(sums[1])
 
     def propose(
-        self, past: np.ndarray, k: int, seed: int | torch.Generator | None = 0, group: np.ndarray | None = None
+        self,
+        past: np.ndarray,
+        k: int,
+        seed: int | torch.Generator | None = 0,
+        group: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
     ) -> np.ndarray:
         """Scene-free samples of P(X~ | X): past (B, M, 2) -> (B, k, N, 2) metres; ``group``
-        (B,) as in ``sample_futures``."""
-        return sample_futures(self.motion, past, k, seed, group=group)
+        (B,) and ``kinematics`` (B, 3) as in ``sample_futures``."""
+        return sample_futures(self.motion, past, k, seed, group=group, kinematics=kinematics)
 
     def estimate(
         self,
@@ -124,10 +135,13 @@ class IntentEstimator:
         memory: GroundMemory | None = None,
         free_space: np.ndarray | None = None,
         prior: TrackPrior | None = None,
+        kinematics: np.ndarray | None = None,
     ) -> Estimate:
         """k scene-compliant intentions for one window.
 
         past: (M, 2) metres, world frame, the last M positions at the model's step.
+        kinematics: (3,) the vehicle's odometry now (``data.tracks.odometry_kinematics``: yaw
+            rad, yaw rate rad/s, forward speed m/s), needed by a model trained with them.
         image: (H, W, 3) uint8 RGB from ``camera``; or None with a precomputed
             ``traversability`` (H, W) map (e.g. from a segmenter running on its own thread)
             and, with occlusion awareness, its (W,) ``free_space`` rows.
@@ -155,6 +169,7 @@ class IntentEstimator:
             memory=memory,
             free_space=None if free_space is None else np.asarray(free_space)[None],
             prior=prior,
+            kinematics=None if kinematics is None else np.asarray(kinematics, dtype=np.float64).reshape(1, -1),
         )
         assert res.rejected is not None
         return Estimate(
@@ -180,6 +195,7 @@ class IntentEstimator:
         free_space: np.ndarray | None = None,
         prior: TrackPrior | None = None,
         group: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
@@ -191,7 +207,8 @@ class IntentEstimator:
         ``free_space`` (T, W): the maps' free-space rows, needed with occlusion awareness;
         ``prior``: a TrackPrior (see scene.traversability for how each is used); ``group``
         (B,): windows observed together, the neighbours of a model that takes them (each
-        window's proposals are still its own draws).
+        window's proposals are still its own draws); ``kinematics`` (B, 3): the vehicle's
+        odometry (``WindowSet.kinematics``), for a model trained with them.
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -208,10 +225,16 @@ class IntentEstimator:
             raise DataError("occlusion awareness needs the maps' free-space rows (re-run `intentnav segment`)")
 
         feats = neighbour_features(past, group, self.motion.neighbours) if self.motion.neighbours else None
+        kin = require_kinematics(self.motion, kinematics, past.shape[0])
 
         def propose(active: np.ndarray, n: int) -> np.ndarray:
             return sample_offsets(
-                self.motion, past[active], n, gen, neighbours=None if feats is None else feats[active]
+                self.motion,
+                past[active],
+                n,
+                gen,
+                neighbours=None if feats is None else feats[active],
+                kinematics=None if kin is None else kin[active],
             )
 
         def likelihood(active: np.ndarray, props: np.ndarray) -> np.ndarray:

@@ -170,7 +170,7 @@ def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: 
     est = scene_estimator(load_model(reproduce_checkpoint(out, model, seed)), scene, k=k, seed=seed)
     res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
-    plain = est.propose(test.past, k, seed)
+    plain = est.propose(test.past, k, seed, kinematics=test.kinematics)
     gain = np.linalg.norm(plain.mean(1) - test.future, axis=-1).mean(-1) - np.linalg.norm(
         res.samples.mean(1) - test.future, axis=-1
     ).mean(-1)

@@ -192,9 +192,10 @@ class Pipeline:
                 for s in cfg.seeds
             },
             "flow": {
-                s: FlowConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, seed=s).replace(
-                    **({"steps": cfg.flow_steps} if cfg.flow_steps else {})
-                )
+                # The chair's odometry kinematics (DEVELOPERS.md: chosen on the validation bag)
+                s: FlowConfig(
+                    obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, seed=s, kinematics=True, reverse=False
+                ).replace(**({"steps": cfg.flow_steps} if cfg.flow_steps else {}))
                 for s in cfg.seeds
             },
         }

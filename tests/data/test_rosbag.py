@@ -56,6 +56,16 @@ def test_build_dataset_splits_windows_and_cameras(tmp_path, world):
     test = ds.load("test")
     assert test.past.shape == (29, 4, 2) and test.future.shape == (29, 4, 2) and test.dt == 0.5
     assert (test.extras["bag"] == 2).all()
+    # The vehicle's kinematics at each window's current step: the odometry's yaw (a unicycle
+    # heads where it moves), a turn rate and a forward speed within the chair's limits.
+    kin = test.kinematics
+    assert kin is not None and kin.shape == (29, 3) and np.isfinite(kin).all()
+    step = test.past[:, -1] - test.past[:, -2]
+    moving = np.linalg.norm(step, axis=1) > 0.2
+    off = (np.arctan2(step[:, 1], step[:, 0]) - kin[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    assert moving.sum() > 10 and np.abs(off[moving]).max() < 0.6
+    assert (np.abs(kin[:, 1]) < 3.0).all() and (kin[:, 2] > -0.01).all()
+    assert np.abs(kin[moving, 2] - np.linalg.norm(step[moving], axis=1) / test.dt).max() < 0.5
     # Future positions project into the window's image, in front of the camera.
     i = 10
     cam = ds.camera("test", test, i)

@@ -49,3 +49,34 @@ def test_relative_roundtrip():
     rel = to_relative(traj)
     assert (rel[:, 0] == 0).all()
     np.testing.assert_allclose(to_absolute(rel[:, 1:], traj[:, 0]), traj[:, 1:])
+
+
+def test_odometry_kinematics_of_a_circle_driven_forwards_and_backwards():
+    """1.2 m/s on a circle at 0.4 rad/s, sampled at 20 Hz, with the yaw crossing +-pi."""
+    from intentnav.data.tracks import odometry_kinematics
+
+    t = np.arange(0, 12, 0.05)
+    v, w, r = 1.2, 0.4, 3.0
+    yaw = w * t + 2.5
+    xy = np.stack([r * np.sin(yaw), -r * np.cos(yaw)], 1)  # heading yaw at radius v / w
+    xy *= v / w / r
+    wrapped = (yaw + np.pi) % (2 * np.pi) - np.pi
+    at = np.array([2.0, 2.02, 5.0])  # 2.02: between odometry stamps
+    kin = odometry_kinematics(t, xy, wrapped, at)
+    np.testing.assert_allclose(kin[:, 0], (w * at + 2.5 + np.pi) % (2 * np.pi) - np.pi, atol=1e-3)
+    np.testing.assert_allclose(kin[:, 1], w, atol=1e-9)  # across the wrap too
+    np.testing.assert_allclose(kin[:, 2], v, rtol=1e-3)
+    back = odometry_kinematics(t, xy[::-1], wrapped[::-1], at)  # the same path, driven in reverse
+    np.testing.assert_allclose(back[:, 1:], np.tile([-w, -v], (3, 1)), rtol=1e-3)
+    with pytest.raises(DataError, match="positions"):
+        odometry_kinematics(t, xy[:-1], wrapped, at)
+
+
+def test_quaternion_yaw_and_missing_orientations():
+    from intentnav.data.rosbag import quaternion_yaw
+    from intentnav.data.rosmsgs import yaw_quaternion
+
+    q = np.array([yaw_quaternion(a) for a in (0.3, -2.0, 3.1)])
+    np.testing.assert_allclose(quaternion_yaw(q), [0.3, -2.0, 3.1], atol=1e-12)
+    np.testing.assert_allclose(quaternion_yaw(2 * q), [0.3, -2.0, 3.1], atol=1e-12)  # unnormalised
+    assert np.isnan(quaternion_yaw(np.zeros((1, 4)))).all()  # odometry that leaves it zero

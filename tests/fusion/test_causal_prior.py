@@ -14,7 +14,7 @@ class _Recorder:
         self.fusion = SimpleNamespace(k=2)
         self.calls = []
 
-    def estimate_batch(self, past, maps, cameras, map_index, seed=None, prior=None, group=None):
+    def estimate_batch(self, past, maps, cameras, map_index, seed=None, prior=None, group=None, kinematics=None):
         self.calls.append((past.shape[0], float(prior.visits.sum()), seed, list(group)))
         return SimpleNamespace(samples=np.zeros((past.shape[0], 2, 1, 2)))
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from intentnav.data.windows import WindowSet
-from intentnav.errors import CheckpointError, ConfigError, Interrupted
+from intentnav.errors import CheckpointError, ConfigError, DataError, Interrupted
 from intentnav.model.config import GanConfig
 from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation
 from intentnav.model.motion import neighbour_features, sample_futures
@@ -198,3 +198,56 @@ def test_calibration_draws_see_the_neighbours_of_the_whole_set():
     # 10 of 40 windows: most of each one's group is outside the subset, and still counts
     a, b = calibration(model, grouped, 0, 50, 10), calibration(model, alone, 0, 50, 10)
     assert a["windows"] == b["windows"] == 10 and a["kde_nll"] != b["kde_nll"]
+
+
+def _turning(n: int, seed: int) -> WindowSet:
+    """Vehicles driving straight at 1 m/s, then turning left or right at 0.5 rad/s: the
+    past cannot tell which, the yaw rate at the current step (its kinematics) can."""
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(0, 2 * np.pi, n)
+    rate = np.where(rng.random(n) < 0.5, -0.5, 0.5)
+    yaw = heading[:, None] + np.concatenate([np.zeros((n, 4)), rate[:, None] * 0.4 * np.arange(1, 5)], 1)
+    steps = 0.4 * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    traj = np.cumsum(steps, axis=1) + rng.normal(0, 50, (n, 1, 2))
+    kin = np.stack([heading, rate, np.ones(n)], 1)
+    return WindowSet(traj[:, :4], traj[:, 4:], np.arange(n), 0.4, f"turning{seed}", {"kinematics": kin})
+
+
+def test_flow_uses_the_vehicles_kinematics(tmp_path):
+    train, val = _turning(512, 0), _turning(64, 1)
+    errors = {}
+    for kin in (False, True):
+        cfg = CFG.replace(steps=400, val_every=400, lr=3e-3, hidden_dim=64, kinematics=kin, reverse=not kin)
+        train_run(cfg, train, val, tmp_path / f"run{kin}")
+        model = load_model(tmp_path / f"run{kin}" / "best.pt")
+        assert model.kinematics == kin
+        samples = sample_futures(model, val.past, 50, seed=0, kinematics=val.kinematics)
+        errors[kin] = float(np.linalg.norm(samples.mean(1) - val.future, axis=-1).mean())
+    assert errors[True] < 0.5 * errors[False], errors
+    with pytest.raises(DataError, match="kinematics"):
+        sample_futures(model, val.past, 5)  # the kinematics model without them: one line
+    with pytest.raises(DataError, match="non-finite"):
+        sample_futures(model, val.past, 5, kinematics=np.full((len(val), 3), np.nan))
+
+
+def test_kinematics_need_time_reversal_off_and_windows_that_have_them(tmp_path):
+    with pytest.raises(ConfigError, match="reverse"):
+        FlowConfig(kinematics=True)
+    cfg = CFG.replace(kinematics=True, reverse=False)
+    with pytest.raises(DataError, match="kinematics"):
+        make_trainer(cfg, _windows(32, 0, "train"), _windows(8, 1, "val"), tmp_path)
+
+
+def test_kinematics_turn_with_the_world_frame():
+    """Rotating the world (and the yaw with it) rotates the samples; mirroring the yaw rate
+    is what the flip augmentation assumes, so the canonical features flip sign with it."""
+    torch.manual_seed(0)
+    model = FlowNet(CFG.replace(kinematics=True, reverse=False)).eval()
+    val = _turning(5, 2)
+    a = 0.7
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    kin = val.kinematics
+    assert kin is not None
+    turned = kin + np.array([a, 0.0, 0.0])
+    moved = sample_futures(model, val.past @ rot.T, 6, seed=1, kinematics=turned)
+    np.testing.assert_allclose(moved, sample_futures(model, val.past, 6, seed=1, kinematics=kin) @ rot.T, atol=1e-4)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from intentnav.errors import DataError
 from intentnav.estimator import IntentEstimator
 from intentnav.fusion.rejection import FusionConfig
 from intentnav.geometry.camera import mount_matrix
@@ -173,3 +174,34 @@ def test_ground_memory_fills_from_frames_and_forgets_on_reset():
     assert s.estimate().ready
     s.add_pose(3.0, [3.0, 0, 0], YAW0)  # back in time: reset
     assert s.memory.weight.sum() == 0
+
+
+def test_a_model_trained_with_kinematics_gets_them_from_the_odometry():
+    """A flow conditioned on the vehicle's kinematics: the stream computes them from its poses
+    as the dataset does (``odometry_kinematics``), so its estimate equals the estimator's on
+    the same past, camera, kinematics and seed."""
+    from intentnav.data.rosmsgs import yaw_quaternion
+    from intentnav.data.tracks import odometry_kinematics
+    from intentnav.model.flow import FlowConfig, FlowNet
+
+    torch.manual_seed(0)
+    flow = FlowNet(FlowConfig(hidden_dim=16, layers=1, kinematics=True, reverse=False)).eval()
+    est = IntentEstimator(flow, OracleSegmenter(), fusion=FusionConfig(k=10))
+    s = IntentStream(est, MOUNT, OnlineConfig(), threaded=False)
+    s.set_camera_info(K, 320, 240)
+    t = np.arange(0.0, 4.0 + 1e-9, 0.05)
+    yaw = 0.3 * t  # turning left at 0.3 rad/s, 1 m/s
+    xy = np.stack([np.sin(yaw), 1 - np.cos(yaw)], 1) / 0.3
+    for ti, p, a in zip(t, xy, yaw, strict=True):
+        s.add_pose(ti, [*p, 0.0], yaw_quaternion(a))
+        if abs(ti * 2 - round(ti * 2)) < 1e-9:
+            s.add_image(ti, IMAGE)
+    out = s.estimate()
+    assert out.ready, (out.reason, s.last_problem)
+    kin = odometry_kinematics(t, xy, yaw, np.array([4.0]))[0]
+    np.testing.assert_allclose(kin[1:], [0.3, 1.0], rtol=1e-3)
+    assert out.camera is not None and out.traversability is not None
+    direct = est.estimate(out.past, None, out.camera, traversability=out.traversability, seed=0, kinematics=kin)
+    np.testing.assert_array_equal(out.trajectories, direct.trajectories)
+    with pytest.raises(DataError, match="kinematics"):
+        est.estimate(out.past, None, out.camera, traversability=out.traversability, seed=0)

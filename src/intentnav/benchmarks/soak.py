@@ -36,7 +36,7 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
     est = IntentEstimator(load_model(checkpoint), NetworkSegmenter())
     inputs = [ds.estimator_inputs("test", i) for i in range(len(test))]
     ref_in = inputs[len(inputs) // 2]
-    reference = est.estimate(*ref_in, seed=0).trajectories
+    reference = est.estimate(*ref_in[:3], kinematics=ref_in[3], seed=0).trajectories
     period = 1.0 / RATE_HZ
     per_minute: list[dict[str, Any]] = []
     latencies: list[float] = []
@@ -66,13 +66,13 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
             time.sleep(next_tick - now)
         next_tick += period
         if ticks % 30 == 29:  # once a second: the same input and seed must give the same output
-            again = est.estimate(*ref_in, seed=0).trajectories
+            again = est.estimate(*ref_in[:3], kinematics=ref_in[3], seed=0).trajectories
             repeats += 1
             mismatches += int(not np.array_equal(again, reference))
         else:
-            past, image, camera = inputs[ticks % len(inputs)]
+            past, image, camera, kin = inputs[ticks % len(inputs)]
             t0 = time.perf_counter()
-            est.estimate(past, image, camera, seed=ticks)
+            est.estimate(past, image, camera, seed=ticks, kinematics=kin)
             ms = (time.perf_counter() - t0) * 1e3
             latencies.append(ms)
             late += int(ms > period * 1e3)

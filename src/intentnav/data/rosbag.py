@@ -41,15 +41,15 @@ import numpy as np
 from intentnav.checks import in_ranges
 from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
 from intentnav.data.statistics import difficulty
-from intentnav.data.tracks import Track, resample, sliding_windows
+from intentnav.data.tracks import Track, odometry_kinematics, resample, sliding_windows
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError, one_line
 from intentnav.geometry.camera import Camera
 from intentnav.io import MARKER, is_owned, refuse_inputs_inside, remove_owned, temporary_name, write_json
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: the vehicle's odometry kinematics per window
 REQUIRED_ARRAYS = frozenset(
-    ("past", "future", "time", "bag", "image", "K", "cam_R", "cam_t", "width", "height")
+    ("past", "future", "time", "bag", "image", "kinematics", "K", "cam_R", "cam_t", "width", "height")
     + ("rgb_data", "rgb_offsets", "rgb_format")
 )
 LEGACY_CACHE = ("meta.json", "train.npz")  # what marks a cache built before the ownership marker
@@ -80,7 +80,8 @@ class BuildConfig:
 class BagContents:
     """What one bag holds, decoded as far as the dataset needs.
 
-    odom_t (T,) s, odom_xy (T, 2) metres in the map frame; images: time (I,) s, rgb bytes and
+    odom_t (T,) s, odom_xy (T, 2) metres in the map frame, odom_yaw (T,) radians (NaN where
+    the odometry's orientation is not a rotation: some publishers leave it zero); images: time (I,) s, rgb bytes and
     formats, labels (or None); camera K (3, 3), width, height; camera poses at the image
     times: cam_R (I, 3, 3), cam_t (I, 3).
     """
@@ -88,6 +89,7 @@ class BagContents:
     path: str
     odom_t: np.ndarray
     odom_xy: np.ndarray
+    odom_yaw: np.ndarray
     image_t: np.ndarray
     rgb: list[bytes]
     rgb_format: list[str]
@@ -130,6 +132,16 @@ def find_bags(paths: list[Path]) -> list[Path]:
         else:
             raise DataError(f"{p}: no such bag or folder")
     return bags
+
+
+def quaternion_yaw(q: np.ndarray) -> np.ndarray:
+    """(T, 4) quaternions (x, y, z, w) -> (T,) yaw in radians, counter-clockwise about +z from
+    +x; NaN where a quaternion is zero or not finite."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    n2 = x * x + y * y + z * z + w * w
+    ok = np.isfinite(n2) & (n2 > 1e-18)
+    yaw = np.arctan2(2 * (w * z + x * y), n2 - 2 * (y * y + z * z))  # unnormalised: n2 for 1
+    return np.where(ok, yaw, np.nan)
 
 
 def nearest(sorted_times: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -197,8 +209,8 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
                 key = by_conn[id(conn)]
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 if key == "odometry":
-                    p = msg.pose.pose.position
-                    odom.append((_stamp(msg), p.x, p.y))
+                    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+                    odom.append((_stamp(msg), p.x, p.y, q.x, q.y, q.z, q.w))
                 elif key == "rgb":
                     imgs.append((_stamp(msg), *_image_bytes(msg, conn.msgtype)))
                 elif key == "semantic":
@@ -219,7 +231,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
     if info is None:
         raise DataError(f"{path}: topic {topics.camera_info} has no messages")
     od = np.asarray(odom, dtype=np.float64)
-    if not np.isfinite(od).all():
+    if not np.isfinite(od[:, :3]).all():
         raise DataError(f"{path}: topic {topics.odometry} has non-finite positions")
     skipped["out_of_order"] += int((np.diff(od[:, 0]) < 0).sum())
     od = od[np.argsort(od[:, 0], kind="stable")]
@@ -248,6 +260,7 @@ def read_bag(path: str | Path, topics: Topics = Topics()) -> BagContents:
         path=str(path),
         odom_t=od[:, 0],
         odom_xy=od[:, 1:3],
+        odom_yaw=quaternion_yaw(od[:, 3:7]),
         image_t=image_t,
         rgb=[it[1] for it in imgs],
         rgb_format=[it[2] for it in imgs],
@@ -304,7 +317,11 @@ def bag_windows(bag: BagContents, cfg: BuildConfig) -> tuple[dict[str, np.ndarra
     j = nearest(bag.image_t, now)
     ok = np.abs(bag.image_t[j] - now) <= cfg.tolerance
     counts = {"windows": int(ok.sum()), "no_image": int((~ok).sum()), "pieces": len(pieces)}
-    return {"past": past[ok], "future": fut[ok], "time": now[ok], "image": j[ok]}, counts
+    if np.isfinite(bag.odom_yaw).all():
+        kin = odometry_kinematics(bag.odom_t, bag.odom_xy, bag.odom_yaw, now[ok])
+    else:  # an odometry without orientation: models that need kinematics refuse these windows
+        kin = np.full((int(ok.sum()), 3), np.nan)
+    return {"past": past[ok], "future": fut[ok], "time": now[ok], "image": j[ok], "kinematics": kin}, counts
 
 
 def _blob(items: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
@@ -348,7 +365,7 @@ def build_dataset(
     try:
         for split, n in zip(SPLITS, cfg.split, strict=True):
             parts: dict[str, list[Any]] = {
-                k: [] for k in ("past", "future", "time", "image", "bag", "K", "cam_R", "cam_t")
+                k: [] for k in ("past", "future", "time", "image", "bag", "kinematics", "K", "cam_R", "cam_t")
             }
             rgb: list[bytes] = []
             lab: list[bytes] = []
@@ -363,6 +380,7 @@ def build_dataset(
                 parts["past"].append(win["past"])
                 parts["future"].append(win["future"])
                 parts["time"].append(win["time"])
+                parts["kinematics"].append(win["kinematics"])
                 parts["image"].append(win["image"] + len(rgb))
                 parts["bag"].append(np.full(w, start + b))
                 parts["K"].append(np.repeat(bag.K[None], w, 0))
@@ -446,7 +464,7 @@ class BagDataset:
     def load(self, split: str) -> WindowSet:
         a = self.arrays(split)
         w = len(a["past"])
-        extras = {k: a[k] for k in ("time", "bag", "image", "K", "cam_R", "cam_t")}
+        extras = {k: a[k] for k in ("time", "bag", "image", "kinematics", "K", "cam_R", "cam_t")}
         return require_nonempty(
             WindowSet(a["past"], a["future"], np.arange(w), self.dt, f"{self.name}/{split}", extras)
         )
@@ -461,15 +479,18 @@ class BagDataset:
         w, h = self.image_size(split)
         return Camera.from_matrices(e["K"][i], e["cam_R"][i], e["cam_t"][i], w, h)
 
-    def estimator_inputs(self, split: str, i: int) -> tuple[np.ndarray, np.ndarray, Camera]:
+    def estimator_inputs(self, split: str, i: int) -> tuple[np.ndarray, np.ndarray, Camera, np.ndarray]:
         """What a control loop hands ``IntentEstimator.estimate`` at window ``i`` of ``split``:
         the past (M, 2) float64 metres, map frame, one step apart; the RGB image (H, W, 3)
-        uint8 nearest that moment; and its camera."""
+        uint8 nearest that moment; its camera; and the vehicle's odometry kinematics (3,)
+        (yaw, yaw rate, forward speed), for a model trained with them."""
         windows = self.load(split)
         if not 0 <= i < len(windows):
             raise DataError(f"{self.name}/{split}: window {i} of {len(windows)}")
         image = self.image(split, int(windows.extras["image"][i]))
-        return windows.past[i], image, self.camera(split, windows, i)
+        kin = windows.kinematics
+        assert kin is not None  # every cache of this version has them
+        return windows.past[i], image, self.camera(split, windows, i), kin[i]
 
     def scene_inputs(self, split: str, windows: WindowSet, segmentation: Path | None = None) -> SceneInputs:
         """The traversability maps (and free-space rows) that `intentnav segment` stored for

@@ -109,3 +109,35 @@ def to_absolute(rel: np.ndarray, start: np.ndarray) -> np.ndarray:
     Returns (..., N, 2) positions, metres.
     """
     return np.cumsum(rel, axis=-2) + start[..., None, :]
+
+
+KINEMATICS_SPAN = 0.1  # seconds of odometry over which yaw rate and speed are measured
+KINEMATICS_FEATURES = 3  # yaw (rad), yaw rate (rad/s), forward speed (m/s)
+
+
+def odometry_kinematics(
+    times: np.ndarray, xy: np.ndarray, yaw: np.ndarray, at: np.ndarray, span: float = KINEMATICS_SPAN
+) -> np.ndarray:
+    """The vehicle's kinematic state at each time ``at``, from its odometry.
+
+    times: (T,) s, strictly increasing; xy: (T, 2) metres, world frame; yaw: (T,) radians,
+    counter-clockwise from the world's +x; at: (W,) s. Returns (W, 3) float64: the yaw at
+    ``at`` (radians, wrapped to [-pi, pi)), the yaw rate (rad/s, counter-clockwise positive)
+    and the forward speed (m/s along that yaw, negative when reversing), the last two from the
+    pose change over the ``span`` seconds before ``at``. Positions and the unwrapped yaw are
+    interpolated linearly (held at the odometry's ends), so the dataset and the stream, which
+    both call this, agree whatever the odometry's rate.
+    """
+    times, at = np.asarray(times, dtype=np.float64), np.asarray(at, dtype=np.float64)
+    xy, yaw = np.asarray(xy, dtype=np.float64), np.unwrap(np.asarray(yaw, dtype=np.float64))
+    if xy.shape != (times.size, 2) or yaw.shape != times.shape:
+        raise DataError(f"odometry of {times.size} stamps has positions {xy.shape} and yaws {yaw.shape}")
+
+    def pose(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = np.stack([np.interp(t, times, xy[:, 0]), np.interp(t, times, xy[:, 1])], -1)
+        return p, np.interp(t, times, yaw)
+
+    (p1, y1), (p0, y0) = pose(at), pose(at - span)
+    heading = np.stack([np.cos(y1), np.sin(y1)], -1)
+    speed = ((p1 - p0) * heading).sum(-1) / span
+    return np.stack([(y1 + np.pi) % (2 * np.pi) - np.pi, (y1 - y0) / span, speed], -1)

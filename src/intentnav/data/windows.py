@@ -63,6 +63,13 @@ class WindowSet:
         return int(self.future.shape[1])
 
     @property
+    def kinematics(self) -> np.ndarray | None:
+        """(W, 3) the vehicle's odometry at each window's current step (yaw rad, yaw rate
+        rad/s, forward speed m/s: ``data.tracks.odometry_kinematics``), or None where the source
+        has none (ETH/UCY)."""
+        return self.extras.get("kinematics")
+
+    @property
     def num_groups(self) -> int:
         return int(np.unique(self.group).size)
 

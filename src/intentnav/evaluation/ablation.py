@@ -211,6 +211,7 @@ def fuse_in_time_order(
             memory=memory,
             free_space=free,
             prior=prior,
+            kinematics=None if windows.kinematics is None else windows.kinematics[i : i + 1],
         )
         samples[i], acceptance[i] = res.samples[0], res.acceptance_rate[0]
         if memory is not None:
@@ -409,6 +410,7 @@ def fuse_with_causal_prior(
                 seed=seed * 100_003 + int(idx[0]),
                 prior=prior,
                 group=windows.group[idx],  # a model with neighbours sees the others of the moment
+                kinematics=None if windows.kinematics is None else windows.kinematics[idx],
             )
             samples[idx] = res.samples
     return samples

@@ -56,7 +56,7 @@ def evaluate_model(
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Sample ``k`` futures per window without scene information and score them (with the
     calibration measures unless ``calibrate`` is False)."""
-    samples = sample_futures(model, windows.past, k, seed=seed, group=windows.group)
+    samples = sample_futures(model, windows.past, k, seed=seed, group=windows.group, kinematics=windows.kinematics)
     result = evaluate(samples, windows)
     if calibrate:
         result["calibration"] = calibration(model, windows, seed)
@@ -88,7 +88,8 @@ def calibration(
     # neighbours from the whole set: the subset would drop most of them
     near = neighbour_features(windows.past, windows.group, model.neighbours)[pick] if model.neighbours else None
     n = 1 if model.deterministic else samples
-    draws = sample_offsets(model, sub.past, n, seed=seed + 1, neighbours=near) + sub.past[:, -1][:, None, None]
+    draws = sample_offsets(model, sub.past, n, seed=seed + 1, neighbours=near, kinematics=sub.kinematics)
+    draws = draws + sub.past[:, -1][:, None, None]
     return {
         "kde_nll": None if model.deterministic else kde_nll(draws, sub.future),
         "backwards_share": share_backwards(draws, sub.past),
@@ -188,7 +189,7 @@ def evaluate_with_scene(
     Returns the report, the scene-free samples and the fusion result.
     """
     k = estimator.fusion.k
-    plain = estimator.propose(windows.past, k, seed, windows.group)
+    plain = estimator.propose(windows.past, k, seed, windows.group, windows.kinematics)
     fused = fuse(estimator, windows, scene, seed)
     without, with_scene = evaluate(plain, windows), evaluate(fused.samples, windows)
     change = {
@@ -248,4 +249,5 @@ def fuse(
         seed=seed,
         keep_rejected=keep_rejected,
         group=windows.group,
+        kinematics=windows.kinematics,
     )

@@ -31,11 +31,18 @@ class ConstantVelocity:
     deterministic = True
     noise_mix = "agent"
     neighbours = 0
+    kinematics = False
 
     def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
         return torch.zeros(count, k, 0)
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+    def offsets(
+        self,
+        past: np.ndarray,
+        noise: torch.Tensor,
+        neighbours: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
+    ) -> np.ndarray:
         one = constant_velocity(past - past[:, -1:], self.pred_len)
         return np.repeat(one[:, None], noise.shape[1], axis=1)
 
@@ -58,11 +65,18 @@ class NoisyConstantVelocity:
     kind = "noisy_cv"
     deterministic = False
     neighbours = 0
+    kinematics = False
 
     def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
         return torch.randn(count, k, 2, generator=generator, dtype=torch.float64)
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+    def offsets(
+        self,
+        past: np.ndarray,
+        noise: torch.Tensor,
+        neighbours: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
+    ) -> np.ndarray:
         z = noise.numpy()
         theta = math.radians(self.angle_std_deg) * z[..., 0]
         speed = np.exp(self.log_speed_std * z[..., 1])

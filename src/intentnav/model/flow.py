@@ -48,6 +48,7 @@ class FlowConfig(ModelConfigMethods):
     noise_mix: Literal["agent", "window"] = "window"
     neighbours: int = 0  # nearest other agents of the window's group in the context (0: single-agent)
     basis: int = 0  # flow on this many principal components of the training futures (0: all 2N coordinates)
+    kinematics: bool = False  # condition on the vehicle's odometry yaw, yaw rate and speed now (needs reverse off)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "obs_len": (2, 100),
@@ -66,12 +67,14 @@ class FlowConfig(ModelConfigMethods):
         "neighbours": (0, 64),
         "basis": (0, 200),
     }
-    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers", "neighbours", "basis")
+    ARCHITECTURE = ("obs_len", "pred_len", "hidden_dim", "layers", "neighbours", "basis", "kinematics")
 
     def __post_init__(self) -> None:
         in_ranges(self)
         if self.basis > 2 * self.pred_len:
             raise ConfigError(f"basis {self.basis} > 2 * pred_len = {2 * self.pred_len} coordinates")
+        if self.kinematics and self.reverse:
+            raise ConfigError("kinematics needs reverse off: a window played backwards has no odometry at its end")
 
     @property
     def flow_dim(self) -> int:
@@ -106,6 +109,17 @@ def neighbours_canonical(feats: np.ndarray, rot: np.ndarray) -> np.ndarray:
     return out
 
 
+KINEMATIC_FEATURES = 4  # cos and sin of the yaw against the heading, yaw rate, forward speed
+
+
+def kinematics_canonical(kin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """(B, 3) odometry kinematics (yaw rad, world; yaw rate rad/s; speed m/s) -> (B, 4) in
+    each window's canonical frame (rot (B, 2, 2)): the yaw as cos and sin of its angle to the
+    canonical +x, then the rate and speed (which a rotation leaves alone). float64."""
+    rel = kin[:, 0] - np.arctan2(rot[:, 0, 1], rot[:, 0, 0])
+    return np.stack([np.cos(rel), np.sin(rel), kin[:, 1], kin[:, 2]], -1)
+
+
 class FlowNet(nn.Module):
     """The velocity field v(x, t | past): a residual MLP; the past enters every block's input
     through one embedding, t through sinusoidal features."""
@@ -117,12 +131,13 @@ class FlowNet(nn.Module):
     freq: torch.Tensor
     mean: torch.Tensor
     components: torch.Tensor
+    kin_scale: torch.Tensor
 
     def __init__(self, cfg: FlowConfig) -> None:
         super().__init__()
         self.cfg = cfg
         h, d = cfg.hidden_dim, cfg.flow_dim
-        width = 2 * cfg.obs_len + NEIGHBOUR_FEATURES * cfg.neighbours
+        width = 2 * cfg.obs_len + NEIGHBOUR_FEATURES * cfg.neighbours + KINEMATIC_FEATURES * cfg.kinematics
         self.context = nn.Sequential(nn.Linear(width, h), nn.SiLU(), nn.Linear(h, h))
         self.inp = nn.Linear(d + 2 * self.TIME_FEATURES, h)
         self.blocks = nn.ModuleList(nn.Sequential(nn.SiLU(), nn.Linear(h, h)) for _ in range(cfg.layers))
@@ -136,6 +151,8 @@ class FlowNet(nn.Module):
         if cfg.basis:  # only then: checkpoints without a basis keep their state's keys
             self.register_buffer("mean", torch.zeros(2 * cfg.pred_len))
             self.register_buffer("components", torch.eye(cfg.basis, 2 * cfg.pred_len))
+        if cfg.kinematics:  # per-feature units of the kinematics, set from the training data
+            self.register_buffer("kin_scale", torch.ones(KINEMATIC_FEATURES))
 
     @property
     def obs_len(self) -> int:
@@ -153,9 +170,16 @@ class FlowNet(nn.Module):
     def neighbours(self) -> int:
         return self.cfg.neighbours
 
-    def encode(self, past_c: torch.Tensor, neigh_c: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, M, 2) canonical past, metres, and (B, J, 5) canonical neighbour features (None:
-        none present) -> (B, H) context."""
+    @property
+    def kinematics(self) -> bool:
+        return self.cfg.kinematics
+
+    def encode(
+        self, past_c: torch.Tensor, neigh_c: torch.Tensor | None = None, kin_c: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, M, 2) canonical past, metres, (B, J, 5) canonical neighbour features (None:
+        none present) and (B, 4) canonical kinematics (``kinematics_canonical``; required when
+        the config has them) -> (B, H) context."""
         x = (past_c / self.scale).reshape(past_c.shape[0], -1)
         j = self.cfg.neighbours
         if j:
@@ -163,6 +187,10 @@ class FlowNet(nn.Module):
                 neigh_c = torch.zeros(past_c.shape[0], j, NEIGHBOUR_FEATURES)
             metric = neigh_c[..., :4] / self.scale  # positions and displacements in the network's unit
             x = torch.cat([x, torch.cat([metric, neigh_c[..., 4:]], -1).reshape(past_c.shape[0], -1)], 1)
+        if self.cfg.kinematics:
+            if kin_c is None:
+                raise ConfigError("this flow was trained with kinematics; pass them")
+            x = torch.cat([x, kin_c / self.kin_scale], 1)
         return self.context(x)
 
     def set_basis(self, fut_c: torch.Tensor) -> None:
@@ -205,28 +233,33 @@ class FlowNet(nn.Module):
         fut_c: torch.Tensor,
         generator: torch.Generator,
         neigh_c: torch.Tensor | None = None,
+        kin_c: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Flow-matching loss of a batch: past (B, M, 2), future (B, N, 2), canonical metres;
-        neighbours (B, J, 5) canonical or None."""
+        neighbours (B, J, 5) and kinematics (B, 4) canonical or None."""
         x1 = self.coefficients(fut_c)
         x0 = torch.randn(x1.shape, generator=generator)
         # Times from a logit-normal: more training where the path bends (mid-way), which is
         # what few integration steps need (Esser et al. 2024; better on ETH/UCY validation).
         t = torch.sigmoid(torch.randn(x1.shape[0], generator=generator))
         xt = x0 + t[:, None] * (x1 - x0)
-        return (self.velocity(xt, t, self.encode(past_c, neigh_c)) - (x1 - x0)).pow(2).mean()
+        return (self.velocity(xt, t, self.encode(past_c, neigh_c, kin_c)) - (x1 - x0)).pow(2).mean()
 
     def noise(self, count: int, k: int, generator: torch.Generator) -> torch.Tensor:
         """MotionModel: (count, k, r) N(0, I), the flow's starting points (r = FlowConfig.flow_dim)."""
         return torch.randn(count, k, self.cfg.flow_dim, generator=generator)
 
     def sample_canonical(
-        self, past_c: torch.Tensor, noise: torch.Tensor, neigh_c: torch.Tensor | None = None
+        self,
+        past_c: torch.Tensor,
+        noise: torch.Tensor,
+        neigh_c: torch.Tensor | None = None,
+        kin_c: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """(B, M, 2) canonical past, noise (B, k, r), neighbours (B, J, 5) canonical or None ->
-        (B, k, N, 2) canonical metres."""
+        """(B, M, 2) canonical past, noise (B, k, r), neighbours (B, J, 5) and kinematics (B, 4)
+        canonical or None -> (B, k, N, 2) canonical metres."""
         b, k, n = past_c.shape[0], noise.shape[1], self.cfg.ode_steps
-        ctx = self.encode(past_c, neigh_c).repeat_interleave(k, 0)
+        ctx = self.encode(past_c, neigh_c, kin_c).repeat_interleave(k, 0)
         x = noise.reshape(b * k, self.cfg.flow_dim)
         dt = 1.0 / n
         for i in range(n):
@@ -235,15 +268,23 @@ class FlowNet(nn.Module):
             x = x + dt * self.velocity(mid, t + 0.5 * dt, ctx)
         return self.future(x).reshape(b, k, self.cfg.pred_len, 2)
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+    def offsets(
+        self,
+        past: np.ndarray,
+        noise: torch.Tensor,
+        neighbours: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
+    ) -> np.ndarray:
         """MotionModel: (B, M, 2) float64 metres, noise (B, k, r), neighbours (B, J, 5) world
-        axes or None -> (B, k, N, 2) float64 offsets from the current position, world axes
-        (the frame change in float64)."""
+        axes or None, kinematics (B, 3) (needed when the config has them) -> (B, k, N, 2)
+        float64 offsets from the current position, world axes (the frame change in float64)."""
         rot = canonical_rotation(past)
         past_c = to_canonical(past, past[:, -1], rot)
-        neigh_c = None
+        neigh_c = kin_c = None
         if self.cfg.neighbours and neighbours is not None:
             neigh_c = torch.as_tensor(neighbours_canonical(neighbours, rot), dtype=torch.float32)
+        if self.cfg.kinematics and kinematics is not None:
+            kin_c = torch.as_tensor(kinematics_canonical(kinematics, rot), dtype=torch.float32)
         with evaluating(self):
-            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise, neigh_c)
+            fut_c = self.sample_canonical(torch.as_tensor(past_c, dtype=torch.float32), noise, neigh_c, kin_c)
         return np.einsum("bji,bktj->bkti", rot, fut_c.double().numpy())

@@ -28,6 +28,7 @@ class Generator(nn.Module):
     kind = "gan"
     deterministic = False
     neighbours = 0  # single-agent: sgan's pooling is not part of SGAN-20V-20
+    kinematics = False
 
     def __init__(self, cfg: GanConfig) -> None:
         super().__init__()
@@ -111,7 +112,13 @@ class Generator(nn.Module):
         """MotionModel: (count, k, noise_dim) N(0, I)."""
         return torch.randn(count, k, self.cfg.noise_dim, generator=generator)
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+    def offsets(
+        self,
+        past: np.ndarray,
+        noise: torch.Tensor,
+        neighbours: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
+    ) -> np.ndarray:
         """MotionModel: (B, M, 2) float64 metres, noise (B, k, noise_dim) -> (B, k, N, 2)
         float64 offsets from the current position; the network sees displacements taken in
         float64."""

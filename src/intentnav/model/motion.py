@@ -44,7 +44,8 @@ class MotionModel(Protocol):
     Social-GAN's ``noise_mix_type='global'``) or each draws its own (``agent``): a coupling of
     the agents' samples that leaves every agent's own k draws i.i.d. ``neighbours`` is how many
     other agents of the window's group (``neighbour_features``) ``offsets`` takes, 0 for a
-    single-agent model, which then gets None.
+    single-agent model, which then gets None. ``kinematics`` says whether ``offsets`` needs the
+    vehicle's odometry at the current step (``WindowSet.kinematics``).
     """
 
     kind: str
@@ -52,6 +53,9 @@ class MotionModel(Protocol):
 
     @property
     def neighbours(self) -> int: ...
+
+    @property
+    def kinematics(self) -> bool: ...
 
     @property
     def noise_mix(self) -> str: ...
@@ -66,9 +70,16 @@ class MotionModel(Protocol):
         """(count, k, ...) noise for k samples of ``count`` windows, drawn from ``generator``."""
         ...
 
-    def offsets(self, past: np.ndarray, noise: torch.Tensor, neighbours: np.ndarray | None = None) -> np.ndarray:
+    def offsets(
+        self,
+        past: np.ndarray,
+        noise: torch.Tensor,
+        neighbours: np.ndarray | None = None,
+        kinematics: np.ndarray | None = None,
+    ) -> np.ndarray:
         """past (B, M, 2) float64 metres, world frame, noise (B, k, ...) from ``noise``,
-        neighbours (B, J, 5) from ``neighbour_features`` (J = ``self.neighbours``) or None ->
+        neighbours (B, J, 5) from ``neighbour_features`` (J = ``self.neighbours``) or None,
+        kinematics (B, 3) (yaw, yaw rate, forward speed; given when ``self.kinematics``) ->
         (B, k, N, 2) float64 metres, the future positions minus ``past[:, -1]`` (world axes)."""
         ...
 
@@ -116,18 +127,38 @@ def sample_futures(
     seed: int | torch.Generator | None = 0,
     batch_size: int = 4096,
     group: np.ndarray | None = None,
+    kinematics: np.ndarray | None = None,
 ) -> np.ndarray:
     """k future trajectories for every window: the proposal distribution P(X~ | X).
 
     past: (W, M, 2) float64, metres, world frame. group: optional (W,) integers, windows
     observed together (``WindowSet.group``); a model whose ``noise_mix`` is ``window`` gives
     the windows of one group the same k noise draws, and one with ``neighbours`` sees the
-    group's other agents.
+    group's other agents. kinematics: (W, 3) ``WindowSet.kinematics``, needed by a model
+    whose ``kinematics`` is set (ignored by the others).
     Returns (W, k, N, 2) float64, metres, world frame. Repeatable for a given seed; a
     ``torch.Generator`` continues its stream.
     """
     past = checks.positions(past, (None, model.obs_len, 2))
-    return sample_offsets(model, past, k, seed, batch_size, group) + past[:, -1][:, None, None, :]
+    out = sample_offsets(model, past, k, seed, batch_size, group, kinematics=kinematics)
+    return out + past[:, -1][:, None, None, :]
+
+
+def require_kinematics(model: MotionModel, kinematics: np.ndarray | None, windows: int) -> np.ndarray | None:
+    """The (W, 3) kinematics a model needs, checked (None for a model that takes none)."""
+    if not model.kinematics:
+        return None
+    if kinematics is None:
+        raise DataError(
+            f"this {model.kind} model was trained on the vehicle's odometry kinematics "
+            "(yaw, yaw rate, speed) and these windows have none; use a model trained without them"
+        )
+    kin = np.asarray(kinematics, dtype=np.float64)
+    if kin.shape != (windows, 3):
+        raise DataError(f"kinematics must be ({windows}, 3) like the windows, got {kin.shape}")
+    if not np.isfinite(kin).all():
+        raise DataError("the odometry has no usable orientation (non-finite kinematics); this model needs it")
+    return kin
 
 
 def sample_offsets(
@@ -138,6 +169,7 @@ def sample_offsets(
     batch_size: int = 4096,
     group: np.ndarray | None = None,
     neighbours: np.ndarray | None = None,
+    kinematics: np.ndarray | None = None,
 ) -> np.ndarray:
     """As ``sample_futures``, relative to each window's current position ``past[:, -1]``:
     (W, k, N, 2) float64 metres. Models see the past relative to its current position (taken
@@ -146,6 +178,7 @@ def sample_offsets(
     larger set than ``past`` (default: from ``past`` and ``group``)."""
     past = checks.positions(past, (None, model.obs_len, 2))
     k = checks.whole(k, "k")
+    kin = require_kinematics(model, kinematics, past.shape[0])
     need = 4 * past.shape[0] * k * model.pred_len * 2 * 8  # bytes: the output and torch's copies
     if need > memory_bytes() / 2:
         raise ConfigError(
@@ -170,7 +203,9 @@ def sample_offsets(
         for a in range(0, past.shape[0], batch_size):
             b = min(a + batch_size, past.shape[0])
             noise = model.noise(b - a, k, gen) if shared is None else shared[1][torch.as_tensor(shared[0][a:b])]
-            out[a:b] = model.offsets(local[a:b], noise, None if feats is None else feats[a:b])
+            out[a:b] = model.offsets(
+                local[a:b], noise, None if feats is None else feats[a:b], None if kin is None else kin[a:b]
+            )
     return out
 
 

@@ -27,9 +27,16 @@ from intentnav.io import atomic_path, claim_folder, require_free, write_json
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
-from intentnav.model.flow import FlowConfig, FlowNet, canonical_rotation, neighbours_canonical, to_canonical
+from intentnav.model.flow import (
+    FlowConfig,
+    FlowNet,
+    canonical_rotation,
+    kinematics_canonical,
+    neighbours_canonical,
+    to_canonical,
+)
 from intentnav.model.generator import Generator, displacements
-from intentnav.model.motion import neighbour_features, sample_futures
+from intentnav.model.motion import neighbour_features, require_kinematics, sample_futures
 from intentnav.process import deferred_interrupts
 
 CHECKPOINT_VERSION = 1
@@ -202,7 +209,9 @@ class Trainer:
     def validate(self) -> dict[str, float]:
         """Joint per-window min_k ADE/FDE on the validation subset, with fixed noise (per
         agent when every window holds one agent)."""
-        samples = sample_futures(self.model, self.val.past, self.cfg.k, seed=12345, group=self.val.group)
+        samples = sample_futures(
+            self.model, self.val.past, self.cfg.k, seed=12345, group=self.val.group, kinematics=self.val.kinematics
+        )
         ade, fde = sample_errors(samples, self.val.future)
         return {
             "val_ade": joint_min(ade, self.val.group),
@@ -463,6 +472,15 @@ class FlowTrainer(Trainer):
         if cfg.neighbours:
             feats = neighbours_canonical(neighbour_features(past, group, cfg.neighbours), rot)
             self.neigh_c = torch.as_tensor(feats, dtype=torch.float32)
+        self.kin_c = None
+        if cfg.kinematics:  # reverse is off (FlowConfig): the windows are the data's own
+            for ws in (train, val):
+                require_kinematics(self.net, ws.kinematics, len(ws))
+            assert train.kinematics is not None
+            kin = torch.as_tensor(kinematics_canonical(train.kinematics, rot), dtype=torch.float32)
+            rms = kin[:, 2:].pow(2).mean(0).sqrt().clamp_min(1e-3)  # yaw rate, speed; cos and sin stay
+            self.net.kin_scale.copy_(torch.cat([torch.ones(2), rms]))
+            self.kin_c = kin
         # The network's unit: the RMS of the canonical future coordinates (metres).
         self.net.scale.fill_(max(float(self.fut_c.pow(2).mean().sqrt()), 1e-3))
         mirrored = self.fut_c * torch.tensor([1.0, -1.0]) if cfg.flip else self.fut_c[:0]
@@ -475,20 +493,29 @@ class FlowTrainer(Trainer):
         idx = torch.randint(self.past_c.shape[0], (self.fcfg.batch_size,), generator=self.rng)
         past, fut = self.past_c[idx], self.fut_c[idx]
         neigh = None if self.neigh_c is None else self.neigh_c[idx]
+        kin = None if self.kin_c is None else self.kin_c[idx]
         if self.fcfg.flip:  # mirror a random half across the heading (canonical y -> -y)
             sign = torch.where(torch.rand(idx.numel(), generator=self.rng) < 0.5, -1.0, 1.0)
             flip = torch.stack([torch.ones_like(sign), sign], -1)[:, None]
             past, fut = past * flip, fut * flip
+            ones = torch.ones_like(sign)
             if neigh is not None:  # positions and displacements; the presence flag stays
-                ones = torch.ones_like(sign)
                 neigh = neigh * torch.stack([ones, sign, ones, sign, ones], -1)[:, None]
+            if kin is not None:  # the yaw's sine and the yaw rate change sign
+                kin = kin * torch.stack([ones, sign, sign, ones], -1)
         if self.fcfg.augment_scale > 0:  # positions and displacements scale; the presence flag stays
             scale = speed_scale(idx.numel(), self.fcfg.augment_scale, self.rng)
             past, fut = past * scale, fut * scale
             if neigh is not None:
                 neigh = torch.cat([neigh[..., :4] * scale, neigh[..., 4:]], -1)
+            if kin is not None:
+                kin = torch.cat([kin[:, :3], kin[:, 3:] * scale[:, 0]], -1)
         loss = self.net.loss(
-            past.to(self.device), fut.to(self.device), self.rng, None if neigh is None else neigh.to(self.device)
+            past.to(self.device),
+            fut.to(self.device),
+            self.rng,
+            None if neigh is None else neigh.to(self.device),
+            None if kin is None else kin.to(self.device),
         )
         self.opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -41,6 +41,7 @@ import numpy as np
 
 from intentnav import checks
 from intentnav.data.rosmsgs import decode_image, quaternion_to_matrix
+from intentnav.data.tracks import odometry_kinematics
 from intentnav.errors import DataError, IntentNavError, one_line
 from intentnav.estimator import IntentEstimator
 from intentnav.geometry.camera import Camera
@@ -472,6 +473,14 @@ class IntentStream:
         past = np.stack([np.interp(grid, times, xy[:, 0]), np.interp(grid, times, xy[:, 1])], axis=1)
         return "", past
 
+    def _kinematics(self, now: float) -> np.ndarray:
+        """(3,) the vehicle's yaw, yaw rate and forward speed at ``now`` from the odometry,
+        computed as the dataset computes them (``odometry_kinematics``). Lock held."""
+        times = np.fromiter((t for t, _ in self._poses), float, len(self._poses))
+        xy = np.stack([T[:2, 3] for _, T in self._poses])
+        yaw = np.array([np.arctan2(T[1, 0], T[0, 0]) for _, T in self._poses])
+        return odometry_kinematics(times, xy, yaw, np.array([now]))[0]
+
     def estimate(self) -> OnlineEstimate:
         """The current k intentions from the newest pose and frame, or not-ready with the
         reason. Estimate i of this stream is seeded with ``cfg.seed + i``."""
@@ -482,6 +491,7 @@ class IntentStream:
                 return OnlineEstimate(ready=False, reason=reason)
             assert past is not None and camera is not None and self._frame is not None
             frame, now = self._frame, self._poses[-1][0]
+            kinematics = self._kinematics(now) if self.estimator.motion.kinematics else None
             pose_age = t0 - self._pose_arrival
             seed = self.cfg.seed + self._count
             self._count += 1
@@ -496,6 +506,7 @@ class IntentStream:
                     memory=self.memory,
                     free_space=frame.free_space,
                     prior=self.prior,
+                    kinematics=kinematics,
                 )
         except DataError as exc:  # e.g. a resampled step longer than any walk allows
             with self._lock:
