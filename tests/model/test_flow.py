@@ -226,6 +226,8 @@ def test_flow_uses_the_vehicles_kinematics(tmp_path):
     assert errors[True] < 0.5 * errors[False], errors
     with pytest.raises(DataError, match="kinematics"):
         sample_futures(model, val.past, 5)  # the kinematics model without them: one line
+    with pytest.raises(DataError, match=r"must be \(64, 3\)"):
+        sample_futures(model, val.past, 5, kinematics=np.zeros((3, 3)))
     with pytest.raises(DataError, match="non-finite"):
         sample_futures(model, val.past, 5, kinematics=np.full((len(val), 3), np.nan))
 
@@ -234,7 +236,7 @@ def test_kinematics_need_time_reversal_off_and_windows_that_have_them(tmp_path):
     with pytest.raises(ConfigError, match="reverse"):
         FlowConfig(kinematics=True)
     cfg = CFG.replace(kinematics=True, reverse=False)
-    with pytest.raises(DataError, match="kinematics"):
+    with pytest.raises(DataError, match="train windows have none"):
         make_trainer(cfg, _windows(32, 0, "train"), _windows(8, 1, "val"), tmp_path)
 
 

@@ -144,14 +144,16 @@ def sample_futures(
     return out + past[:, -1][:, None, None, :]
 
 
-def require_kinematics(model: MotionModel, kinematics: np.ndarray | None, windows: int) -> np.ndarray | None:
+def require_kinematics(
+    model: MotionModel, kinematics: np.ndarray | None, windows: int, where: str = "these windows"
+) -> np.ndarray | None:
     """The (W, 3) kinematics a model needs, checked (None for a model that takes none)."""
     if not model.kinematics:
         return None
     if kinematics is None:
         raise DataError(
-            f"this {model.kind} model was trained on the vehicle's odometry kinematics "
-            "(yaw, yaw rate, speed) and these windows have none; use a model trained without them"
+            f"this {model.kind} model reads the vehicle's odometry kinematics (yaw, yaw rate, speed) "
+            f"and {where} have none (ETH/UCY has no odometry); use a model without --kinematics"
         )
     kin = np.asarray(kinematics, dtype=np.float64)
     if kin.shape != (windows, 3):

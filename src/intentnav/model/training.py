@@ -475,7 +475,7 @@ class FlowTrainer(Trainer):
         self.kin_c = None
         if cfg.kinematics:  # reverse is off (FlowConfig): the windows are the data's own
             for ws in (train, val):
-                require_kinematics(self.net, ws.kinematics, len(ws))
+                require_kinematics(self.net, ws.kinematics, len(ws), f"{ws.name or 'the'} windows")
             assert train.kinematics is not None
             kin = torch.as_tensor(kinematics_canonical(train.kinematics, rot), dtype=torch.float32)
             rms = kin[:, 2:].pow(2).mean(0).sqrt().clamp_min(1e-3)  # yaw rate, speed; cos and sin stay
