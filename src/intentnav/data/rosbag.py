@@ -41,7 +41,7 @@ import numpy as np
 from intentnav.checks import in_ranges
 from intentnav.data.rosmsgs import Topics, decode_image, quaternion_to_matrix
 from intentnav.data.statistics import difficulty
-from intentnav.data.tracks import Track, odometry_kinematics, resample, sliding_windows
+from intentnav.data.tracks import KINEMATICS_FEATURES, Track, odometry_kinematics, resample, sliding_windows
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError, one_line
 from intentnav.geometry.camera import Camera
@@ -81,8 +81,8 @@ class BagContents:
     """What one bag holds, decoded as far as the dataset needs.
 
     odom_t (T,) s, odom_xy (T, 2) metres in the map frame, odom_yaw (T,) radians (NaN where
-    the odometry's orientation is not a rotation: some publishers leave it zero); images: time (I,) s, rgb bytes and
-    formats, labels (or None); camera K (3, 3), width, height; camera poses at the image
+    the odometry's orientation is not a rotation: some publishers leave it zero); images:
+    time (I,) s, rgb bytes and formats, labels (or None); camera K (3, 3), width, height; camera poses at the image
     times: cam_R (I, 3, 3), cam_t (I, 3).
     """
 
@@ -320,7 +320,7 @@ def bag_windows(bag: BagContents, cfg: BuildConfig) -> tuple[dict[str, np.ndarra
     if np.isfinite(bag.odom_yaw).all():
         kin = odometry_kinematics(bag.odom_t, bag.odom_xy, bag.odom_yaw, now[ok])
     else:  # an odometry without orientation: models that need kinematics refuse these windows
-        kin = np.full((int(ok.sum()), 3), np.nan)
+        kin = np.full((int(ok.sum()), KINEMATICS_FEATURES), np.nan)
     return {"past": past[ok], "future": fut[ok], "time": now[ok], "image": j[ok], "kinematics": kin}, counts
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from intentnav import checks
+from intentnav.data.tracks import KINEMATICS_FEATURES
 from intentnav.errors import ConfigError, DataError
 
 
@@ -156,8 +157,8 @@ def require_kinematics(
             f"and {where} have none (ETH/UCY has no odometry); use a model without --kinematics"
         )
     kin = np.asarray(kinematics, dtype=np.float64)
-    if kin.shape != (windows, 3):
-        raise DataError(f"kinematics must be ({windows}, 3) like the windows, got {kin.shape}")
+    if kin.shape != (windows, KINEMATICS_FEATURES):
+        raise DataError(f"kinematics must be ({windows}, {KINEMATICS_FEATURES}) like the windows, got {kin.shape}")
     if not np.isfinite(kin).all():
         raise DataError("the odometry has no usable orientation (non-finite kinematics); this model needs it")
     return kin

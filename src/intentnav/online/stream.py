@@ -467,19 +467,23 @@ class IntentStream:
             return f"newest segmented frame is {age:.2f} s old (limit {self.cfg.max_image_age:g} s)", None
         if age < -self.cfg.pose_tolerance:
             return f"newest frame is {-age:.2f} s ahead of the odometry", None
-        times = np.fromiter((t for t, _ in self._poses), float, len(self._poses))
-        xy = np.stack([T[:2, 3] for _, T in self._poses])
+        times, poses = self._pose_arrays()
+        xy = poses[:, :2, 3]
         grid = now - self.cfg.dt * np.arange(self.obs_len - 1, -1, -1)
         past = np.stack([np.interp(grid, times, xy[:, 0]), np.interp(grid, times, xy[:, 1])], axis=1)
         return "", past
 
+    def _pose_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buffered odometry: stamps (T,) s and vehicle poses (T, 4, 4). Lock held."""
+        times = np.fromiter((t for t, _ in self._poses), float, len(self._poses))
+        return times, np.stack([T for _, T in self._poses])
+
     def _kinematics(self, now: float) -> np.ndarray:
         """(3,) the vehicle's yaw, yaw rate and forward speed at ``now`` from the odometry,
         computed as the dataset computes them (``odometry_kinematics``). Lock held."""
-        times = np.fromiter((t for t, _ in self._poses), float, len(self._poses))
-        xy = np.stack([T[:2, 3] for _, T in self._poses])
-        yaw = np.array([np.arctan2(T[1, 0], T[0, 0]) for _, T in self._poses])
-        return odometry_kinematics(times, xy, yaw, np.array([now]))[0]
+        times, poses = self._pose_arrays()
+        yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
+        return odometry_kinematics(times, poses[:, :2, 3], yaw, np.array([now]))[0]
 
     def estimate(self) -> OnlineEstimate:
         """The current k intentions from the newest pose and frame, or not-ready with the
