@@ -98,9 +98,8 @@ FOOTPRINT = 0.35  # metres
 # -7.9 %, floor 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's
 # rule). Everything on, the constants follow the rule "no selection (random, mean, min_k) worse
 # than the paper's rule, then the best min_k": a fully trusted memory lets turn-backs out of view
-# through (random +4 %), so the memory counts a quarter against the unseen 0.5 (a tenth until
-# session 14: two validation grids, on two machines' reproduce runs, both ranked 0.25 first, by
-# min_20 ADE 0.269 against 0.270 and 0.2690 against 0.2698, seeds 0-2); the path check
+# through (random +4 %), so the memory counts a quarter against the unseen 0.5 (the rule ranks
+# 0.25 above 0.1 by a thousandth of min_20 ADE, within noise: DEVELOPERS.md); the path check
 # every 0.25 m costs min_k beside the footprint, so only segments longer than 1 m are checked
 # inside; beta 1 (soft acceptance at 0.5 worsens the random sample). That combination also wins
 # the rule over every partial one (footprint + prior: min_20 ADE 0.304 against its 0.302).
