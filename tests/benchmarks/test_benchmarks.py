@@ -45,7 +45,12 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     md = (tmp_path / "res" / "eth_ucy.md").read_text()
     for row in ("| eth | GAN (paper) | 2 |", "| flow (intentnav) | 1 |", "| noisy CV | 2 |", "| CV (k = 1) | 2 |"):
         assert row in md
-    assert "0.71 / 1.29" in md
+    assert "0.71 / 1.29" in md and "†" not in md
+    # a row whose records are gone keeps the replaced table's numbers, marked as carried
+    (tmp_path / "res/eth_ucy/runs/flow_eth_s0.json").unlink()
+    carried = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
+    assert carried["flow"] == {**eth["flow"], "carried": True} and "carried" not in carried["gan"]
+    assert "| flow (intentnav) | 1 † |" in (tmp_path / "res" / "eth_ucy.md").read_text()
 
     scene = eth_ucy_scene.scene_one(job)
     assert scene["with_scene"]["windows"] == 181
@@ -58,7 +63,9 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
 def test_piece_configs():
     job = {"model": "sgan", "seed": 3, "steps": None}
     cfg = eth_ucy.model_config(job, train_groups=2322)  # zara1's training sequences
-    assert cfg.loss == "sgan" and cfg.batch_unit == "windows" and cfg.steps == 3628 and cfg.seed == 3
+    # 200 epochs of 64 sequences, one discriminator update each (the released models' args)
+    assert cfg.loss == "sgan" and cfg.batch_unit == "windows" and cfg.steps == 7256 and cfg.seed == 3
+    assert (cfg.g_lr, cfg.d_lr, cfg.d_steps, cfg.clip) == (1e-4, 1e-3, 1, 2.0)
     assert eth_ucy.model_config({**job, "steps": 10}, 2322).steps == 10
     flow = eth_ucy.model_config({**job, "model": "flow"}, 2322)
     assert flow.pred_len == 12 and flow.steps == eth_ucy.FLOW_STEPS == 50_000

@@ -15,6 +15,12 @@ def test_shapes_and_relative_output():
     rel = g(torch.randn(5, 8, 2), k=7)
     assert rel.shape == (5, 7, 12, 2)
     assert Discriminator(cfg)(torch.randn(5, 20, 2)).shape == (5,)
+    # sgan's discriminator ends in a ReLU: its scores, read as logits, are never below 0
+    torch.manual_seed(0)
+    plain = Discriminator(cfg)(torch.randn(200, 20, 2))
+    torch.manual_seed(0)
+    sgan = Discriminator(GanConfig.sgan_20v_20(obs_len=8, pred_len=12))(torch.randn(200, 20, 2))
+    assert plain.min() < 0 and torch.equal(sgan, plain.clamp(min=0))
     past = np.cumsum(np.random.default_rng(0).normal(size=(5, 8, 2)), axis=1) + 100.0
     samples = sample_futures(g, past, 7, seed=3)
     assert samples.shape == (5, 7, 12, 2) and samples.dtype == np.float64

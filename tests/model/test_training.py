@@ -76,8 +76,9 @@ def test_checkpoint_errors(tmp_path):
 
 def test_sgan_configuration_batches_windows_and_learns(tmp_path):
     train, val = _windows(256, 0, "train"), _windows(64, 1, "val")  # two agents per window
-    cfg = GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=150, val_every=150)
-    assert cfg.loss == "sgan" and not cfg.augment_rotation and cfg.g_lr == 1e-3 and cfg.noise_mix == "window"
+    # the released models' generator rate (1e-4) would need thousands of steps to show learning
+    cfg = GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=150, val_every=150, g_lr=1e-3)
+    assert cfg.loss == "sgan" and not cfg.augment_rotation and cfg.d_steps == 1 and cfg.noise_mix == "window"
     t = make_trainer(cfg, train, val, tmp_path)
     past, _, seg = t._batch()  # type: ignore[attr-defined]
     assert int(seg[-1]) + 1 == 8 and past.shape[0] == 16  # 8 windows of 2 agents

@@ -1,14 +1,17 @@
 """``intentnav benchmark eth-ucy``: the leave-one-out ETH/UCY splits with the standard protocol
 (8 observed -> 12 predicted steps at 0.4 s, k = 20).
 
-Each (scene, seed) piece trains in its own process and writes
-``<results>/eth_ucy/runs/<scene>_s<seed>.json``; every invocation then merges all pieces on
-disk into ``eth_ucy.json`` and ``eth_ucy.md``. Pieces with a result file are skipped unless
-forced, so the long benchmark can be run a piece at a time.
+Each (model, scene, seed) piece trains in its own process and writes
+``<results>/eth_ucy/runs/<model>_<scene>_s<seed>.json``; every invocation then merges all pieces
+on disk into ``eth_ucy.json`` and ``eth_ucy.md``. Pieces with a result file are skipped unless
+forced, so the long benchmark can be run a piece at a time, across sessions and machines (the
+records are committed). A row none of whose pieces is on disk keeps the replaced table's
+numbers, marked as carried.
 """
 
 from __future__ import annotations
 
+import json
 import platform
 import resource
 from collections.abc import Callable
@@ -144,8 +147,6 @@ def model_config(job: Job, train_groups: int) -> Any:
 def run_one(job: Job) -> dict[str, Any]:
     """Train (unless rescoring a recorded piece) and evaluate one (model, scene, seed), with
     the baselines on the same test windows; runs in its own process."""
-    import json
-
     import torch
 
     from intentnav.data.eth_ucy import EthUcy
@@ -212,8 +213,13 @@ def merge(results: Path) -> dict[str, Any]:
     """Aggregate every piece into eth_ucy.json and eth_ucy.md (mean and spread over seeds):
     per scene, each model trained, the two baselines and SGAN-20V-20's released numbers."""
     records = load_pieces(Path(results) / SUITE / "runs")
+    previous = _previous_scenes(Path(results))
     per_scene: dict[str, Any] = {}
-    for scene, rs in by_scene(records, SCENES).items():
+    recorded = by_scene(records, SCENES)
+    for scene in SCENES:
+        rs = recorded.get(scene, [])
+        if not rs and scene not in previous:
+            continue
         entry: dict[str, Any] = {}
         for model in MODELS:
             mine = [r for r in rs if r.get("model", "gan") == model]
@@ -235,6 +241,11 @@ def merge(results: Path) -> dict[str, Any]:
                 }
         if with_baselines:
             entry["noisy_cv"]["fitted"] = with_baselines[0]["baselines"]["noisy_cv"]["fitted"]
+        # A row whose pieces are not on disk stays as the replaced table had it, marked so.
+        for name in (*MODELS, "noisy_cv", "cv"):
+            if name not in entry and name in previous.get(scene, {}):
+                entry[name] = {**previous[scene][name], "carried": True}
+        entry = {name: entry[name] for name in (*MODELS, "noisy_cv", "cv") if name in entry}
         entry["sgan_20v_20"] = dict(zip(("ade", "fde"), SGAN_20V_20[scene], strict=True))
         per_scene[scene] = entry
     average: dict[str, Any] = {}
@@ -264,6 +275,12 @@ def merge(results: Path) -> dict[str, Any]:
     if Path(results).resolve() == Path("benchmarks/results").resolve() and average:
         replace_block(Path("README.md"), "eth-ucy-results", readme_summary(table))
     return table
+
+
+def _previous_scenes(results: Path) -> dict[str, Any]:
+    """The per-scene rows of the table a merge replaces (none if there is none)."""
+    path = results / f"{SUITE}.json"
+    return json.loads(path.read_text())["scenes"] if path.exists() else {}
 
 
 def readme_summary(table: dict[str, Any]) -> str:
@@ -320,8 +337,9 @@ def markdown(table: dict[str, Any]) -> str:
             nll = "–" if e["kde_nll"] is None else fmt(e["kde_nll"])
             cpu = f"{e['train_cpu_s']['mean']:.0f}" if "train_cpu_s" in e else ""
             ratio = f"{e['train_cpu_s']['mean'] / ref['cpu_s']:.3f}" if "train_cpu_s" in e else ""
+            carried = " †" if e.get("carried") else ""
             lines.append(
-                f"| {scene if first else ''} | {LABELS[name]} | {len(e['seeds'])} "
+                f"| {scene if first else ''} | {LABELS[name]} | {len(e['seeds'])}{carried} "
                 f"| {_pair(e, 'min_k_joint_window')} | {_pair(e, 'min_k_per_agent')} | {_pair(e, 'random')} "
                 f"| {_pair(e, 'mean')} | {nll} | {100 * e['backwards_share']['mean']:.1f} % | {cpu} | {ratio} |"
             )
@@ -362,4 +380,10 @@ def markdown(table: dict[str, Any]) -> str:
         f"= {ref['cpu_s']:.0f} s (sgan's official code measured on this machine).",
         "",
     ]
+    if any(e.get("carried") for entry in table["scenes"].values() for e in entry.values()):
+        lines[-1:-1] = [
+            "† Carried from the table this one replaced: that row's piece records "
+            "(`eth_ucy/runs/`) were not on the machine that merged this one.",
+            "",
+        ]
     return "\n".join(lines)

@@ -112,19 +112,23 @@ class GanConfig(ModelConfigMethods):
 
     @classmethod
     def sgan_20v_20(cls, **kw: Any) -> GanConfig:
-        """Social-GAN's SGAN-20V-20 as published (Gupta et al. 2018; agrimgupta92/sgan): its
-        loss, batches of 64 sequences, Adam at 1e-3 for both networks (the paper's and
-        scripts/run_traj.sh's), one noise vector per sequence (train.py's default
-        noise_mix_type 'global'), no augmentation, k = 20; ``kw`` overrides (e.g. lengths,
-        steps, seed). sgan trains 200 epochs, 200 x sequences / 64 / d_steps iterations: 3244
-        to 4352 steps on the ETH/UCY leave-one-out training splits."""
+        """Social-GAN's SGAN-20V-20 as released (Gupta et al. 2018; agrimgupta92/sgan): its
+        loss, batches of 64 sequences, k = 20, one noise vector per sequence (``noise_mix_type
+        'global'``), no augmentation, and the optimiser of the released models' saved ``args``
+        (sgan's ``print_args.py``; DEVELOPERS.md): Adam at 1e-4 for the generator and 1e-3 for
+        the discriminator, one discriminator update per step, generator gradients clipped at
+        2.0. ``kw`` overrides (e.g. lengths, steps, seed). sgan trains 200 epochs, 200 x
+        sequences / 64 / d_steps iterations: 6488 to 8704 steps on the ETH/UCY leave-one-out
+        training splits."""
         base = {
             "loss": "sgan",
             "batch_unit": "windows",
             "batch_size": 64,
             "noise_mix": "window",
-            "g_lr": 1e-3,
+            "g_lr": 1e-4,
             "d_lr": 1e-3,
+            "d_steps": 1,
+            "clip": 2.0,
             "augment_rotation": False,
             "augment_scale": 0.0,
             "k": 20,
