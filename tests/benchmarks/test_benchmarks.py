@@ -51,6 +51,11 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     carried = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
     assert carried["flow"] == {**eth["flow"], "carried": True} and "carried" not in carried["gan"]
     assert "| flow (intentnav) | 1 † |" in (tmp_path / "res" / "eth_ucy.md").read_text()
+    # baselines measured on more seeds than the pieces left on disk hold are carried too
+    (tmp_path / "res/eth_ucy/runs/gan_eth_s1.json").unlink()
+    fewer = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
+    assert fewer["gan"]["seeds"] == [0] and "carried" not in fewer["gan"]
+    assert fewer["cv"] == {**eth["cv"], "carried": True}
 
     scene = eth_ucy_scene.scene_one(job)
     assert scene["with_scene"]["windows"] == 181

@@ -232,19 +232,23 @@ def merge(results: Path) -> dict[str, Any]:
             if model == "flow":
                 entry[model]["neighbours"] = sorted({r["config"].get("neighbours", 0) for r in mine})
                 entry[model]["basis"] = sorted({r["config"].get("basis", 0) for r in mine})
-        with_baselines = [r for r in rs if "baselines" in r]
+        # The baselines depend only on the seed: one per seed, whichever model's piece holds it.
+        with_baselines = list({r["seed"]: r for r in rs if "baselines" in r}.values())
         for name in ("noisy_cv", "cv"):
             if with_baselines:
                 entry[name] = {
-                    "seeds": sorted({r["seed"] for r in with_baselines}),
+                    "seeds": sorted(r["seed"] for r in with_baselines),
                     **_scores([r["baselines"][name] for r in with_baselines]),
                 }
         if with_baselines:
             entry["noisy_cv"]["fitted"] = with_baselines[0]["baselines"]["noisy_cv"]["fitted"]
-        # A row whose pieces are not on disk stays as the replaced table had it, marked so.
+        # A row whose pieces are not on disk stays as the replaced table had it, marked so; so
+        # does a baseline the replaced table had measured on more seeds than the pieces on disk.
         for name in (*MODELS, "noisy_cv", "cv"):
-            if name not in entry and name in previous.get(scene, {}):
-                entry[name] = {**previous[scene][name], "carried": True}
+            old = previous.get(scene, {}).get(name)
+            fewer = name in ("noisy_cv", "cv") and old and set(entry.get(name, {}).get("seeds", [])) < set(old["seeds"])
+            if old and (name not in entry or fewer):
+                entry[name] = {**old, "carried": True}
         entry = {name: entry[name] for name in (*MODELS, "noisy_cv", "cv") if name in entry}
         entry["sgan_20v_20"] = dict(zip(("ade", "fde"), SGAN_20V_20[scene], strict=True))
         per_scene[scene] = entry
