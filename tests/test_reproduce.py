@@ -8,7 +8,7 @@ from intentnav.evaluation import ablation
 
 
 @pytest.mark.slow
-def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
+def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, monkeypatch):
     out = tmp_path / "r"
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     report = out / "report" / "report.md"
@@ -38,6 +38,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys):
     # The soak benchmark, two 1-second "minutes" at 30 Hz on the same outputs.
     from intentnav.benchmarks import soak
 
+    monkeypatch.setattr(soak, "REPEAT_EVERY", 3)  # a repeat within 2 s however slow the machine
     s = soak.run(
         tmp_path / "res", out / "dataset" / "cache", out / "train" / "gan" / "seed0" / "best.pt", 2, minute_s=1.0
     )

@@ -19,6 +19,7 @@ from intentnav.errors import ConfigError
 from intentnav.process import rss_mb
 
 RATE_HZ = 30.0
+REPEAT_EVERY = 30  # ticks between repeats of the reference input: once a second at RATE_HZ
 
 
 def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s: float = 60.0) -> dict[str, Any]:
@@ -65,7 +66,7 @@ def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s
         if now < next_tick:
             time.sleep(next_tick - now)
         next_tick += period
-        if ticks % 30 == 29:  # once a second: the same input and seed must give the same output
+        if ticks % REPEAT_EVERY == REPEAT_EVERY - 1:  # the same input and seed must give the same output
             again = est.estimate(*ref_in[:3], kinematics=ref_in[3], seed=0).trajectories
             repeats += 1
             mismatches += int(not np.array_equal(again, reference))
