@@ -118,7 +118,7 @@ class GanConfig(ModelConfigMethods):
         (sgan's ``print_args.py``; DEVELOPERS.md): Adam at 1e-4 for the generator and 1e-3 for
         the discriminator, one discriminator update per step, generator gradients clipped at
         2.0. ``kw`` overrides (e.g. lengths, steps, seed). sgan trains 200 epochs, 200 x
-        sequences / 64 / d_steps iterations: 6488 to 8704 steps on the ETH/UCY leave-one-out
+        sequences / 64 / d_steps iterations: 6488 to 8703 steps on the ETH/UCY leave-one-out
         training splits."""
         base = {
             "loss": "sgan",
