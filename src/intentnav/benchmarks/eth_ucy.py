@@ -62,6 +62,8 @@ FLOW_STEPS = 50_000
 # steps and the same cost (DEVELOPERS.md). The wheelchair has no neighbours: its default is 0.
 FLOW_NEIGHBOURS = 4
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
+BASELINES = ("noisy_cv", "cv")
+ROWS = (*MODELS, *BASELINES)  # a scene's rows, in the table's order
 
 
 @dataclass(frozen=True)
@@ -234,7 +236,7 @@ def merge(results: Path) -> dict[str, Any]:
                 entry[model]["basis"] = sorted({r["config"].get("basis", 0) for r in mine})
         # The baselines depend only on the seed: one per seed, whichever model's piece holds it.
         with_baselines = list({r["seed"]: r for r in rs if "baselines" in r}.values())
-        for name in ("noisy_cv", "cv"):
+        for name in BASELINES:
             if with_baselines:
                 entry[name] = {
                     "seeds": sorted(r["seed"] for r in with_baselines),
@@ -244,16 +246,16 @@ def merge(results: Path) -> dict[str, Any]:
             entry["noisy_cv"]["fitted"] = with_baselines[0]["baselines"]["noisy_cv"]["fitted"]
         # A row whose pieces are not on disk stays as the replaced table had it, marked so; so
         # does a baseline the replaced table had measured on more seeds than the pieces on disk.
-        for name in (*MODELS, "noisy_cv", "cv"):
+        for name in ROWS:
             old = previous.get(scene, {}).get(name)
-            fewer = name in ("noisy_cv", "cv") and old and set(entry.get(name, {}).get("seeds", [])) < set(old["seeds"])
+            fewer = name in BASELINES and old and set(entry.get(name, {}).get("seeds", [])) < set(old["seeds"])
             if old and (name not in entry or fewer):
                 entry[name] = {**old, "carried": True}
-        entry = {name: entry[name] for name in (*MODELS, "noisy_cv", "cv") if name in entry}
+        entry = {name: entry[name] for name in ROWS if name in entry}
         entry["sgan_20v_20"] = dict(zip(("ade", "fde"), SGAN_20V_20[scene], strict=True))
         per_scene[scene] = entry
     average: dict[str, Any] = {}
-    for name in (*MODELS, "noisy_cv", "cv"):
+    for name in ROWS:
         if len(per_scene) == len(SCENES) and all(name in e for e in per_scene.values()):
             average[name] = {
                 proto: {
@@ -334,7 +336,7 @@ def markdown(table: dict[str, Any]) -> str:
     ]
     for scene, entry in table["scenes"].items():
         first = True
-        for name in (*MODELS, "noisy_cv", "cv"):
+        for name in ROWS:
             if name not in entry:
                 continue
             e = entry[name]
