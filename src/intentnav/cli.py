@@ -333,7 +333,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     elif args.suite == "soak":
         soak.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["soak"], args.minutes)
     elif args.suite == "scene-options":
-        if len(args.models) != 1 or args.models[0] == "sgan":
+        if len(args.models) != 1 or args.models[0] not in ("flow", "gan"):
             raise ConfigError("scene-options takes one of reproduce's models: --models flow or --models gan")
         scene_options.run(
             args.results,
@@ -678,7 +678,7 @@ def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> N
 def build_parser() -> argparse.ArgumentParser:
     from intentnav import __version__
     from intentnav.benchmarks import SUITES
-    from intentnav.benchmarks.eth_ucy import MODELS as BENCHMARK_MODELS
+    from intentnav.benchmarks.eth_ucy import CHOICES as BENCHMARK_MODELS
     from intentnav.data.eth_ucy import DEFAULT_ROOT, SCENES
     from intentnav.data.rosbag import BuildConfig
     from intentnav.data.rosmsgs import Topics
@@ -873,7 +873,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         choices=BENCHMARK_MODELS,
         default=["flow"],
-        help="ETH/UCY: motion models (default flow; sgan: Social-GAN's configuration); scene-options: one of flow, gan",
+        help="ETH/UCY: motion models (default flow; sgan: Social-GAN's configuration; sgan-X: it with one of "
+        "the GAN's departures, the ablation); scene-options: one of flow, gan",
     )
     p.add_argument("--force", action="store_true", help="redo runs that have results")
     p.add_argument(

@@ -23,6 +23,7 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     assert rec["test"]["calibration"]["samples"] == 50 and rec["test"]["calibration"]["windows"] == 20
     assert rec["baselines"]["cv"]["calibration"]["kde_nll"] is None  # one deterministic trajectory
     assert rec["baselines"]["noisy_cv"]["fitted_on"] == "eth_ucy/eth/val"
+    assert rec["val"]["windows"] > 0 and "curve" not in rec["val"]  # where the ablation chooses
     eth_ucy.run_one({**job, "seed": 1})
     flow = eth_ucy.run_one({**job, "model": "flow"})
     assert flow["config"]["hidden_dim"] == 256 and flow["test"]["calibration"]["kde_nll"] > 0
@@ -46,6 +47,10 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     for row in ("| eth | GAN (paper) | 2 |", "| flow (intentnav) | 1 |", "| noisy CV | 2 |", "| CV (k = 1) | 2 |"):
         assert row in md
     assert "0.71 / 1.29" in md and "†" not in md
+    assert not (tmp_path / "res" / "eth_ucy_ablation.md").exists()  # no ablation piece yet
+    eth_ucy.run_one({**job, "model": "sgan-rotation"})
+    eth_ucy.merge(tmp_path / "res")
+    assert "| sgan-rotation | augment_rotation True | val |" in (tmp_path / "res" / "eth_ucy_ablation.md").read_text()
     # a row whose records are gone keeps the replaced table's numbers, marked as carried
     (tmp_path / "res/eth_ucy/runs/flow_eth_s0.json").unlink()
     carried = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
@@ -77,3 +82,53 @@ def test_piece_configs():
     job = {**job, "runs": "r", "scene": "eth"}  # sgan scores its final generator, as its evaluate_model.py
     assert str(eth_ucy.checkpoint_path(job)) == "r/sgan/eth_s3/last.pt"
     assert str(eth_ucy.checkpoint_path({**job, "model": "flow"})) == "r/flow/eth_s3/best.pt"
+    assert str(eth_ucy.checkpoint_path({**job, "model": "sgan-lr"})) == "r/sgan-lr/eth_s3/last.pt"
+
+
+def test_ablation_rows_change_only_their_departure():
+    """Each ablation row is the replica with its fields at GanConfig's defaults, nothing else."""
+    from intentnav.model.config import GanConfig
+
+    job = {"model": "sgan", "seed": 0, "steps": None}
+    replica = eth_ucy.model_config(job, 2322).to_dict()
+    gan = GanConfig().to_dict()
+    for name, fields in eth_ucy.DEPARTURES.items():
+        cfg = eth_ucy.model_config({**job, "model": f"sgan-{name}"}, 2322).to_dict()
+        changed = {f for f in cfg if cfg[f] != replica[f]} - {"val_every"}
+        assert changed == set(fields) and all(cfg[f] == gan[f] != replica[f] for f in fields), name
+    steps = eth_ucy.model_config({**job, "model": "sgan-steps"}, 2322)
+    assert steps.steps == GanConfig().steps == 4000 and steps.val_every == 500
+
+
+def test_ablation_table_keeps_a_departure_only_if_better_on_every_validation_split():
+    from intentnav.model.config import GanConfig
+
+    def split(ade):
+        return {"metrics": {"min_k_joint_window": {"ade": ade, "fde": 2 * ade}}}
+
+    def record(model, scene, seed, val_ade, test_ade):
+        config = GanConfig().to_dict()
+        return {
+            "model": model,
+            "scene": scene,
+            "seed": seed,
+            "config": config,
+            "val": split(val_ade),
+            "test": split(test_ade),
+        }
+
+    scenes = eth_ucy.SCENES
+    records = [record("sgan", s, seed, 0.5, 0.6) for s in scenes for seed in (0, 1)]
+    records += [record("sgan-lr", s, 0, 0.4 if s != "univ" else 0.55, 0.3) for s in scenes]
+    records += [record("sgan-scale", s, 0, 0.4, 0.7) for s in scenes[:2]]
+    table = eth_ucy.merge_ablation(records)
+    lr = table["rows"]["sgan-lr"]
+    assert lr["fields"] == {"g_lr": 5e-4} and lr["better_on_every_val"] is False  # worse on univ
+    assert abs(lr["change_pct"]["eth"]["val"] + 20) < 1e-9 and abs(lr["change_pct"]["eth"]["test"] + 50) < 1e-9
+    assert table["rows"]["sgan"]["scenes"]["eth"]["seeds"] == [0, 1]
+    assert table["rows"]["sgan-scale"]["better_on_every_val"] is None  # two scenes: no verdict yet
+    md = eth_ucy.ablation_markdown(table)
+    assert "| sgan-lr | g_lr 0.0005 | val | 0.400 / 0.800 (1) |" in md and "| no |" in md and "| – |" in md
+    # an improvement everywhere keeps it
+    records += [record("sgan-batch", s, 0, 0.45, 0.6) for s in scenes]
+    assert eth_ucy.merge_ablation(records)["rows"]["sgan-batch"]["better_on_every_val"] is True

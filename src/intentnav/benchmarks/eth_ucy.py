@@ -64,6 +64,17 @@ FLOW_NEIGHBOURS = 4
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 BASELINES = ("noisy_cv", "cv")
 ROWS = (*MODELS, *BASELINES)  # a scene's rows, in the table's order
+# The ablation of the replica (issue 12): each row is sgan_20v_20 with the GanConfig fields of one
+# of intentnav's GAN's departures from it set to GanConfig's defaults (its values live there only).
+DEPARTURES = {
+    "rotation": ("augment_rotation",),
+    "scale": ("augment_scale",),
+    "lr": ("g_lr",),
+    "batch": ("batch_unit", "batch_size"),
+    "steps": ("steps",),
+}
+ABLATION = tuple(f"sgan-{name}" for name in DEPARTURES)
+CHOICES = (*MODELS, *ABLATION)  # what --models takes
 
 
 @dataclass(frozen=True)
@@ -124,22 +135,29 @@ def run_suite(
 
 
 def checkpoint_path(job: Job) -> Path:
-    """The checkpoint a piece is scored with: the best-validation one, but for ``sgan`` the
-    final one, as sgan's evaluate_model.py scores ``g_state`` (the last saved generator)."""
-    name = "last.pt" if job["model"] == "sgan" else "best.pt"
+    """The checkpoint a piece is scored with: the best-validation one, but for ``sgan`` and its
+    ablation the final one, as sgan's evaluate_model.py scores ``g_state`` (the last saved
+    generator)."""
+    name = "last.pt" if job["model"].startswith("sgan") else "best.pt"
     return Path(job["runs"]) / job["model"] / f"{job['scene']}_s{job['seed']}" / name
 
 
 def model_config(job: Job, train_groups: int) -> Any:
     """The config of a piece: the model's defaults at the ETH/UCY protocol; for ``sgan``
-    Social-GAN's configuration trained for its 200 epochs of ``train_groups`` sequences."""
+    Social-GAN's configuration trained for its 200 epochs of ``train_groups`` sequences, and for
+    ``sgan-<departure>`` the same with that departure's fields at GanConfig's defaults."""
     from intentnav.model.config import GanConfig
     from intentnav.model.flow import FlowConfig
 
     common = {"obs_len": PROTOCOL["obs_len"], "pred_len": PROTOCOL["pred_len"], "k": PROTOCOL["k"], "seed": job["seed"]}
-    if job["model"] == "sgan":
+    if job["model"].startswith("sgan"):
         sgan = GanConfig.sgan_20v_20(**common)
-        steps = job["steps"] or round(200 * train_groups / sgan.batch_size / sgan.d_steps)
+        steps = round(200 * train_groups / sgan.batch_size / sgan.d_steps)
+        if job["model"] != "sgan":
+            departure = {f: getattr(GanConfig(), f) for f in DEPARTURES[job["model"].removeprefix("sgan-")]}
+            sgan = sgan.replace(**departure)
+            steps = departure.get("steps", steps)
+        steps = job["steps"] or steps
         return sgan.replace(steps=steps, val_every=max(1, steps // 8))
     if job["model"] == "flow":
         return FlowConfig(**common, steps=job["steps"] or FLOW_STEPS, neighbours=FLOW_NEIGHBOURS)
@@ -183,6 +201,9 @@ def run_one(job: Job) -> dict[str, Any]:
     result, _ = evaluate_model(model, test, PROTOCOL["k"], seed=job["seed"])
     result.pop("curve")
     record["test"] = result
+    # The validation split too: where a departure of the ablation is chosen (never the test).
+    record["val"] = evaluate_model(model, val, PROTOCOL["k"], seed=job["seed"], calibrate=False)[0]
+    record["val"].pop("curve")
     # Noise of the baseline drawn with the piece's seed: its spread over seeds is sampling noise.
     baselines = evaluate_baselines(test, val, PROTOCOL["k"], seed=job["seed"])
     for b in baselines.values():
@@ -280,7 +301,101 @@ def merge(results: Path) -> dict[str, Any]:
     write_table(results, SUITE, table, markdown(table))
     if Path(results).resolve() == Path("benchmarks/results").resolve() and average:
         replace_block(Path("README.md"), "eth-ucy-results", readme_summary(table))
+    if any(r.get("model") in ABLATION for r in records):
+        ablation = merge_ablation(records)
+        write_table(results, f"{SUITE}_ablation", ablation, ablation_markdown(ablation))
     return table
+
+
+SPLITS = ("val", "test")
+
+
+def merge_ablation(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The replica and each departure: joint min_20 ADE / FDE per scene and split (mean and
+    spread over seeds), the five-scene averages, and whether a departure beats the replica on
+    every scene's validation split, the rule for keeping it."""
+    rows: dict[str, Any] = {}
+    for model in ("sgan", *ABLATION):
+        mine = [r for r in records if r.get("model") == model and "val" in r]
+        if not mine:
+            continue
+        scenes: dict[str, Any] = {}
+        for scene, rs in by_scene(mine, SCENES).items():
+            scenes[scene] = {"seeds": sorted(r["seed"] for r in rs)}
+            for split in SPLITS:
+                scenes[scene][split] = {
+                    m: stats([r[split]["metrics"]["min_k_joint_window"][m] for r in rs]) for m in ("ade", "fde")
+                }
+        row: dict[str, Any] = {"scenes": scenes}
+        if len(scenes) == len(SCENES):
+            row["average"] = {
+                split: {m: float(np.mean([e[split][m]["mean"] for e in scenes.values()])) for m in ("ade", "fde")}
+                for split in SPLITS
+            }
+        rows[model] = row
+    base = rows.get("sgan", {"scenes": {}})
+    for model in ABLATION:
+        if model not in rows:
+            continue
+        row = rows[model]
+        row["fields"] = {f: row_config(records, model)[f] for f in DEPARTURES[model.removeprefix("sgan-")]}
+        shared = [s for s in SCENES if s in row["scenes"] and s in base["scenes"]]
+        row["change_pct"] = {
+            s: {
+                split: 100 * (row["scenes"][s][split]["ade"]["mean"] / base["scenes"][s][split]["ade"]["mean"] - 1)
+                for split in SPLITS
+            }
+            for s in shared
+        }
+        # None until both have all five scenes: the rule needs every validation split.
+        row["better_on_every_val"] = (
+            all(c["val"] < 0 for c in row["change_pct"].values()) if len(shared) == len(SCENES) else None
+        )
+    return {"protocol": PROTOCOL, "rows": rows}
+
+
+def row_config(records: list[dict[str, Any]], model: str) -> dict[str, Any]:
+    """The training config of a model's first piece record."""
+    return next(r["config"] for r in records if r.get("model") == model)
+
+
+def ablation_markdown(table: dict[str, Any]) -> str:
+    rows = table["rows"]
+    lines = [
+        "# The SGAN-20V-20 replica, one departure at a time",
+        "",
+        "Each row is `GanConfig.sgan_20v_20` with the fields of one of intentnav's GAN's departures from "
+        "it set to `GanConfig`'s defaults. Joint min_20 ADE / FDE (Social-GAN's protocol) in metres, "
+        "mean ± std of the ADE over seeds (n), the final generator, k = 20. *val*: each leave-one-out "
+        "training's validation split, where a departure is chosen: kept only if it beats the replica on "
+        "all five. *test*: the held-out scene, reported only. Generated by `intentnav benchmark eth-ucy "
+        "--models sgan " + " ".join(ABLATION) + "`; do not edit by hand.",
+        "",
+        "| row | fields | split | " + " | ".join(SCENES) + " | average | average ADE vs replica "
+        "| better on every val split |",
+        "|---|---|---|" + "---|" * len(SCENES) + "---|---|---|",
+    ]
+    for model, row in rows.items():
+        fields = ", ".join(f"{k} {v}" for k, v in row.get("fields", {}).items()) or "the replica"
+        for split in SPLITS:
+            cells = []
+            for scene in SCENES:
+                e = row["scenes"].get(scene)
+                cells.append(f"{fmt(e[split]['ade'])} / {e[split]['fde']['mean']:.3f} ({len(e['seeds'])})" if e else "")
+            av = row.get("average", {}).get(split)
+            average = f"{av['ade']:.3f} / {av['fde']:.3f}" if av else ""
+            base = rows.get("sgan", {}).get("average", {}).get(split)
+            change = f"{100 * (av['ade'] / base['ade'] - 1):+.1f} %" if av and base and model != "sgan" else ""
+            rule = row.get("better_on_every_val")
+            verdict = "" if split == "test" or model == "sgan" else {None: "–", True: "yes", False: "no"}[rule]
+            first = split == SPLITS[0]
+            lines.append(
+                f"| {model if first else ''} | {fields if first else ''} | {split} | "
+                + " | ".join(cells)
+                + f" | {average} | {change} | {verdict} |"
+            )
+    lines.append("")
+    return "\n".join(lines)
 
 
 def _previous_scenes(results: Path) -> dict[str, Any]:
