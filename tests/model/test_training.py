@@ -5,7 +5,7 @@ import torch
 from intentnav.data.windows import WindowSet
 from intentnav.errors import CheckpointError
 from intentnav.model.config import GanConfig
-from intentnav.model.training import load_checkpoint, load_model, make_trainer
+from intentnav.model.training import GanTrainer, load_checkpoint, load_model, make_trainer
 
 
 def _windows(n: int, seed: int, name: str) -> WindowSet:
@@ -129,6 +129,36 @@ def test_generator_step_equals_backpropagating_through_all_k_samples(tmp_path, c
         torch.testing.assert_close(g, h, rtol=1e-4, atol=1e-7)
     for x, y in zip(_weights(fast.model), _weights(ref.model), strict=True):
         torch.testing.assert_close(x, y, rtol=1e-5, atol=1e-6)
+
+
+def test_a_dead_sgan_discriminator_skips_its_backward_pass_with_the_same_result(tmp_path, monkeypatch):
+    """sgan's ReLU'd discriminator dies (every score 0, every gradient through it exactly 0):
+    skipping its backward passes must give bit-identical weights to running them."""
+    cfg = GanConfig.sgan_20v_20(obs_len=4, pred_len=4, batch_size=8, k=4, steps=6)
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    dead = GanTrainer._dead
+    calls: list[bool] = []
+    weights = {}
+    for skip in (True, False):
+        monkeypatch.setattr(
+            GanTrainer, "_dead", lambda self, s, skip=skip: calls.append(dead(self, s)) or (skip and calls[-1])
+        )
+        t = make_trainer(cfg, train, val, tmp_path / str(skip))
+        with torch.no_grad():
+            t.disc.classify[2].bias.fill_(-50.0)  # type: ignore[attr-defined]
+        start = _weights(t.disc)  # type: ignore[attr-defined]
+        for _ in range(4):
+            t.step()
+        weights[skip] = _weights(t.gen) + _weights(t.disc)  # type: ignore[attr-defined]
+        # zero gradients from the start: Adam never moves it, and the generator still learns
+        assert all(torch.equal(a, b) for a, b in zip(start, _weights(t.disc), strict=True))  # type: ignore[attr-defined]
+    assert calls == [True] * 16  # a D and a G step per step, both runs
+    for a, b in zip(weights[True], weights[False], strict=True):
+        assert torch.equal(a, b)
+    monkeypatch.setattr(GanTrainer, "_dead", dead)
+    alive = make_trainer(cfg, train, val, tmp_path / "alive")
+    assert not alive._dead(torch.tensor([0.0, 0.3]))  # type: ignore[attr-defined]
+    assert not make_trainer(CFG, train, val, tmp_path / "ours")._dead(torch.zeros(3))  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("field", ["noise_mix", "loss", "batch_unit"])

@@ -373,9 +373,20 @@ class GanTrainer(Trainer):
             real_logit, self._labels(n, real=True)
         ) + F.binary_cross_entropy_with_logits(fake_logit, self._labels(n, real=False))
         self.opt_d.zero_grad(set_to_none=True)
-        loss.backward()
+        if self._dead(torch.cat([real_logit, fake_logit])):
+            # Every gradient is exactly 0: skip computing them, but still step, as Adam's
+            # momentum moves the weights on (the same result, without the backward pass).
+            for p in self.disc.parameters():
+                p.grad = torch.zeros_like(p)
+        else:
+            loss.backward()
         self.opt_d.step()
         return float(loss.detach())
+
+    def _dead(self, scores: torch.Tensor) -> bool:
+        """Whether sgan's discriminator (scores ReLU'd) is dead on this batch: every score 0, so
+        every gradient through it is exactly 0 (sgan's discriminator dies early; DEVELOPERS.md)."""
+        return self.gcfg.loss == "sgan" and not bool(scores.detach().any())
 
     def _variety_errors(self, fake: torch.Tensor, fut: torch.Tensor, seg: torch.Tensor, windows: int) -> torch.Tensor:
         """(windows, S) variety errors of S samples per agent (fake (A, S, N, 2) displacements):
@@ -410,7 +421,8 @@ class GanTrainer(Trainer):
         # Adversarial loss on one sample per window, as sgan: scoring all k costs k times more.
         logits = self.disc(torch.cat([past, fake[:, 1]], 1))
         adv = F.binary_cross_entropy_with_logits(logits, self._labels(b, real=True))
-        loss = cfg.l2_weight * l2 + cfg.adv_weight * adv
+        # A dead discriminator passes the generator exactly 0: leave it out of the backward pass.
+        loss = cfg.l2_weight * l2 + cfg.adv_weight * (adv.detach() if self._dead(logits) else adv)
         self.opt_g.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.gen.parameters(), cfg.clip)
