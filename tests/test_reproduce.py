@@ -17,10 +17,10 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
         assert part in text
     for fig in ("fig1_first_person.png", "fig3_scene.png", "fig4_min_k.png", "fig5_examples.png"):
         assert (out / "report" / fig).stat().st_size > 10_000
-    for fig in ("fig4_min_k_flow.png", "fig5_examples_flow.png"):
+    for fig in ("fig4_min_k_flow.png", "fig5_examples_flow.png", "fig_beta.png"):
         assert (out / "report" / fig).stat().st_size > 10_000
     recovered = (out / "report" / "fig_recovered.png").exists()  # a short bag may have no such failure
-    assert (out / "report" / "report.html").read_text().count("<img") == 6 + recovered
+    assert (out / "report" / "report.html").read_text().count("<img") == 7 + recovered
     results = json.loads((out / "evaluate" / "results.json").read_text())
     for name in ("gan", "flow", "noisy_cv"):
         assert set(results["models"][name]["seeds"]) == {"0", "1", "2"}
@@ -68,6 +68,10 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     assert t["options"]["no scene (beta 0)"]["acceptance_rate"] == 1.0  # L^0 = 1: the proposals unchanged
     assert t["options"]["no scene (beta 0)"]["truth_zero"] == 0.0  # every true waypoint scores 1 under L^0
     assert t["depth_check"]["available"] and t["depth_check"]["within_10pct"] > 0.5
+    sweep = ablation.beta_sweep(t["options"])
+    assert sweep["beta"][0] == 0.0 and sweep["acceptance_rate"][0] == 1.0 and len(sweep["beta"]) == 7
+    assert sweep["acceptance_rate"][-1] < sweep["acceptance_rate"][3] < 1.0  # beta 3 rejects more than 1
+    assert (tmp_path / "res" / "scene_options_beta.png").is_file()
     # occlusion awareness only lifts scores: it never zeroes a true waypoint the paper's rule keeps
     aware = t["options"][f"occlusion {ablation.ALL.occlusion_margin:g} m"]
     assert aware["truth_zero"] <= t["options"]["paper"]["truth_zero"]

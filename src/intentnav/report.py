@@ -220,6 +220,7 @@ def write_report(
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
     from intentnav.viz.figures import (
+        beta_figure,
         examples_figure,
         first_person_figure,
         min_k_figure,
@@ -272,6 +273,7 @@ def write_report(
     ]
     if recovered:
         recovered_figure(recovered, folder / "fig_recovered.png")
+    beta_figure(ablation.beta_sweep(abl["options"]), folder / "fig_beta.png")
 
     ours = summarise(results["models"]["gan"], "builtin")
     oracle = summarise(results["models"]["gan"], "oracle")
@@ -364,6 +366,11 @@ def write_report(
         "repeats this over five seeds (`benchmarks/results/scene_options.md`).",
         "",
         *ablation_table(abl["options"], k),
+        "",
+        "Soft acceptance's trade-off, from the rows above that change only beta (0: no scene, 1: the paper's "
+        "rule): a larger beta rejects more, which keeps fewer violating samples and costs acceptance.",
+        "",
+        "![soft acceptance](fig_beta.png)",
         "",
     ]
     if recovered:

@@ -180,3 +180,26 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
             low[b, k, n] = value.min()
         np.testing.assert_allclose(got, without * low, rtol=1e-12, atol=0)
         assert (low < 1).any() and (low == 0).any()  # the check did bite
+
+
+def test_the_beta_sweep_takes_the_options_that_change_only_beta_in_order(tmp_path):
+    from intentnav.evaluation.ablation import BETAS, beta_sweep, options
+    from intentnav.viz.figures import beta_figure
+
+    # every option gets numbers made from its beta and whether it changes anything else
+    rows = {
+        name: {
+            "random_ade": 1.0 + o.beta + (o.footprint > 0),
+            "mean_ade": 0.5 + o.beta,
+            "min_k_per_agent_ade": 0.3 + 0.1 * o.beta,
+            "acceptance_rate": 1.0 / (1.0 + o.beta),
+        }
+        for name, o in options().items()
+    }
+    curve = beta_sweep(rows)
+    assert curve["beta"] == sorted([0.0, 1.0, *BETAS])  # not "all" (beta 1 with every option on)
+    assert curve["random_ade"] == [1.0 + b for b in curve["beta"]] and curve["acceptance_rate"][0] == 1.0
+    assert all(np.isnan(curve["violations_waypoints"]))  # no world known: nothing to draw there
+    assert beta_figure(curve, tmp_path / "beta.png").stat().st_size > 10_000
+    del rows["beta 0.25"]
+    assert 0.25 not in beta_sweep(rows)["beta"]

@@ -89,6 +89,7 @@ def run(
     from intentnav.metrics import scene_violations
     from intentnav.model.training import load_model
     from intentnav.sim.world import WorldConfig, build_world
+    from intentnav.viz.figures import beta_figure
 
     out = Path(reproduce_out)
     stage = out / "simulate" / "stage.json"
@@ -143,9 +144,15 @@ def run(
         for name, row in got.items():
             rows.setdefault(name, []).append(row)
     table["options"] = {name: ablation.summary(r) for name, r in rows.items()}
-    lines = _markdown(table)
     name = "scene_options" + ("_val" if split == "val" else "") + ("" if model == "flow" else f"_{model}")
-    write_table(results, name, table, "\n".join(lines))
+    beta_figure(
+        ablation.beta_sweep(table["options"]),
+        Path(results) / f"{name}_beta.png",
+        f"soft acceptance on the {split} bag, {model}, means over seeds {', '.join(map(str, seeds))}",
+    )
+    lines = _markdown(table)
+    figure = f"Soft acceptance's trade-off (the rows that change only beta): ![beta]({name}_beta.png)"
+    write_table(results, name, table, "\n".join([*lines, figure, ""]))
     if split == "test" and model == "flow" and Path(results).resolve() == Path("benchmarks/results").resolve():
         from intentnav.io import replace_block
 

@@ -12,7 +12,8 @@ Options (each against the paper's rule on the same windows, seeds and proposals)
 - ``prior`` (``scene.prior.TrackPrior``): where the training bags' rider went, combined with
   the segmentation (``prior_combine``);
 - ``beta`` (``FusionConfig.beta``): soft acceptance with probability L^beta, from beta = 0 (no
-  scene: the proposals) through 1 (the paper's) to 2;
+  scene: the proposals) through 1 (the paper's) to 3 (``BETAS``; ``beta_sweep`` is the
+  trade-off curve);
 - ``all``: every option on.
 Windows are fused one by one in time order (the memory needs the frames before each window)
 with per-window seeds shared by every option, so the rows are paired.
@@ -116,6 +117,10 @@ ALL = Option(
 )
 
 
+# Soft acceptance's trade-off curve: beside 0 (no scene) and 1 (the paper's rule).
+BETAS = (0.25, 0.5, 1.5, 2.0, 3.0)
+
+
 def options(split: str = "test") -> dict[str, Option]:
     """Option name -> Option; "paper" is the paper's rule, "all" every option on (the
     combination the validation bag picks). The validation bag also gets the grids the constants
@@ -124,8 +129,7 @@ def options(split: str = "test") -> dict[str, Option]:
     out = {
         "paper": Option(),
         "no scene (beta 0)": Option(beta=0.0),
-        "beta 0.5": Option(beta=0.5),
-        "beta 2": Option(beta=2.0),
+        **{f"beta {b:g}": Option(beta=b) for b in BETAS},
         f"path {PATH_SPACING:g} m": Option(path_spacing=PATH_SPACING),
         f"footprint {FOOTPRINT:g} m": Option(footprint=FOOTPRINT),
         "memory": Option(memory=True),
@@ -337,6 +341,20 @@ def summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
         out["violations_waypoints"] = mean("violations", "waypoints")
         out["violations_segments"] = mean("violations", "segments")
     return out
+
+
+def beta_sweep(rows: dict[str, dict[str, Any]]) -> dict[str, list[float]]:
+    """The soft-acceptance trade-off: the options of ``rows`` (option -> summary) that change
+    only beta (the paper's rule is beta 1, no scene beta 0), in order of beta, with their
+    random / mean / min_k ADE (m), acceptance rate and share of accepted waypoints violating
+    the world (nan where the world is not known)."""
+    pure = {name: o.beta for name, o in options().items() if replace(o, beta=1.0) == Option()}
+    present = sorted((b, name) for name, b in pure.items() if name in rows)
+    keys = ("random_ade", "mean_ade", "min_k_per_agent_ade", "acceptance_rate", "violations_waypoints")
+    return {
+        "beta": [b for b, _ in present],
+        **{key: [float(rows[name].get(key, float("nan"))) for _, name in present] for key in keys},
+    }
 
 
 def table_markdown(rows: dict[str, dict[str, Any]], k: int, base: str = "no scene (beta 0)") -> list[str]:

@@ -240,3 +240,31 @@ def recovered_figure(cases: list[dict[str, Any]], path: str | Path) -> Path:
         row[1].set_ylim(cam.height, 0)
         row[1].set_axis_off()
     return _save(fig, path, 100)
+
+
+def beta_figure(curve: dict[str, list[float]], path: str | Path, title: str = "") -> Path:
+    """Soft acceptance's trade-off against beta (accept with probability L^beta; 0 is no scene,
+    1 the paper's rule): (left) random, mean and min_k ADE as changes against beta 0, (middle)
+    the acceptance rate, (right) the share of accepted waypoints on ground the world calls not
+    traversable (drawn where known). ``curve`` is ``evaluation.ablation.beta_sweep``'s."""
+    beta = np.asarray(curve["beta"])
+    base = int(np.argmin(np.abs(beta)))  # beta 0
+    fig, ax = plt.subplots(1, 3, figsize=(11, 3.3), constrained_layout=True)
+    for key, label in (("random_ade", "random"), ("mean_ade", "mean"), ("min_k_per_agent_ade", "min_k")):
+        y = np.asarray(curve[key])
+        ax[0].plot(beta, 100 * (y / y[base] - 1), marker=".", label=label)
+    ax[0].set_ylabel("ADE change against no scene (%)")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(beta, curve["acceptance_rate"], marker=".", color="tab:gray")
+    ax[1].set_ylabel("acceptance rate")
+    viol = np.asarray(curve["violations_waypoints"])
+    if np.isfinite(viol).any():
+        ax[2].plot(beta, 100 * viol, marker=".", color="tab:red")
+    ax[2].set_ylabel("violations (% of accepted waypoints)")
+    for a in ax:
+        a.axvline(1.0, color="k", ls=":", lw=1)  # the paper's rule
+        a.set_xlabel("beta (1: the paper's rule)")
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path, 110)
