@@ -101,3 +101,28 @@ def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["reproduce", "--quick", "--out", str(blocker / "sub")]) == 2
     assert "cannot write there" in capsys.readouterr().err
+
+
+def test_the_shipped_segmenter_is_found_again_after_a_reinstall(tmp_path, monkeypatch):
+    """A reused segmenter stage records where the shipped weights are; after a reinstall moves
+    them, the stage is redone (it only records the new place) instead of pointing at the old."""
+    import shutil
+
+    from intentnav import reproduce
+    from intentnav.scene import weights
+
+    first = tmp_path / "site1" / "segnet.pt"
+    first.parent.mkdir()
+    shutil.copy(weights.default_weights(), first)
+    monkeypatch.setattr(weights, "default_weights", lambda: first)
+    cfg = reproduce.ReproduceConfig.quick_run(tmp_path / "out")
+    logs: list[str] = []
+    pipe = reproduce.Pipeline(cfg, log=logs.append)
+    assert pipe._segmenter_stage(None).outputs["weights"] == str(first)  # type: ignore[arg-type]
+    moved = tmp_path / "site2" / "segnet.pt"
+    moved.parent.mkdir()
+    shutil.move(first, moved)
+    monkeypatch.setattr(weights, "default_weights", lambda: moved)
+    again = reproduce.Pipeline(cfg, log=logs.append)._segmenter_stage(None)  # type: ignore[arg-type]
+    assert again.outputs["weights"] == str(moved) and again.outputs["hash"] == reproduce._file_hash(moved)
+    assert any("segmenter: inputs changed" in line for line in logs)

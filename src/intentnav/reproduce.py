@@ -303,9 +303,11 @@ class Pipeline:
 
         if not self.cfg.train_segmenter:
             w = default_weights()
+            # The path too: a reinstalled package moves the file, and a reused stage must not
+            # point later stages at where it used to be.
             return self._run(
                 "segmenter",
-                {"shipped": _file_hash(w)},
+                {"shipped": _file_hash(w), "path": str(w)},
                 lambda folder: {"weights": str(w), "hash": _file_hash(w), "trained": False},
             )
 
