@@ -338,7 +338,8 @@ def merge_ablation(records: list[dict[str, Any]]) -> dict[str, Any]:
         if model not in rows:
             continue
         row = rows[model]
-        row["fields"] = {f: row_config(records, model)[f] for f in DEPARTURES[model.removeprefix("sgan-")]}
+        config = next(r["config"] for r in records if r.get("model") == model)
+        row["fields"] = {f: config[f] for f in DEPARTURES[model.removeprefix("sgan-")]}
         shared = [s for s in SCENES if s in row["scenes"] and s in base["scenes"]]
         row["change_pct"] = {
             s: {
@@ -352,11 +353,6 @@ def merge_ablation(records: list[dict[str, Any]]) -> dict[str, Any]:
             all(c["val"] < 0 for c in row["change_pct"].values()) if len(shared) == len(SCENES) else None
         )
     return {"protocol": PROTOCOL, "rows": rows}
-
-
-def row_config(records: list[dict[str, Any]], model: str) -> dict[str, Any]:
-    """The training config of a model's first piece record."""
-    return next(r["config"] for r in records if r.get("model") == model)
 
 
 def ablation_markdown(table: dict[str, Any]) -> str:
