@@ -28,3 +28,16 @@ def eth_ucy_root(request: pytest.FixtureRequest) -> Path:
 @pytest.fixture(autouse=True)
 def _one_thread() -> None:
     torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def quick_reproduce(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One `intentnav reproduce --quick` run shared by the tests that need its outputs. It sits
+    at ``runs/reproduce-quick`` (the command's default --out) under a session folder, so the
+    README's own ``intentnav reproduce --quick``, run from that folder, reuses it."""
+    from intentnav.cli import main
+
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("session") / "runs" / "reproduce-quick"
+    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
+    return out

@@ -74,10 +74,15 @@ def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_roo
     ckpt["config"] = {**ckpt["config"], "hidden_dim": 64}
     torch.save(ckpt, bad)
     assert "weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
-    # Outputs under a file, or where nothing can be written.
+    # Outputs under a file, a folder, or where nothing can be written: refused before the work
+    # (nothing is evaluated, so nothing but the error is printed).
     (tmp_path / "afile").write_text("x")
-    for out in (tmp_path / "afile" / "e.json", "/proc/intentnav/e.json"):
-        _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(checkpoint), "--k", "2", "--json", str(out)])
+    for out in (tmp_path / "afile" / "e.json", tmp_path, "/proc/intentnav/e.json"):
+        assert main(["evaluate", *data, "--checkpoint", str(checkpoint), "--json", str(out)]) == 2
+        printed = capsys.readouterr()
+        assert printed.out == "" and printed.err.count("\n") == 1, printed
+        assert "cannot write there" in printed.err or "is a folder" in printed.err
+    assert "is a folder" in _one_line_error(capsys, ["predict", *data, "--checkpoint", str(checkpoint), "--out", "."])
     # Dataset caches: empty, truncated or with the wrong keys.
     cache = tmp_path / "cache"
     cache.mkdir()

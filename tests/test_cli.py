@@ -162,22 +162,6 @@ def test_dataset_build_takes_a_ros2_bag_folder(tmp_path, capsys):
     assert "test: 21 windows from 1 bags" in capsys.readouterr().out
 
 
-def test_benchmark_eth_ucy_piece_from_the_cli(tmp_path, eth_ucy_root, capsys):
-    res, runs = tmp_path / "res", tmp_path / "runs"
-    args = ["--data", str(eth_ucy_root), "--scenes", "eth", "--seeds", "0", "--results", str(res), "--runs", str(runs)]
-    args += ["--models", "gan"]
-    assert main(["benchmark", "eth-ucy", *args, "--steps", "2"]) == 0
-    md = (res / "eth_ucy.md").read_text()
-    assert (res / "eth_ucy" / "runs" / "gan_eth_s0.json").is_file() and "| eth | GAN (paper) | 1 |" in md
-    assert main(["benchmark", "eth-ucy-scene", *args]) == 0  # reuses the checkpoint
-    assert json.loads((res / "eth_ucy_scene.json").read_text())["scenes"]["eth"]["gan"]["windows"] == 181
-    flow = [a if a != "gan" else "flow" for a in args]
-    assert main(["benchmark", "eth-ucy", *flow, "--steps", "2"]) == 0
-    rec = json.loads((res / "eth_ucy" / "runs" / "flow_eth_s0.json").read_text())
-    assert rec["config"]["neighbours"] == 4  # ETH/UCY's flow sees its window's other agents
-    assert "the 4 nearest other agents" in (res / "eth_ucy.md").read_text()
-
-
 def test_train_and_evaluate_the_flow(tmp_path, eth_ucy_root, capsys):
     run = tmp_path / "flow"
     common = ["--data", str(eth_ucy_root), "--scene", "eth"]

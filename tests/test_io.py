@@ -24,3 +24,15 @@ def test_write_json_and_text(tmp_path):
     assert json.loads((tmp_path / "x.json").read_text()) == {"a": [1, 2]}
     write_text("hello\n", tmp_path / "x.md")
     assert (tmp_path / "x.md").read_text() == "hello\n"
+
+
+def test_an_unwritable_output_file_is_refused_before_any_work(tmp_path):
+    from intentnav.errors import OutputError
+    from intentnav.io import require_writable
+
+    require_writable(tmp_path / "new" / "deeper" / "r.json")  # folders to be made: fine
+    assert not (tmp_path / "new").exists()  # and nothing is made yet
+    (tmp_path / "f").write_text("x")
+    for bad, says in ((tmp_path / "f" / "r.json", "is a file"), (tmp_path, "is a folder")):
+        with pytest.raises(OutputError, match=says):
+            require_writable(bad)

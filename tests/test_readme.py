@@ -2,6 +2,7 @@
 rot. The heavy benchmarks (simulation, faults, fuzz, soak) are only parsed here: their small
 versions run in their own tests."""
 
+import json
 import re
 import shlex
 from pathlib import Path
@@ -52,8 +53,10 @@ def test_every_command_line_parses():
 
 
 @pytest.mark.slow
-def test_every_command_runs(tmp_path, monkeypatch, eth_ucy_root):
-    monkeypatch.chdir(tmp_path)
+def test_every_command_runs(monkeypatch, eth_ucy_root, quick_reproduce):
+    # From the folder of the session's quick reproduce, which `reproduce --quick` then reuses
+    # (tests/test_reproduce.py checks a fresh run).
+    monkeypatch.chdir(quick_reproduce.parent.parent)
     for line in readme_commands():
         argv = shlex.split(line)[1:]
         words = _words(argv)
@@ -66,3 +69,8 @@ def test_every_command_runs(tmp_path, monkeypatch, eth_ucy_root):
         if argv[0] in ETH_UCY and "--dataset" not in argv and "--data" not in argv:
             argv += ["--data", str(eth_ucy_root)]
         assert main(argv) == 0, line
+    # The ETH/UCY piece: intentnav's flow sees the window's other agents, and the table says so.
+    record = json.loads(Path("benchmarks/results/eth_ucy/runs/flow_zara1_s0.json").read_text())
+    assert record["config"]["neighbours"] == 4 and record["test"]["windows"] > 0
+    assert "the 4 nearest other agents" in Path("benchmarks/results/eth_ucy.md").read_text()
+    assert "| sgan-lr |" in Path("benchmarks/results/eth_ucy_ablation.md").read_text()

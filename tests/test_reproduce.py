@@ -8,9 +8,8 @@ from intentnav.evaluation import ablation
 
 
 @pytest.mark.slow
-def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, monkeypatch):
-    out = tmp_path / "r"
-    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
+def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, monkeypatch, quick_reproduce):
+    out = quick_reproduce  # run once for the session (tests/conftest.py)
     report = out / "report" / "report.md"
     text = report.read_text()
     for part in ("Table 1", "Fig. 4", "Fig. 5", "Fig. 1", "Fig. 3", "acceptance rate", "paper: no scene", "**total**"):

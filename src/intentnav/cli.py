@@ -929,9 +929,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Commands whose --out is one file (the others' --out is a folder, checked by its owner).
+FILE_OUT = ("predict", "prior", "carla-record")
+
+
+def _check_file_outputs(args: argparse.Namespace) -> None:
+    """Refuse an output file that could not be written, before the work that would fill it."""
+    from intentnav.io import require_writable
+
+    files = [getattr(args, name, None) for name in ("json", "video")]
+    if args.command in FILE_OUT:
+        files.append(args.out)
+    for path in files:
+        if path is not None:
+            require_writable(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _check_file_outputs(args)
         return int(args.func(args))
     except IntentNavError as exc:
         print(f"intentnav: error: {one_line(str(exc), 2000)}", file=sys.stderr)

@@ -19,6 +19,7 @@ import json
 import os
 import re
 import shutil
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -166,6 +167,24 @@ def replace_block(path: str | Path, name: str, content: str) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     write_text(text, path)
+
+
+def require_writable(path: str | Path) -> None:
+    """Refuse (OutputError) before any work when the file ``path`` could not be written later:
+    it is a folder, or its nearest existing ancestor is a file or refuses a new entry. Leaves
+    nothing behind."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; give a file name")
+    probe = path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(f"{path}: cannot write there ({probe} is a file)")
+    try:  # a probe, removed at once: permissions alone miss read-only and virtual file systems
+        os.rmdir(tempfile.mkdtemp(prefix=".intentnav-probe", dir=probe))
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write there ({probe}: {exc.strerror or exc})") from exc
 
 
 def require_free(folder: str | Path, need: int, what: str) -> None:
