@@ -46,6 +46,22 @@ def test_samples_move_with_the_world_frame(neighbours):
     np.testing.assert_allclose(moved, sample_futures(model, past, 6, seed=1, group=group) @ rot.T + shift, atol=1e-4)
 
 
+@pytest.mark.parametrize("kinematics", [False, True])
+def test_sampling_in_blocks_gives_the_numbers_of_one_block(monkeypatch, kinematics):
+    """Blocks of whole windows (SAMPLE_ROWS) change the speed, not the samples (beyond float32
+    rounding: a matrix product's kernel depends on its rows): 7 windows of 5 draws in blocks
+    of 2, the last block shorter."""
+    torch.manual_seed(0)
+    model = FlowNet(CFG.replace(neighbours=2, kinematics=kinematics, reverse=not kinematics)).eval()
+    gen = torch.Generator().manual_seed(3)
+    past, neigh, noise = torch.randn(7, 4, 2, generator=gen), torch.randn(7, 2, 5), torch.randn(7, 5, CFG.flow_dim)
+    kin = torch.randn(7, 4) if kinematics else None
+    with torch.inference_mode():
+        whole = model.sample_canonical(past, noise, neigh, kin)
+        monkeypatch.setattr(FlowNet, "SAMPLE_ROWS", 10)
+        torch.testing.assert_close(model.sample_canonical(past, noise, neigh, kin), whole, rtol=0, atol=1e-5)
+
+
 def test_neighbour_features_are_the_nearest_of_the_group():
     cur = np.array([[0.0, 0.0], [3.0, 0.0], [1.0, 0.0], [0.5, 0.0], [9.0, 9.0]])
     past = np.stack([cur - [0.1, 0.0], cur], axis=1)  # everyone stepping 0.1 m along +x

@@ -127,6 +127,9 @@ class FlowNet(nn.Module):
     kind = "flow"
     deterministic = False
     TIME_FEATURES = 8
+    # Samples integrated at once: larger blocks leave the CPU's caches (300 windows x 1000
+    # draws took 2.2x as long in one block as in blocks of 16 windows, one thread).
+    SAMPLE_ROWS = 16_384
     scale: torch.Tensor
     freq: torch.Tensor
     mean: torch.Tensor
@@ -257,7 +260,26 @@ class FlowNet(nn.Module):
         kin_c: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, M, 2) canonical past, noise (B, k, r), neighbours (B, J, 5) and kinematics (B, 4)
-        canonical or None -> (B, k, N, 2) canonical metres."""
+        canonical or None -> (B, k, N, 2) canonical metres. Integrated in blocks of at most
+        ``SAMPLE_ROWS`` samples (whole windows): the same numbers as one block up to float32
+        rounding (a matrix product's kernel depends on its number of rows)."""
+        step = max(1, self.SAMPLE_ROWS // max(1, noise.shape[1]))
+        if past_c.shape[0] <= step:
+            return self._integrate(past_c, noise, neigh_c, kin_c)
+        part = [
+            self._integrate(
+                past_c[a : a + step],
+                noise[a : a + step],
+                None if neigh_c is None else neigh_c[a : a + step],
+                None if kin_c is None else kin_c[a : a + step],
+            )
+            for a in range(0, past_c.shape[0], step)
+        ]
+        return torch.cat(part)
+
+    def _integrate(
+        self, past_c: torch.Tensor, noise: torch.Tensor, neigh_c: torch.Tensor | None, kin_c: torch.Tensor | None
+    ) -> torch.Tensor:
         b, k, n = past_c.shape[0], noise.shape[1], self.cfg.ode_steps
         ctx = self.encode(past_c, neigh_c, kin_c).repeat_interleave(k, 0)
         x = noise.reshape(b * k, self.cfg.flow_dim)
