@@ -74,3 +74,17 @@ def test_folded_rollout_equals_step_by_step_decoder():
     # Gradients flow through the folded weights to every parameter.
     fast.sum().backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in g.parameters())
+
+
+def test_sampling_in_blocks_gives_the_numbers_of_one_block(monkeypatch):
+    """Blocks of whole windows (SAMPLE_ROWS) change the speed, not the samples beyond float32
+    rounding: 7 windows of 5 draws in blocks of 2, the last one shorter; no window at all."""
+    torch.manual_seed(0)
+    g = Generator(GanConfig(obs_len=4, pred_len=3)).eval()
+    past = np.cumsum(np.random.default_rng(0).normal(size=(7, 4, 2)), axis=1)
+    noise = torch.randn(7, 5, g.cfg.noise_dim)
+    with torch.inference_mode():  # as sample_offsets calls it
+        whole = g.offsets(past, noise)
+        monkeypatch.setattr(Generator, "SAMPLE_ROWS", 10)
+        np.testing.assert_allclose(g.offsets(past, noise), whole, rtol=0, atol=1e-5)
+        assert g.offsets(past[:0], noise[:0]).shape == (0, 5, 3, 2)

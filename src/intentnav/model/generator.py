@@ -29,6 +29,9 @@ class Generator(nn.Module):
     deterministic = False
     neighbours = 0  # single-agent: sgan's pooling is not part of SGAN-20V-20
     kinematics = False
+    # Samples decoded at once when sampling: 40 000 in one block took twice as long as in
+    # blocks of 4096 (one thread), whose states stay in the CPU's caches.
+    SAMPLE_ROWS = 4096
 
     def __init__(self, cfg: GanConfig) -> None:
         super().__init__()
@@ -122,6 +125,11 @@ class Generator(nn.Module):
         """MotionModel: (B, M, 2) float64 metres, noise (B, k, noise_dim) -> (B, k, N, 2)
         float64 offsets from the current position; the network sees displacements taken in
         float64."""
+        rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
+        k = noise.shape[1]
+        step = max(1, self.SAMPLE_ROWS // max(1, k))
         with evaluating(self):
-            rel = self(torch.as_tensor(displacements(past), dtype=torch.float32), noise.shape[1], noise=noise)
+            rel = torch.cat(
+                [self(rel_past[a : a + step], k, noise=noise[a : a + step]) for a in range(0, max(1, len(past)), step)]
+            )
         return torch.cumsum(rel, dim=2).double().numpy()
