@@ -125,8 +125,10 @@ class Generator(nn.Module):
         """MotionModel: (B, M, 2) float64 metres, noise (B, k, noise_dim) -> (B, k, N, 2)
         float64 offsets from the current position; the network sees displacements taken in
         float64."""
-        rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
         k = noise.shape[1]
+        if len(past) == 0:
+            return np.zeros((0, k, self.cfg.pred_len, 2))
+        rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
         step = max(1, self.SAMPLE_ROWS // max(1, k))
         with evaluating(self):
             rel = torch.cat(
