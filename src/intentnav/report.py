@@ -160,7 +160,7 @@ def _mean_curves(results: dict[str, Any], model: str = "gan") -> dict[str, dict[
 def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
-    from intentnav.evaluation.experiments import fuse, reproduce_checkpoint, scene_estimator
+    from intentnav.evaluation.experiments import fuse, reproduce_checkpoint, reproduce_segmenter, scene_estimator
     from intentnav.labels import CITYSCAPES_PALETTE
     from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter
@@ -183,7 +183,7 @@ def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: 
             chosen.append(i)
         if len(chosen) == n:
             break
-    seg = NetworkSegmenter(est_weights(out))
+    seg = NetworkSegmenter(reproduce_segmenter(out))
     examples = []
     for i in chosen:
         cam = ds.camera("test", test, i)
@@ -203,10 +203,6 @@ def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: 
     return examples
 
 
-def est_weights(out: Path) -> str:
-    return json.loads((out / "segmenter" / "stage.json").read_text())["outputs"]["weights"]
-
-
 def write_report(
     folder: Path,
     ds: BagDataset,
@@ -217,6 +213,7 @@ def write_report(
 ) -> Path:
     from intentnav.evaluation import ablation
     from intentnav.evaluation.ablation import table_markdown as ablation_table
+    from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
     from intentnav.viz.figures import (
@@ -248,7 +245,7 @@ def write_report(
             e["accepted"],
             folder / "fig1_first_person.png",
         )
-    seg = NetworkSegmenter(est_weights(out))
+    seg = NetworkSegmenter(reproduce_segmenter(out))
     frame = ds.num_images("test") // 2
     image = ds.image("test", frame)
     probs = seg(image)

@@ -332,7 +332,8 @@ class Pipeline:
                 torch.set_num_threads(1)
             w = folder / "best.pt"
             return {
-                "weights": str(w),
+                # relative to the output folder, so a moved folder still finds its own weights
+                "weights": str(w.relative_to(self.out)),
                 "hash": _file_hash(w),
                 "trained": True,
                 "val_miou": best["miou"],
@@ -356,7 +357,7 @@ class Pipeline:
             n = ds.num_images("test")
             with tqdm(total=2 * n, desc="segment test images (network, oracle)", unit="img") as bar:
                 t0 = time.perf_counter()
-                net = NetworkSegmenter(seg.outputs["weights"])
+                net = NetworkSegmenter(self.out / seg.outputs["weights"])  # trained ones: relative
                 segment_split(ds, "test", net, folder / "builtin", progress=bar.update)
                 t_net = time.perf_counter() - t0
                 segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True, progress=bar.update)

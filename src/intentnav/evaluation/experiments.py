@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,12 @@ def reproduce_checkpoint(out: Path, kind: str, seed: int) -> Path:
     """The best-validation checkpoint of model ``kind`` (gan, flow), seed ``seed``, in an
     ``intentnav reproduce`` output folder ``out``."""
     return Path(out) / "train" / kind / f"seed{seed}" / "best.pt"
+
+
+def reproduce_segmenter(out: Path) -> Path:
+    """The segmentation weights an ``intentnav reproduce`` output folder ``out`` used: the
+    shipped ones (an absolute path) or its own trained ones (recorded relative to ``out``)."""
+    return Path(out) / json.loads((Path(out) / "segmenter" / "stage.json").read_text())["outputs"]["weights"]
 
 
 def evaluate(samples: np.ndarray, windows: WindowSet) -> dict[str, Any]:

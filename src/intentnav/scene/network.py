@@ -18,6 +18,7 @@ For inference, ``fuse_batchnorm`` folds every BatchNorm into its convolution.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -194,7 +195,7 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
 class NetworkSegmenter:
     """The built-in network behind the Segmenter interface (default: the shipped weights)."""
 
-    def __init__(self, path: str | None = None, threads: int | None = None) -> None:
+    def __init__(self, path: str | Path | None = None, threads: int | None = None) -> None:
         from intentnav.scene.weights import default_weights
 
         self.path = str(path or default_weights())
