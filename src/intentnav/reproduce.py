@@ -212,7 +212,7 @@ class Pipeline:
         segd = self._run(
             "segment",
             {"data": _fingerprint(data.inputs), "segmenter": seg.outputs["hash"]},
-            self._segment(ds, seg),
+            self._segment(ds),
             valid=lambda p: all(
                 (p / s / f"{f}_test.npy").exists() for s in ("builtin", "oracle") for f in ("trav", "free")
             ),
@@ -345,10 +345,11 @@ class Pipeline:
             fn,
         )
 
-    def _segment(self, ds: BagDataset, seg: Stage) -> Callable[[Path], dict[str, Any]]:
+    def _segment(self, ds: BagDataset) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             from tqdm import tqdm
 
+            from intentnav.evaluation.experiments import reproduce_segmenter
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
             from intentnav.scene.segmenters import OracleSegmenter
@@ -357,7 +358,7 @@ class Pipeline:
             n = ds.num_images("test")
             with tqdm(total=2 * n, desc="segment test images (network, oracle)", unit="img") as bar:
                 t0 = time.perf_counter()
-                net = NetworkSegmenter(self.out / seg.outputs["weights"])  # trained ones: relative
+                net = NetworkSegmenter(reproduce_segmenter(self.out))
                 segment_split(ds, "test", net, folder / "builtin", progress=bar.update)
                 t_net = time.perf_counter() - t0
                 segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True, progress=bar.update)

@@ -21,7 +21,7 @@ from torch import nn
 from intentnav.checks import in_ranges
 from intentnav.errors import ConfigError
 from intentnav.model.config import ModelConfigMethods
-from intentnav.model.motion import NEIGHBOUR_FEATURES, evaluating
+from intentnav.model.motion import NEIGHBOUR_FEATURES, evaluating, window_blocks
 
 
 @dataclass(frozen=True)
@@ -260,20 +260,16 @@ class FlowNet(nn.Module):
         kin_c: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, M, 2) canonical past, noise (B, k, r), neighbours (B, J, 5) and kinematics (B, 4)
-        canonical or None -> (B, k, N, 2) canonical metres. Integrated in blocks of at most
-        ``SAMPLE_ROWS`` samples (whole windows): the same numbers as one block up to float32
-        rounding (a matrix product's kernel depends on its number of rows)."""
-        step = max(1, self.SAMPLE_ROWS // max(1, noise.shape[1]))
-        if past_c.shape[0] <= step:
-            return self._integrate(past_c, noise, neigh_c, kin_c)
+        canonical or None -> (B, k, N, 2) canonical metres, integrated ``SAMPLE_ROWS`` samples
+        at a time (``window_blocks``)."""
         part = [
             self._integrate(
-                past_c[a : a + step],
-                noise[a : a + step],
-                None if neigh_c is None else neigh_c[a : a + step],
-                None if kin_c is None else kin_c[a : a + step],
+                past_c[w],
+                noise[w],
+                None if neigh_c is None else neigh_c[w],
+                None if kin_c is None else kin_c[w],
             )
-            for a in range(0, past_c.shape[0], step)
+            for w in window_blocks(past_c.shape[0], noise.shape[1], self.SAMPLE_ROWS)
         ]
         return torch.cat(part)
 

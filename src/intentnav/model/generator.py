@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from intentnav.model.config import GanConfig
-from intentnav.model.motion import evaluating
+from intentnav.model.motion import evaluating, window_blocks
 
 
 def displacements(positions: np.ndarray) -> np.ndarray:
@@ -129,9 +129,7 @@ class Generator(nn.Module):
         if len(past) == 0:
             return np.zeros((0, k, self.cfg.pred_len, 2))
         rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
-        step = max(1, self.SAMPLE_ROWS // max(1, k))
+        blocks = window_blocks(len(past), k, self.SAMPLE_ROWS)
         with evaluating(self):
-            rel = torch.cat(
-                [self(rel_past[a : a + step], k, noise=noise[a : a + step]) for a in range(0, max(1, len(past)), step)]
-            )
+            rel = torch.cat([self(rel_past[w], k, noise=noise[w]) for w in blocks])
         return torch.cumsum(rel, dim=2).double().numpy()

@@ -88,6 +88,15 @@ class MotionModel(Protocol):
 NEIGHBOUR_FEATURES = 5  # relative position (2), last displacement (2), present (1)
 
 
+def window_blocks(windows: int, k: int, rows: int) -> Iterator[slice]:
+    """Slices of whole windows, at most ``rows`` samples each (but at least one window; one
+    empty slice when there are no windows), over ``windows`` windows of ``k`` samples: what a
+    model samples at once to stay in the CPU's caches. The numbers equal one block's up to
+    float32 rounding (a matrix product's kernel depends on its number of rows)."""
+    step = max(1, rows // max(1, k))
+    return (slice(a, a + step) for a in range(0, max(1, windows), step))
+
+
 def neighbour_features(past: np.ndarray, group: np.ndarray | None, count: int) -> np.ndarray:
     """The ``count`` nearest other agents of each window's group at its current step.
 
