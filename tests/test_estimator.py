@@ -127,3 +127,20 @@ def test_batch_estimates_give_a_social_model_the_whole_batch_as_neighbours():
     together = run(np.zeros(3, int))
     assert not np.allclose(together, alone)  # the network sees the other two
     np.testing.assert_array_equal(est.propose(pasts, 5, 1, np.arange(3)), est.propose(pasts, 5, 1))
+
+
+def test_segment_gives_free_space_rows_that_skip_structures():
+    """With occlusion awareness the estimator's segmentation also gives the free-space rows:
+    a building's columns occlude nothing (-1), a person's columns start at its foot."""
+    _, cam, _, _ = _setup()
+    labels = np.full((240, 320), 1, dtype=np.int64)  # sidewalk...
+    labels[:100, :160] = 2  # ...a building's face on the left, up to row 99
+    labels[:150, 200:210] = 11  # ...a person on the right, feet at row 149
+    est = IntentEstimator(
+        Generator(GanConfig()), OracleSegmenter(), TraversabilityConfig(occlusion=True), FusionConfig(k=2)
+    )
+    trav, free = est.segment(CITYSCAPES_PALETTE[labels], cam)
+    assert free is not None and trav.shape == (240, 320)
+    np.testing.assert_array_equal(free[:160], -1)
+    np.testing.assert_array_equal(free[200:210], 149)
+    np.testing.assert_array_equal(free[210:], -1)  # all ground: nothing in front occludes

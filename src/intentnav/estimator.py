@@ -87,9 +87,9 @@ class IntentEstimator:
         self.fusion = fusion
         labels = None if segmenter is None else tuple(segmenter.labels)
         self.trav_idx = None if labels is None else traversable_indices(labels, traversability.traversable)
-        self.ground_idx = (
-            traversable_indices(labels, traversability.ground) if labels and traversability.occlusion else None
-        )
+        occ = bool(labels) and traversability.occlusion
+        self.ground_idx = traversable_indices(labels, traversability.ground) if labels and occ else None
+        self.structure_idx = traversable_indices(labels, traversability.structures) if labels and occ else None
 
     def segment(self, image: np.ndarray, camera: Camera | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(H, W) float32 P(traversable) of an image (taken by ``camera``, whose size it must
@@ -101,7 +101,9 @@ class IntentEstimator:
             raise DataError(
                 f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )
-        groups = [self.trav_idx] + ([self.ground_idx] if self.ground_idx is not None else [])
+        groups = [self.trav_idx]
+        if self.ground_idx is not None and self.structure_idx is not None:
+            groups += [self.ground_idx, self.structure_idx]
         fast = getattr(self.segmenter, "class_sums", None)  # a segmenter's own shortcut, if it has one
         if callable(fast):
             sums = np.asarray(fast(image, groups))
@@ -111,7 +113,7 @@ class IntentEstimator:
             probs = check_probs(self.segmenter(image), tuple(self.segmenter.labels), shape)
             sums = np.stack([traversability_map(probs, idx) for idx in groups])
         trav = checks.traversability(sums[0])
-        return trav, None if self.ground_idx is None else free_space_rows(sums[1])
+        return trav, None if len(groups) == 1 else free_space_rows(sums[1], sums[2])
 
     def propose(
         self,

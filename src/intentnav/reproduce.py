@@ -165,6 +165,7 @@ class Pipeline:
         from intentnav.evaluation.experiments import reproduce_checkpoint
         from intentnav.model.config import GanConfig
         from intentnav.model.flow import FlowConfig
+        from intentnav.scene.traversability import TraversabilityConfig
         from intentnav.sim.recorder import RecordConfig
 
         cfg = self.cfg
@@ -211,7 +212,15 @@ class Pipeline:
         seg = self._segmenter_stage(data)
         segd = self._run(
             "segment",
-            {"data": _fingerprint(data.inputs), "segmenter": seg.outputs["hash"]},
+            {
+                "data": _fingerprint(data.inputs),
+                "segmenter": seg.outputs["hash"],
+                # the free-space rows' classes (scene.traversability's occlusion awareness)
+                "free_space": {
+                    "ground": list(TraversabilityConfig.ground),
+                    "structures": list(TraversabilityConfig.structures),
+                },
+            },
             self._segment(ds),
             valid=lambda p: all(
                 (p / s / f"{f}_test.npy").exists() for s in ("builtin", "oracle") for f in ("trav", "free")

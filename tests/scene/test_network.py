@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -170,8 +172,16 @@ def test_segment_split_is_resumable(tmp_path, monkeypatch):
     oracle = OracleSegmenter()
     labels = np.stack([oracle(ds.label("test", i)).argmax(0) for i in range(36)])
     nonground = ~np.isin(labels, (0, 1, 9))  # ground = road, sidewalk, terrain
-    want = np.where(nonground.any(1), 47 - np.argmax(nonground[:, ::-1], axis=1), -1)
+    first = 47 - np.argmax(nonground[:, ::-1], axis=1)  # (36, 64) rows
+    structure = np.isin(np.take_along_axis(labels, first[:, None], 1)[:, 0], (2, 3, 4))  # building, wall, fence
+    want = np.where(nonground.any(1) & ~structure, first, -1)
+    assert structure.any() and (want >= 0).any()  # both kinds of occluder occur
     np.testing.assert_array_equal(free, want)
+    assert json.loads((tmp_path / "seg" / "segment.json").read_text())["test"]["structures"] == [
+        "building",
+        "wall",
+        "fence",
+    ]
     scene = ds.scene_inputs("test", ds.load("test"), tmp_path / "seg")
     assert scene.free_space is not None and scene.free_space.shape == (36, 64)
 

@@ -3,7 +3,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from intentnav.errors import ConfigError
+from intentnav.errors import ConfigError, DataError
 from intentnav.geometry.camera import Camera, look_at
 from intentnav.labels import CITYSCAPES
 from intentnav.scene.prior import PriorConfig, TrackPrior
@@ -85,6 +85,26 @@ def test_free_space_rows_are_the_first_non_ground_pixel_from_the_bottom():
     ground[1, 0] = ground[3, 0] = 0.0  # column 0: first non-ground from the bottom is row 3
     ground[0, 1] = 0.2  # column 1: row 0; column 2: all ground
     np.testing.assert_array_equal(free_space_rows(ground), [3, 0, -1])
+    # a structure at the boundary (column 0's row 3) is no occluder; one above it (row 1) does not matter
+    structure = np.zeros((5, 3))
+    structure[3, 0] = 0.9
+    structure[1, 1] = 1.0
+    np.testing.assert_array_equal(free_space_rows(ground, structure), [-1, 0, -1])
+    with pytest.raises(DataError, match="structure map"):
+        free_space_rows(ground, structure[:4])
+
+
+def test_a_waypoint_behind_a_structure_keeps_the_papers_reading():
+    """A building's face is the first non-ground pixel like a pole, but the ground behind it
+    is the building: with the structure map its columns occlude nothing."""
+    cam, trav, _ = _pole_scene()
+    face = np.zeros_like(trav[0])
+    face[trav[0] == 0] = 1.0  # the same pixels, now a building's
+    cfg = TraversabilityConfig(occlusion=True, occlusion_margin=0.5)
+    pts = np.array([[[[7.0, 0.0], [7.0, 2.0]]]])
+    g = cam.relative_to([0, 0])
+    lik = waypoint_likelihood(pts, g, trav, cfg=cfg, free_space=free_space_rows(trav[0], face)[None])
+    np.testing.assert_allclose(lik[0, 0], [0.0, 1.0])
 
 
 def test_occlusion_lifts_waypoints_behind_an_occluder_to_unknown():

@@ -20,7 +20,12 @@ import numpy as np
 from intentnav.data.rosbag import BagDataset
 from intentnav.io import atomic_path, write_json
 from intentnav.scene.segmenters import Segmenter, check_probs
-from intentnav.scene.traversability import free_space_rows, traversability_map, traversable_indices
+from intentnav.scene.traversability import (
+    TraversabilityConfig,
+    free_space_rows,
+    traversability_map,
+    traversable_indices,
+)
 
 CHUNK = 64
 
@@ -57,9 +62,10 @@ def segment_split(
     split: str,
     segmenter: Segmenter,
     out: str | Path,
-    traversable: tuple[str, ...] = ("road", "sidewalk"),
+    traversable: tuple[str, ...] = TraversabilityConfig.traversable,
     oracle: bool = False,
-    ground: tuple[str, ...] = ("road", "sidewalk", "terrain"),
+    ground: tuple[str, ...] = TraversabilityConfig.ground,
+    structures: tuple[str, ...] = TraversabilityConfig.structures,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """P(traversable) and the free-space rows of every image of ``split``; returns the
@@ -71,6 +77,7 @@ def segment_split(
     w, h = ds.image_size(split)
     idx = traversable_indices(tuple(segmenter.labels), traversable)
     ground_idx = traversable_indices(tuple(segmenter.labels), ground)
+    structure_idx = traversable_indices(tuple(segmenter.labels), structures)
     chunks = []
     for c, start in enumerate(range(0, n, CHUNK)):
         path = out / f".chunk_{split}_{c:05d}.npz"
@@ -86,7 +93,7 @@ def segment_split(
             img = ds.label(split, i) if oracle else ds.image(split, i)
             probs = check_probs(segmenter(img), tuple(segmenter.labels), (h, w))
             block[k] = np.round(traversability_map(probs, idx) * 255).astype(np.uint8)
-            free[k] = free_space_rows(traversability_map(probs, ground_idx))
+            free[k] = free_space_rows(traversability_map(probs, ground_idx), traversability_map(probs, structure_idx))
             if progress is not None:
                 progress(1)
         with atomic_path(path) as tmp:  # one chunk file holds both (np.savez)
@@ -106,6 +113,7 @@ def segment_split(
         "segmenter": type(segmenter).__name__,
         "traversable": list(traversable),
         "ground": list(ground),
+        "structures": list(structures),
         "images": n,
     }
     write_json(meta, meta_path)

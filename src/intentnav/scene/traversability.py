@@ -47,7 +47,12 @@ column the *free-space boundary* is the first non-ground pixel from the bottom
 bottom edge of that pixel is the occluder's foot on the ground. A waypoint whose depth along the
 optical axis exceeds the foot's by more than ``occlusion_margin`` metres is *occluded*: its
 ground is unseen, so it scores like a waypoint outside the view, but never lower than its
-pixel says (max of the two: a low obstacle the ground shows beyond keeps its reading).
+pixel says (max of the two: a low obstacle the ground shows beyond keeps its reading). Only
+things one passes behind occlude: where the boundary pixel is a structure (``structures``:
+building, wall and fence by default, Cityscapes' construction classes), the ground behind its
+face is the structure itself, so that column keeps the paper's reading (its row is -1). On the
+validation bag, occlusion behind every non-ground pixel lifted waypoints inside buildings and
+doubled the violations of every option on (DEVELOPERS.md).
 
 Unknown waypoints (outside the view, or occluded) take, in order: the ground memory's value
 (``scene.memory``) where it saw that ground, the learned prior's (``scene.prior``) where one is
@@ -86,6 +91,7 @@ class TraversabilityConfig:
     path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only, the paper's)
     occlusion: bool = False  # waypoints beyond the free-space boundary count as unseen, not blocked
     ground: tuple[str, ...] = ("road", "sidewalk", "terrain")  # classes that are the ground plane itself
+    structures: tuple[str, ...] = ("building", "wall", "fence")  # occluders whose ground behind is themselves
     occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
     prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
     footprint_radius: float = 0.0  # metres: also check a circle this wide around each point (0: the point, the paper's)
@@ -128,16 +134,24 @@ def traversability_map(probs: np.ndarray, indices: list[int]) -> np.ndarray:
     return np.clip(probs[indices].sum(axis=0, dtype=np.float32), 0.0, 1.0)
 
 
-def free_space_rows(ground: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+def free_space_rows(ground: np.ndarray, structure: np.ndarray | None = None, threshold: float = 0.5) -> np.ndarray:
     """(H, W) P(ground) -> (W,) float32: per column, the row of the first pixel from the
     bottom whose P(ground) is below ``threshold`` (the occluder's foot is that pixel's bottom
-    edge), or -1 where the whole column is ground."""
+    edge), or -1 where the whole column is ground or, given ``structure`` ((H, W)
+    P(structure classes)), where that pixel's P(structure) reaches ``threshold``: nothing in
+    that column is passed behind."""
     g = np.asarray(ground)
     if g.ndim != 2:
         raise DataError(f"a ground map must be (H, W), got {g.shape}")
     blocked = g < threshold
     first = g.shape[0] - 1 - np.argmax(blocked[::-1], axis=0)
-    return np.where(blocked.any(axis=0), first, -1).astype(np.float32)
+    occluder = blocked.any(axis=0)
+    if structure is not None:
+        st = np.asarray(structure)
+        if st.shape != g.shape:
+            raise DataError(f"the structure map must be {g.shape} like the ground map, got {st.shape}")
+        occluder &= st[first, np.arange(g.shape[1])] < threshold
+    return np.where(occluder, first, -1).astype(np.float32)
 
 
 IN_VIEW, UNSEEN, OCCLUDED, FOOT = 0, 1, 2, 3  # what the kernel found at a waypoint
