@@ -5,7 +5,7 @@ constants are chosen), its flow or GAN models (seeds as given, means over them) 
 built-in segmentation. Writes ``<results>/scene_options[_val][_gan].{json,md}``.
 
 Beside the table: how often the simulated rider passes behind something (true waypoints the
-ground-truth labels show hidden behind a non-ground object), and a check of the free-space
+ground-truth labels show hidden behind a non-ground object that is not a structure), and a check of the free-space
 boundary against the bag's depth images (the boundary's depth from the camera geometry
 against the depth the simulator rendered at that pixel; depth is never an input).
 """
@@ -188,8 +188,8 @@ def _markdown(t: dict[str, Any]) -> list[str]:
         + (" --split val" if val else "")
         + "`.",
         "",
-        f"The rider passes behind something (true waypoints hidden behind a non-ground object by the ground-truth "
-        f"labels, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's foot): {hid['waypoints']:.2%} "
+        f"The rider passes behind something (true waypoints the ground-truth labels show hidden behind a non-ground "
+        f"object that is not a structure, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's foot): {hid['waypoints']:.2%} "
         f"of true waypoints, in {hid['windows']:.1%} of windows.",
     ]
     if dc.get("available"):

@@ -239,7 +239,8 @@ def out_of_view(windows: WindowSet, scene: SceneInputs) -> np.ndarray:
 
 def hidden_truth(windows: WindowSet, oracle: SceneInputs, margin: float) -> np.ndarray:
     """(W, N) bool: true waypoints that the ground-truth labels (``oracle``, with free-space
-    rows) show hidden behind a non-ground object, more than ``margin`` metres beyond its foot."""
+    rows) show hidden behind a non-ground object that is not a structure (``TraversabilityConfig.structures``),
+    more than ``margin`` metres beyond its foot."""
     if oracle.free_space is None:
         raise ValueError("the oracle scene inputs need free-space rows")
     # With outside_value 1 an occluded waypoint scores max(pixel, 1) = 1 where the unaware
