@@ -189,8 +189,8 @@ def _markdown(t: dict[str, Any]) -> list[str]:
         + "`.",
         "",
         f"The rider passes behind something (true waypoints the ground-truth labels show hidden behind a non-ground "
-        f"object that is not a structure, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's foot): {hid['waypoints']:.2%} "
-        f"of true waypoints, in {hid['windows']:.1%} of windows.",
+        f"object that is not a structure, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's "
+        f"foot): {hid['waypoints']:.2%} of true waypoints, in {hid['windows']:.1%} of windows.",
     ]
     if dc.get("available"):
         lines.append(
