@@ -255,7 +255,6 @@ def write_report(
     abl = json.loads((out / "ablation" / "ablation.json").read_text())
     cases = np.load(out / "ablation" / "cases.npz")
     test = ds.load("test")
-    kinds = ("its true future passes behind an occluder", "its true future leaves the view")
     recovered = [
         {
             "past": test.past[i],
@@ -264,9 +263,9 @@ def write_report(
             "options": cases["all"][j],
             "image": ds.image("test", int(test.extras["image"][i])),
             "camera": ds.camera("test", test, int(i)),
-            "title": f"test window {int(i)}: {kind}",
+            "title": f"test window {int(i)}: {ablation.RECOVERED_KINDS[int(kind)]}",
         }
-        for j, (i, kind) in enumerate(zip(cases["index"], kinds, strict=False))
+        for j, (i, kind) in enumerate(zip(cases["index"], cases["kind"], strict=True))
     ]
     if recovered:
         recovered_figure(recovered, folder / "fig_recovered.png")
@@ -372,8 +371,15 @@ def write_report(
     ]
     if recovered:
         lines += [
-            "Two failures of the paper's rule that the options recover: the paper's accepted samples (blue) "
-            "and those with every option on (red), ground truth green.",
+            ("Two failures" if len(recovered) == 2 else "A failure")
+            + " of the paper's rule that the options recover: the paper's accepted samples (blue) "
+            "and those with every option on (red), ground truth green."
+            + (
+                ""
+                if len(recovered) == 2
+                else f" No window whose {ablation.RECOVERED_KINDS[1 - int(cases['kind'][0])][4:]} "
+                "gains with every option on."
+            ),
             "",
             "![recovered failures](fig_recovered.png)",
             "",

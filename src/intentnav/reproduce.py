@@ -244,6 +244,7 @@ class Pipeline:
                 "segment": _fingerprint(segd.inputs),
                 "k": cfg.k,
                 "options": {name: asdict(o) for name, o in ablation_options().items()},
+                "cases": 2,  # cases.npz records each case's kind
             },
             self._ablation(ds, cfg.seeds[0]),
             valid=lambda p: (p / "ablation.json").exists() and (p / "cases.npz").exists(),
@@ -417,9 +418,9 @@ class Pipeline:
             scene = ds.scene_inputs("test", test, self.out / "segment" / "builtin")
             oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
             hidden = ablation.hidden_truth(test, oracle, ablation.ALL.occlusion_margin)
-            cases = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
+            cases, kinds = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
             with atomic_path(folder / "cases.npz") as tmp:
-                np.savez(tmp, index=cases, paper=kept["paper"][cases], all=kept["all"][cases])
+                np.savez(tmp, index=cases, kind=kinds, paper=kept["paper"][cases], all=kept["all"][cases])
             summary = {
                 "seed": seed,
                 "model": "flow",

@@ -203,3 +203,19 @@ def test_the_beta_sweep_takes_the_options_that_change_only_beta_in_order(tmp_pat
     assert beta_figure(curve, tmp_path / "beta.png").stat().st_size > 10_000
     del rows["beta 0.25"]
     assert 0.25 not in beta_sweep(rows)["beta"]
+
+
+def test_recovered_cases_name_their_kind_when_one_is_missing(monkeypatch):
+    from intentnav.evaluation import ablation
+
+    leaves = np.array([False, True, True, False])
+    monkeypatch.setattr(ablation, "out_of_view", lambda windows, scene: leaves)
+    paper = {"min_k_ade_per_window": np.array([1.0, 1.0, 1.0, 1.0])}
+    other = {"min_k_ade_per_window": np.array([1.2, 0.9, 0.5, 0.1])}
+    hidden = np.zeros((4, 8), bool)
+    hidden[0, 3] = True  # behind an occluder, but every option on does worse there
+    idx, kinds = ablation.recovered_cases(None, None, paper, other, hidden)
+    assert idx.tolist() == [2] and kinds.tolist() == [1]  # only the out-of-view case, named so
+    hidden[3, 0] = True
+    idx, kinds = ablation.recovered_cases(None, None, paper, other, hidden)
+    assert idx.tolist() == [3, 2] and kinds.tolist() == [0, 1]

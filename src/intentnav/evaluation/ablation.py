@@ -382,20 +382,26 @@ def table_markdown(rows: dict[str, dict[str, Any]], k: int, base: str = "no scen
     return lines
 
 
+RECOVERED_KINDS = ("its true future passes behind an occluder", "its true future leaves the view")
+
+
 def recovered_cases(
     windows: WindowSet, scene: SceneInputs, paper: dict[str, Any], other: dict[str, Any], hidden: np.ndarray
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Up to two windows where the paper's rule fails and ``other`` (an option's row of
     ``run_options``) recovers: the true future passing behind an occluder, and leaving the
-    view; each the one whose per-window min_k ADE improves most. Returns their indices."""
+    view; each the one whose per-window min_k ADE improves most. Returns their indices and
+    their kinds (indices into ``RECOVERED_KINDS``); a kind with no such window is left out."""
     gain = paper["min_k_ade_per_window"] - other["min_k_ade_per_window"]
     out: list[int] = []
-    for pool in (hidden.any(1), out_of_view(windows, scene)):
+    kinds: list[int] = []
+    for kind, pool in enumerate((hidden.any(1), out_of_view(windows, scene))):
         score = np.where(pool & (gain > 0), gain, -np.inf)
         score[out] = -np.inf
         if np.isfinite(score).any():
             out.append(int(np.argmax(score)))
-    return np.asarray(out, dtype=np.int64)
+            kinds.append(kind)
+    return np.asarray(out, dtype=np.int64), np.asarray(kinds, dtype=np.int64)
 
 
 def fuse_with_causal_prior(
