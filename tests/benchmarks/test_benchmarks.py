@@ -24,7 +24,12 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     assert rec["baselines"]["cv"]["calibration"]["kde_nll"] is None  # one deterministic trajectory
     assert rec["baselines"]["noisy_cv"]["fitted_on"] == "eth_ucy/eth/val"
     assert rec["val"]["windows"] > 0 and "curve" not in rec["val"]  # where the ablation chooses
-    eth_ucy.run_one({**job, "seed": 1})
+    second = eth_ucy.run_one({**job, "seed": 1})
+    # a piece whose record is missing resumes its run folder's last.pt (here a finished one):
+    # nothing is trained again and the recorded cost is the run's own
+    (tmp_path / "res/eth_ucy/runs/gan_eth_s1.json").unlink()
+    resumed = eth_ucy.run_one({**job, "seed": 1})
+    assert resumed["train_cpu_s"] == second["train_cpu_s"] > 0 and resumed["test"] == second["test"]
     flow = eth_ucy.run_one({**job, "model": "flow"})
     assert flow["config"]["hidden_dim"] == 256 and flow["test"]["calibration"]["kde_nll"] > 0
     # rescoring reads the recorded training and scores the checkpoint again: the same numbers

@@ -44,7 +44,9 @@ def test_resume_equals_uninterrupted(tmp_path):
     second = make_trainer(CFG, train, val, tmp_path / "resumed")
     second.resume(tmp_path / "resumed" / "last.pt")
     assert second.state.step == 3
+    assert second.state.cpu_s == first.state.cpu_s > 0  # the time spent so far travels with last.pt
     second.train()
+    assert second.state.cpu_s > first.state.cpu_s and second.state.wall_s > first.state.wall_s
     for x, y in zip(_weights(straight.model), _weights(second.model), strict=True):
         assert torch.equal(x, y)
     for x, y in zip(_weights(straight.disc), _weights(second.disc), strict=True):

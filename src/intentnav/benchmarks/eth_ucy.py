@@ -182,7 +182,8 @@ def run_one(job: Job) -> dict[str, Any]:
     if job.get("rescore") and path.exists() and checkpoint_path(job).exists():
         record = json.loads(path.read_text())  # training as recorded; only the scores are redone
     else:
-        run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="overwrite")
+        # An interrupted piece resumes from its last.pt (same config), so a stopped run loses nothing.
+        run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="auto")
         record = {
             "model": job["model"],
             "scene": job["scene"],
@@ -190,9 +191,9 @@ def run_one(job: Job) -> dict[str, Any]:
             "config": cfg.to_dict(),
             "train_windows": len(train),
             "best_step": run.best_step,
-            "train_wall_s": run.wall_s,
-            "train_cpu_s": run.cpu_s,
-            "seconds_per_step": run.wall_s / cfg.steps,
+            "train_wall_s": run.state.wall_s,  # over every run that made it, resumes included
+            "train_cpu_s": run.state.cpu_s,
+            "seconds_per_step": run.state.wall_s / cfg.steps,
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "torch": torch.__version__,
             "machine": platform.machine(),

@@ -88,7 +88,7 @@ def _run_child(folder: Path, model: str, kill_after: float | None, signum: int) 
 
 def compare(a: Path, b: Path) -> list[str]:
     """Names of the checkpoint entries that differ between two checkpoints (empty: identical);
-    the wall time a run spent is not compared."""
+    the wall and CPU time a run spent are not compared, nor the digest that covers them."""
     import torch
 
     x = torch.load(a, map_location="cpu", weights_only=False)
@@ -97,14 +97,17 @@ def compare(a: Path, b: Path) -> list[str]:
     def same(u: Any, v: Any) -> bool:
         if isinstance(u, torch.Tensor):
             return isinstance(v, torch.Tensor) and u.shape == v.shape and bool(torch.equal(u, v))
-        if isinstance(u, dict):  # the wall time a run spent is no part of its result
-            keys = set(u) - {"train_wall_s"}
-            return isinstance(v, dict) and keys == set(v) - {"train_wall_s"} and all(same(u[k], v[k]) for k in keys)
+        if isinstance(u, dict):  # the time a run spent is no part of its result
+            keys = set(u) - TIMES
+            return isinstance(v, dict) and keys == set(v) - TIMES and all(same(u[k], v[k]) for k in keys)
         if isinstance(u, list | tuple):
             return isinstance(v, list | tuple) and len(u) == len(v) and all(map(same, u, v))
         return bool(u == v)
 
-    return sorted(k for k in x if k != "train_wall_s" and not same(x[k], y.get(k)))
+    return sorted(k for k in x if k not in TIMES | {"sha256"} and not same(x[k], y.get(k)))
+
+
+TIMES = {"train_wall_s", "train_cpu_s"}  # checkpoint entries that say how long a run took
 
 
 def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, model: str = "gan") -> dict[str, Any]:

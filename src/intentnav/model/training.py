@@ -139,6 +139,8 @@ class TrainState:
     step: int = 0
     best_val_ade: float = math.inf
     history: list[dict[str, float]] = field(default_factory=list)
+    cpu_s: float = 0.0  # CPU seconds of every run that led here (a resumed run adds its own)
+    wall_s: float = 0.0  # wall seconds, likewise
 
 
 def _tensors(windows: WindowSet) -> tuple[torch.Tensor, torch.Tensor]:
@@ -224,7 +226,13 @@ class Trainer:
             ckpt["kind"] = kind_of(self.cfg)
         ckpt["generator"] = self.model.state_dict()
         ckpt.update(self.extra_state())
-        ckpt.update(step=self.state.step, best_val_ade=self.state.best_val_ade, history=self.state.history)
+        ckpt.update(
+            step=self.state.step,
+            best_val_ade=self.state.best_val_ade,
+            history=self.state.history,
+            train_cpu_s=self.state.cpu_s,
+            train_wall_s=self.state.wall_s,
+        )
         return ckpt
 
     def save(self, name: str) -> Path:
@@ -248,7 +256,13 @@ class Trainer:
             raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
         self.model.load_state_dict(ckpt["generator"])
         self.load_extra_state(ckpt)
-        self.state = TrainState(ckpt["step"], ckpt["best_val_ade"], ckpt["history"])
+        self.state = TrainState(
+            ckpt["step"],
+            ckpt["best_val_ade"],
+            ckpt["history"],
+            float(ckpt.get("train_cpu_s", 0.0)),  # checkpoints before session 18 did not count
+            float(ckpt.get("train_wall_s", 0.0)),
+        )
 
     def train(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> TrainState:
         """Run until ``cfg.steps``; writes last.pt (and best.pt on a better validation).
@@ -262,6 +276,11 @@ class Trainer:
         cfg = self.cfg
         self.out_dir.mkdir(parents=True, exist_ok=True)
         write_json(cfg.to_dict(), self.out_dir / "config.json")
+        cpu0, wall0 = self.state.cpu_s - time.process_time(), self.state.wall_s - time.perf_counter()
+
+        def clock() -> None:  # before every save: the checkpoint carries the time spent so far
+            self.state.cpu_s, self.state.wall_s = cpu0 + time.process_time(), wall0 + time.perf_counter()
+
         with deferred_interrupts() as stop:
             while self.state.step < cfg.steps and not stop:
                 losses = self.step()
@@ -277,6 +296,7 @@ class Trainer:
                 if self.state.step % cfg.val_every == 0 or self.state.step == cfg.steps:
                     val = self.validate()
                     self.state.history.append({"step": self.state.step, **losses, **val})
+                    clock()
                     if val["val_ade"] < self.state.best_val_ade:
                         self.state.best_val_ade = val["val_ade"]
                         self.save("best.pt")
@@ -285,6 +305,7 @@ class Trainer:
                 if progress is not None:
                     progress(self.state.step, losses)
             if stop.signum is not None:
+                clock()
                 path = self.save("last.pt")
                 raise Interrupted(stop.signum, f"stopped after step {self.state.step}; saved {path}")
         return self.state
