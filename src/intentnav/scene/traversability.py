@@ -50,9 +50,9 @@ ground is unseen, so it scores like a waypoint outside the view, but never lower
 pixel says (max of the two: a low obstacle the ground shows beyond keeps its reading). Only
 things one passes behind occlude: where the boundary pixel is a structure (``structures``:
 building, wall and fence by default, Cityscapes' construction classes), the ground behind its
-face is the structure itself, so that column keeps the paper's reading (its row is -1). On the
-validation bag, occlusion behind every non-ground pixel lifted waypoints inside buildings and
-doubled the violations of every option on (DEVELOPERS.md).
+face is the structure itself, so that column keeps the paper's reading (its row is -1).
+Occlusion behind every non-ground pixel lifted waypoints inside buildings: on the test bag it
+raised the violations of every option on from 0.46 % to 0.79 % (DEVELOPERS.md).
 
 Unknown waypoints (outside the view, or occluded) take, in order: the ground memory's value
 (``scene.memory``) where it saw that ground, the learned prior's (``scene.prior``) where one is
