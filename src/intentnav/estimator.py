@@ -87,9 +87,12 @@ class IntentEstimator:
         self.fusion = fusion
         labels = None if segmenter is None else tuple(segmenter.labels)
         self.trav_idx = None if labels is None else traversable_indices(labels, traversability.traversable)
-        occ = bool(labels) and traversability.occlusion
-        self.ground_idx = traversable_indices(labels, traversability.ground) if labels and occ else None
-        self.structure_idx = traversable_indices(labels, traversability.structures) if labels and occ else None
+        # with occlusion awareness: the ground and structure classes of the free-space rows
+        self.free_idx = (
+            (traversable_indices(labels, traversability.ground), traversable_indices(labels, traversability.structures))
+            if labels and traversability.occlusion
+            else None
+        )
 
     def segment(self, image: np.ndarray, camera: Camera | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(H, W) float32 P(traversable) of an image (taken by ``camera``, whose size it must
@@ -101,9 +104,7 @@ class IntentEstimator:
             raise DataError(
                 f"image is {shape[1]} x {shape[0]} pixels but the camera is {camera.width} x {camera.height}"
             )
-        groups = [self.trav_idx]
-        if self.ground_idx is not None and self.structure_idx is not None:
-            groups += [self.ground_idx, self.structure_idx]
+        groups = [self.trav_idx, *(self.free_idx or ())]
         fast = getattr(self.segmenter, "class_sums", None)  # a segmenter's own shortcut, if it has one
         if callable(fast):
             sums = np.asarray(fast(image, groups))

@@ -374,11 +374,10 @@ def write_report(
             ("Two failures" if len(recovered) == 2 else "A failure")
             + " of the paper's rule that the options recover: the paper's accepted samples (blue) "
             "and those with every option on (red), ground truth green."
-            + (
-                ""
-                if len(recovered) == 2
-                else f" No window whose {ablation.RECOVERED_KINDS[1 - int(cases['kind'][0])][4:]} "
-                "gains with every option on."
+            + "".join(
+                f" No window where {kind} gains with every option on."
+                for k, kind in enumerate(ablation.RECOVERED_KINDS)
+                if k not in cases["kind"]
             ),
             "",
             "![recovered failures](fig_recovered.png)",

@@ -86,6 +86,9 @@ def _run_child(folder: Path, model: str, kill_after: float | None, signum: int) 
     return proc.wait(timeout=600), sent
 
 
+TIMES = {"train_wall_s", "train_cpu_s"}  # checkpoint entries that say how long a run took
+
+
 def compare(a: Path, b: Path) -> list[str]:
     """Names of the checkpoint entries that differ between two checkpoints (empty: identical);
     the wall and CPU time a run spent are not compared, nor the digest that covers them."""
@@ -105,9 +108,6 @@ def compare(a: Path, b: Path) -> list[str]:
         return bool(u == v)
 
     return sorted(k for k in x if k not in TIMES | {"sha256"} and not same(x[k], y.get(k)))
-
-
-TIMES = {"train_wall_s", "train_cpu_s"}  # checkpoint entries that say how long a run took
 
 
 def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, model: str = "gan") -> dict[str, Any]:
