@@ -172,3 +172,20 @@ def test_configs_refuse_a_choice_their_literal_does_not_name(field):
         GanConfig(**{field: "nonsense"})
     with pytest.raises(ConfigError, match="noise_mix must be one of agent, window"):
         FlowConfig(noise_mix="global")  # type: ignore[arg-type]
+
+
+def test_the_best_of_k_search_in_blocks_trains_the_same_weights(tmp_path, monkeypatch):
+    """The generator step finds each window's best sample in blocks of ``SAMPLE_ROWS``
+    samples: blocks of 8 rows (two agents of 4 draws) must pick the samples one block picks."""
+    from intentnav.model.generator import Generator
+
+    train, val = _windows(64, 0, "train"), _windows(16, 1, "val")
+    weights = []
+    for rows in (Generator.SAMPLE_ROWS, 8):
+        monkeypatch.setattr(Generator, "SAMPLE_ROWS", rows)
+        t = make_trainer(CFG, train, val, tmp_path / str(rows))
+        for _ in range(4):
+            t.step()
+        weights.append(_weights(t.model))
+    for a, b in zip(*weights, strict=True):
+        assert torch.equal(a, b)

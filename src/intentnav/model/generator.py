@@ -73,6 +73,14 @@ class Generator(nn.Module):
             hs.append(self._rollout(h, c, self.cfg.pred_len - 1))
         return self.out(torch.cat(hs, dim=1)).reshape(b, k, self.cfg.pred_len, 2)
 
+    def blocks(self, past_rel: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """``forward`` on blocks of at most ``SAMPLE_ROWS`` samples, concatenated: the same
+        (B, k, N, 2) displacements (past_rel (B, M, 2), noise (B, k, noise_dim)), faster when
+        B x k is large. For training's search of the best of k, under ``torch.no_grad``."""
+        k = noise.shape[1]
+        blocks = window_blocks(len(past_rel), k, self.SAMPLE_ROWS)
+        return torch.cat([self(past_rel[w], k, noise=noise[w]) for w in blocks])
+
     def _rollout(self, h: torch.Tensor, c: torch.Tensor, steps: int) -> torch.Tensor:
         """Hidden states of the next ``steps`` decoder steps, (S, steps, H).
 
@@ -129,7 +137,6 @@ class Generator(nn.Module):
         if len(past) == 0:
             return np.zeros((0, k, self.cfg.pred_len, 2))
         rel_past = torch.as_tensor(displacements(past), dtype=torch.float32)
-        blocks = window_blocks(len(past), k, self.SAMPLE_ROWS)
         with evaluating(self):
-            rel = torch.cat([self(rel_past[w], k, noise=noise[w]) for w in blocks])
+            rel = self.blocks(rel_past, noise)
         return torch.cumsum(rel, dim=2).double().numpy()

@@ -427,9 +427,11 @@ class GanTrainer(Trainer):
         # The variety loss (min over the k samples) has gradients only through each window's
         # best sample: find it without gradients, then run the generator with gradients on
         # that sample and on sample 0 (the adversarial one) only. The same loss and gradients
-        # as back-propagating through all k, for about a tenth of the backward pass.
+        # as back-propagating through all k, for about a tenth of the backward pass. The search
+        # runs in blocks of samples that stay in the CPU's caches: a third faster than in one
+        # (zara1's 851 agents x 20), and the same numbers.
         with torch.no_grad():
-            best = self._variety_errors(self.gen(past, cfg.k, noise=noise), fut, seg, windows).argmin(dim=1)
+            best = self._variety_errors(self.gen.blocks(past, noise), fut, seg, windows).argmin(dim=1)
         agents = torch.arange(b, device=noise.device)
         fake = self.gen(past, 2, noise=torch.stack([noise[agents, best[seg]], noise[:, 0]], 1))
         per_window = self._variety_errors(fake[:, :1], fut, seg, windows)[:, 0]
