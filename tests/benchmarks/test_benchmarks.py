@@ -61,6 +61,13 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     carried = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
     assert carried["flow"] == {**eth["flow"], "carried": True} and "carried" not in carried["gan"]
     assert "| flow (intentnav) | 1 † |" in (tmp_path / "res" / "eth_ucy.md").read_text()
+    # a carried flow row merged before the table recorded neighbours does not claim single-agent
+    saved = json.loads((tmp_path / "res" / "eth_ucy.json").read_text())
+    del saved["scenes"]["eth"]["flow"]["neighbours"]
+    (tmp_path / "res" / "eth_ucy.json").write_text(json.dumps(saved))
+    eth_ucy.merge(tmp_path / "res")
+    md = (tmp_path / "res" / "eth_ucy.md").read_text()
+    assert "neighbours in its context not recorded" in md and "single-agent" not in md
     # baselines measured on more seeds than the pieces left on disk hold are carried too
     (tmp_path / "res/eth_ucy/runs/gan_eth_s1.json").unlink()
     fewer = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]

@@ -474,13 +474,15 @@ def markdown(table: dict[str, Any]) -> str:
     flow = [e["flow"] for e in table["scenes"].values() if "flow" in e]
     if flow:
         steps = sorted({x for e in flow for x in e["steps"]})
-        near = sorted({x for e in flow for x in e.get("neighbours", [0])})
+        # A row merged before the table recorded them says nothing: not "single-agent".
+        near = sorted({x for e in flow for x in e["neighbours"]}) if all("neighbours" in e for e in flow) else None
         basis = sorted({x for e in flow for x in e.get("basis", [0])})
         lines += [
             "",
             f"intentnav's flow: {' / '.join(f'{x:,}' for x in steps)} training steps; "
-            + ("single-agent" if near == [0] else f"the {' / '.join(map(str, near))} nearest other agents of "
-               "its window in its context (`FlowConfig.neighbours`)")
+            + ("neighbours in its context not recorded" if near is None else "single-agent" if near == [0]
+               else f"the {' / '.join(map(str, near))} nearest other agents of its window in its context "
+               "(`FlowConfig.neighbours`)")
             + ("" if basis == [0] else f"; sampled on the training futures' top {' / '.join(map(str, basis))} "
                "principal components (`FlowConfig.basis`)")
             + ".",
