@@ -8,6 +8,7 @@ from intentnav.metrics import (
     kde_nll,
     min_k_curve,
     sample_errors,
+    scene_violations,
     share_backwards,
 )
 
@@ -88,3 +89,20 @@ def test_share_backwards():
     # counted: +x (ahead), -x (behind), +y (90 deg: not more), (-2, 0.5) behind; the last stays put
     assert share_backwards(samples, past) == pytest.approx(2 / 4)
     assert np.isnan(share_backwards(samples, np.zeros((1, 2, 2))))
+
+
+def test_scene_violations_in_blocks_count_every_point_once():
+    """50 windows with one 100 m segment make blocks of 20 windows: the shares equal those of
+    every point checked at once."""
+    rng = np.random.default_rng(0)
+    samples = rng.normal(0, 3, (50, 20, 12, 2))
+    samples[7, 3, 5] = [100.0, 0.0]
+    current = rng.normal(0, 1, (50, 2))
+    wall = lambda p: p[..., 0] > 2.0  # noqa: E731
+    got = scene_violations(samples, current, wall)
+    start = np.concatenate([current[:, None, None].repeat(20, 1), samples[:, :, :-1]], 2)
+    m = int(np.ceil(np.sqrt(((samples - start) ** 2).sum(-1)).max() / 0.25))
+    pts = start[..., None, :] + (np.arange(1, m + 1) / m)[:, None] * (samples - start)[..., None, :]
+    bad = wall(pts)
+    assert got == {"waypoints": float(bad[..., -1].mean()), "segments": float(bad.any(-1).mean())}
+    assert 0 < got["waypoints"] < got["segments"] < 1

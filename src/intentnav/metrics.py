@@ -141,16 +141,22 @@ def scene_violations(
     from the previous one, from ``current`` for the first, checked every ``spacing`` metres),
     on ground that ``violates`` (points (..., 2) metres -> bool) says is not traversable.
 
-    samples: (W, K, N, 2) metres, world frame; current: (W, 2) metres.
+    samples: (W, K, N, 2) metres, world frame; current: (W, 2) metres. Windows are checked a
+    block at a time, so a long segment among 20 000 windows does not fill the memory.
     """
     s = np.asarray(samples, dtype=np.float64)
-    start = np.concatenate(
-        [np.asarray(current, dtype=np.float64)[:, None, None].repeat(s.shape[1], 1), s[:, :, :-1]], 2
-    )
+    cur = np.asarray(current, dtype=np.float64)
+    start = np.concatenate([cur[:, None, None].repeat(s.shape[1], 1), s[:, :, :-1]], 2)
     seg = s - start
     longest = float(np.sqrt((seg**2).sum(-1)).max()) if s.size else 0.0
     m = max(1, int(np.ceil(longest / spacing)))
     frac = np.arange(1, m + 1) / m  # ends at the waypoint
-    pts = start[..., None, :] + frac[:, None] * seg[..., None, :]  # (W, K, N, m, 2)
-    bad = np.asarray(violates(pts), dtype=bool)
-    return {"waypoints": float(bad[..., -1].mean()), "segments": float(bad.any(-1).mean())}
+    block = max(1, 2_000_000 // max(1, s.shape[1] * s.shape[2] * m))  # windows of ~2 M points
+    waypoints = segments = 0
+    for a in range(0, len(s), block):
+        pts = start[a : a + block, ..., None, :] + frac[:, None] * seg[a : a + block, ..., None, :]  # (w, K, N, m, 2)
+        bad = np.asarray(violates(pts), dtype=bool)
+        waypoints += int(bad[..., -1].sum())
+        segments += int(bad.any(-1).sum())
+    n = s.shape[0] * s.shape[1] * s.shape[2]
+    return {"waypoints": waypoints / n if n else float("nan"), "segments": segments / n if n else float("nan")}

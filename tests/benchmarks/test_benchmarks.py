@@ -80,6 +80,15 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     stable = eth_ucy_scene.merge(tmp_path / "res")
     assert stable["scenes"]["eth"]["gan"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
     assert "| eth | GAN (paper) | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    # the options ablation: every option on the same windows, paired, with the mask's violations
+    opts = scene["options"]
+    assert list(opts["rows"]) == list(eth_ucy_scene.options())
+    paper, bare = opts["rows"]["paper"], opts["rows"]["no scene (beta 0)"]
+    assert bare["acceptance_rate"] == 1.0 and 0 < paper["acceptance_rate"] < 1
+    assert paper["violations"]["waypoints"] <= bare["violations"]["waypoints"]
+    assert 0 <= opts["truth_violations"]["waypoints"] < 0.2 and 0 <= opts["out_of_view_windows"] <= 181
+    md = (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    assert "## Scene options beside the paper's rule" in md and "| all |" in md
 
 
 def test_piece_configs():

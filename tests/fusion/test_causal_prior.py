@@ -3,7 +3,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from intentnav.data.windows import WindowSet
-from intentnav.evaluation.ablation import fuse_with_causal_prior
+from intentnav.evaluation.ablation import fuse_by_moment
 from intentnav.scene.prior import TrackPrior
 
 
@@ -15,8 +15,9 @@ class _Recorder:
         self.calls = []
 
     def estimate_batch(self, past, maps, cameras, map_index, seed=None, prior=None, group=None, kinematics=None):
-        self.calls.append((past.shape[0], float(prior.visits.sum()), seed, list(group)))
-        return SimpleNamespace(samples=np.zeros((past.shape[0], 2, 1, 2)))
+        self.calls.append((past.shape[0], None if prior is None else float(prior.visits.sum()), seed, list(group)))
+        n = past.shape[0]
+        return SimpleNamespace(samples=np.zeros((n, 2, 1, 2)), acceptance_rate=np.full(n, 0.25 * len(self.calls)))
 
 
 def test_a_causal_prior_holds_only_what_was_observed_up_to_each_present():
@@ -35,7 +36,7 @@ def test_a_causal_prior_holds_only_what_was_observed_up_to_each_present():
         np.array([[4.0, 6, 6], [6.0, 7, 7]]),
     ]
     est = _Recorder()
-    out = fuse_with_causal_prior(est, windows, scene, 0, base, timed)
+    out, acceptance = fuse_by_moment(est, windows, scene, 0, base, timed)
     assert out.shape == (4, 2, 1, 2)
     sizes = [c[0] for c in est.calls]
     held = [round(c[1] / one) for c in est.calls]
@@ -43,3 +44,8 @@ def test_a_causal_prior_holds_only_what_was_observed_up_to_each_present():
     assert sizes == [2, 1, 1] and held == [3, 4, 2]
     assert [c[3] for c in est.calls] == [[7, 7], [8], [9]]  # a model with neighbours gets the windows' groups
     assert float(base.visits.sum()) == one  # the base prior itself is untouched
+    np.testing.assert_array_equal(acceptance, [0.25, 0.25, 0.5, 0.75])  # each window its moment's rate
+    # without a prior the same moments, the same seeds (paired across options), no prior
+    bare = _Recorder()
+    fuse_by_moment(bare, windows, scene, 0)
+    assert [(c[0], c[1], c[2]) for c in bare.calls] == [(c[0], None, c[2]) for c in est.calls]

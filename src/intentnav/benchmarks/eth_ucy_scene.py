@@ -25,6 +25,79 @@ SCENE_FOOT_RADIUS = 0.5  # metres
 # Fixed before any test run, not tuned: masks miss where people do walk (shop doors), so the
 # prior may only lift the mask ("max"), with PriorConfig's default floor.
 PRIOR_COMBINE = "max"
+# The options ablation's footprint: a walker's half-width, fixed before any test run (the bags'
+# 0.35 m is the chair's).
+FOOTPRINT = 0.25  # metres
+
+
+def options() -> dict[str, Any]:
+    """The scene options beside the paper's rule that apply to a fixed camera over a walkable
+    mask (name -> ``ablation.Option``): soft acceptance, the path check, the footprint, the
+    prior (as in the "mask + prior" column) and all three together (the path at
+    ``ablation.ALL``'s spacing, beta 1). No ground memory (one view holds the whole scene) and
+    no occlusion awareness (a mask has no occluders)."""
+    import dataclasses
+
+    from intentnav.evaluation.ablation import ALL, PATH_SPACING, Option
+    from intentnav.scene.prior import PriorConfig
+
+    floor = PriorConfig().floor
+    prior = Option(prior=PRIOR_COMBINE, prior_floor=floor)
+    return {
+        "paper": Option(),
+        "no scene (beta 0)": Option(beta=0.0),
+        "beta 0.5": Option(beta=0.5),
+        "beta 2": Option(beta=2.0),
+        f"path {PATH_SPACING:g} m": Option(path_spacing=PATH_SPACING),
+        f"footprint {FOOTPRINT:g} m": Option(footprint=FOOTPRINT),
+        f"prior {PRIOR_COMBINE} floor {floor:g}": prior,
+        "all": dataclasses.replace(prior, path_spacing=ALL.path_spacing, footprint=FOOTPRINT),
+    }
+
+
+def mask_blocked(scene: Any) -> Any:
+    """World points (..., 2) metres -> (...) bool: on a pixel the scene's walkable mask calls
+    blocked (outside the image: unknown, not blocked)."""
+    cam, walkable = scene.cameras[0], scene.maps[0] > 0.5
+
+    def blocked(points: np.ndarray) -> np.ndarray:
+        pts = np.asarray(points, dtype=np.float64)
+        pix, _, vis = cam.project(pts.reshape(-1, 2))
+        uv = np.floor(np.where(vis[:, None], pix, 0.0) + 0.5).astype(np.int64)
+        inside = vis & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+        out = np.zeros(len(uv), dtype=bool)
+        out[inside] = ~walkable[uv[inside, 1], uv[inside, 0]]
+        return out.reshape(pts.shape[:-1])
+
+    return blocked
+
+
+def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0) -> dict[str, Any]:
+    """Every option of ``options()`` on the test windows, fused moment by moment with the same
+    seeds (paired rows): ``ablation.option_row`` per option, the share of true waypoints and
+    segments on blocked mask pixels, and how many windows' true future leaves the image."""
+    import dataclasses
+
+    from intentnav.estimator import IntentEstimator
+    from intentnav.evaluation import ablation
+    from intentnav.fusion.rejection import FusionConfig
+    from intentnav.metrics import scene_violations
+
+    outside = ablation.out_of_view(test, scene)
+    blocked = mask_blocked(scene)
+    timed = adapter.timed_positions("test")
+    rows: dict[str, Any] = {}
+    for name, o in options().items():
+        trav = dataclasses.replace(o.traversability(scene.blind_zone), foot_radius=SCENE_FOOT_RADIUS)
+        est = IntentEstimator(motion, None, trav, FusionConfig(k=eth_ucy.PROTOCOL["k"], seed=seed, beta=o.beta))
+        base = mask_prior(adapter, scene, o.prior_floor) if o.prior else None
+        samples, acceptance = ablation.fuse_by_moment(est, test, scene, seed, base, timed if o.prior else None)
+        rows[name] = ablation.option_row(samples, acceptance, test, outside, blocked)
+    return {
+        "rows": rows,
+        "out_of_view_windows": int(outside.sum()),
+        "truth_violations": scene_violations(test.future[:, None], test.past[:, -1], blocked),
+    }
 
 
 def mask_prior(adapter: Any, scene: Any, floor: float) -> Any:
@@ -103,7 +176,7 @@ def scene_one(job: runner.Job) -> dict[str, Any]:
         dataclasses.replace(est.trav_cfg, prior_combine=PRIOR_COMBINE),
         est.fusion,
     )
-    samples = ablation.fuse_with_causal_prior(est_prior, test, scene, 0, base, timed)
+    samples, _ = ablation.fuse_by_moment(est_prior, test, scene, 0, base, timed)
     report["with_prior"] = evaluate(samples, test)
     report["change_pct_prior"] = {
         proto: {
@@ -119,6 +192,7 @@ def scene_one(job: runner.Job) -> dict[str, Any]:
     report["prior"].update(prior_vs_mask(end, scene, test))
     for part in ("no_scene", "with_scene", "with_prior"):
         report[part].pop("curve")
+    report["options"] = option_rows(est.motion, adapter, test, scene)
     record = {
         "model": job["model"],
         "scene": job["scene"],
@@ -141,6 +215,7 @@ def run(pieces: eth_ucy.Pieces) -> dict[str, Any]:
 
 def merge(results: Path) -> dict[str, Any]:
     """Aggregate the pieces into eth_ucy_scene.json and .md."""
+    from intentnav.evaluation import ablation
     from intentnav.scene.prior import PriorConfig
 
     per_scene: dict[str, Any] = {}
@@ -170,6 +245,11 @@ def merge(results: Path) -> dict[str, Any]:
             for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
                 entry[key] = runner.stats([r["fusion"][key] for r in rs])
             entry["windows"] = rs[0]["with_scene"]["windows"]
+            if all("options" in r for r in rs):
+                names = list(rs[0]["options"]["rows"])
+                entry["options"] = {n: ablation.summary([r["options"]["rows"][n] for r in rs]) for n in names}
+                entry["out_of_view_windows"] = rs[0]["options"]["out_of_view_windows"]
+                entry["truth_violations"] = rs[0]["options"]["truth_violations"]
             per_scene[scene][model] = entry
     table = {"protocol": eth_ucy.PROTOCOL, "foot_radius": SCENE_FOOT_RADIUS, "scenes": per_scene}
     lines = [
@@ -225,6 +305,81 @@ def merge(results: Path) -> dict[str, Any]:
                 f"| {sc} | {pr['place_tracks']} | {pr['walkable_rated_walked']:.1%} | {pr['blocked_rated_walked']:.1%} "
                 f"| {pr['truth_on_blocked']:.1%} | {pr['truth_on_blocked_rated_walked']:.1%} |"
             )
+    lines += options_markdown(per_scene)
     lines.append("")
     runner.write_table(results, SUITE, table, "\n".join(lines))
     return table
+
+
+def options_markdown(per_scene: dict[str, Any]) -> list[str]:
+    """The options ablation's table (scene -> model -> merged entry with ``options``) and, when
+    every scene has it, each option's five-scene average."""
+    from intentnav.evaluation.ablation import PATH_SPACING
+
+    have = [(sc, model, e) for sc, models in per_scene.items() for model, e in models.items() if "options" in e]
+    if not have:
+        return []
+    seeds = sorted({x for _, _, e in have for x in e["seeds"]})
+    lines = [
+        "",
+        "## Scene options beside the paper's rule",
+        "",
+        f"The same test windows fused moment by moment, every option with the same seeds (paired rows; seeds "
+        f"{', '.join(map(str, seeds))}, means over seeds): soft acceptance (beta), the path to each waypoint "
+        f"checked every {PATH_SPACING:g} m, a footprint of {FOOTPRINT:g} m (a walker's half-width) around each "
+        "checked point, the causal prior of the mask + prior column, and all three (the path every 1 m, beta 1); "
+        "ground memory and occlusion awareness do not apply to a fixed camera over a mask. Constants fixed before "
+        "any test run. min_20 is per agent; its change is against no scene (beta 0). Violations: accepted "
+        "waypoints / segments (every 0.25 m) on pixels the walkable mask calls blocked; out-of-view: min_20 ADE "
+        "on the windows whose true future leaves the image.",
+        "",
+        "| scene | model | option | random ADE / FDE | mean ADE / FDE | min_20 ADE / FDE | min_20 change ADE / FDE "
+        "| acceptance | violations waypoints / segments | out-of-view min_20 ADE |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def change(o: dict[str, Any], base: dict[str, Any], m: str) -> float:
+        return 100.0 * (o[f"min_k_per_agent_{m}"] / base[f"min_k_per_agent_{m}"] - 1.0)
+
+    for sc, model, e in have:
+        base = e["options"]["no scene (beta 0)"]
+        for j, (name, o) in enumerate(e["options"].items()):
+            lines.append(
+                f"| {sc if j == 0 else ''} | {eth_ucy.LABELS[model] if j == 0 else ''} | {name} "
+                f"| {o['random_ade']:.3f} / {o['random_fde']:.3f} | {o['mean_ade']:.3f} / {o['mean_fde']:.3f} "
+                f"| {o['min_k_per_agent_ade']:.3f} / {o['min_k_per_agent_fde']:.3f} "
+                f"| {change(o, base, 'ade'):+.1f} % / {change(o, base, 'fde'):+.1f} % | {o['acceptance_rate']:.3f} "
+                f"| {o['violations_waypoints']:.2%} / {o['violations_segments']:.2%} "
+                f"| {o['out_of_view_min_k_ade']:.3f} |"
+            )
+    lines += [
+        "",
+        "True futures on blocked mask pixels (waypoints / segments) and windows whose true future leaves the image: "
+        + "; ".join(
+            f"{sc} {e['truth_violations']['waypoints']:.2%} / {e['truth_violations']['segments']:.2%}, "
+            f"{e['out_of_view_windows']} of {e['windows']}"
+            for sc, e in {sc: e for sc, _, e in have}.items()
+        )
+        + ".",
+    ]
+    models = sorted({model for _, model, _ in have}, key=list(eth_ucy.MODELS).index)
+    complete = [m for m in models if sum(1 for _, model, _ in have if model == m) == len(SCENES)]
+    if complete:
+        lines += [
+            "",
+            "Five-scene averages of the changes against no scene (min_20 per agent) and of the violations:",
+            "",
+            "| model | option | min_20 change ADE / FDE | scenes improved (ADE) | violations waypoints |",
+            "|---|---|---|---|---|",
+        ]
+        for m in complete:
+            es = [e for _, model, e in have if model == m]
+            for j, name in enumerate(es[0]["options"]):
+                ca = [change(e["options"][name], e["options"]["no scene (beta 0)"], "ade") for e in es]
+                cf = [change(e["options"][name], e["options"]["no scene (beta 0)"], "fde") for e in es]
+                viol = np.mean([e["options"][name]["violations_waypoints"] for e in es])
+                lines.append(
+                    f"| {eth_ucy.LABELS[m] if j == 0 else ''} | {name} | {np.mean(ca):+.1f} % / {np.mean(cf):+.1f} % "
+                    f"| {sum(c < 0 for c in ca)} of {len(ca)} | {viol:.2%} |"
+                )
+    return lines

@@ -226,12 +226,12 @@ def fuse_in_time_order(
 
 def out_of_view(windows: WindowSet, scene: SceneInputs) -> np.ndarray:
     """(W,) bool: the true future has a waypoint outside the camera's view (not at the foot,
-    not in the blind zone below the image)."""
+    not in the blind zone below the image where the scene has one)."""
     res = []
     for i in range(len(windows)):
         cam = scene.cameras[i]
         pix, _, vis = cam.project(windows.future[i])
-        below = np.isfinite(pix).all(-1) & (pix[:, 1] >= cam.height - 0.5)
+        below = np.isfinite(pix).all(-1) & (pix[:, 1] >= cam.height - 0.5) & scene.blind_zone
         near = np.linalg.norm(windows.future[i] - windows.past[i, -1], axis=-1) <= 0.5
         res.append(bool((~(vis | below | near)).any()))
     return np.array(res)
@@ -297,25 +297,42 @@ def run_options(
         if name in keep:
             kept[name] = samples
         zero = paper_truth <= 0
-        sub = evaluate(samples[outside], windows.subset(np.flatnonzero(outside))) if outside.any() else None
-        row: dict[str, Any] = {
-            "seed": seed,
-            "metrics": evaluate(samples, windows)["metrics"],
-            "acceptance_rate": float(acceptance.mean()),
-            "out_of_view_min_k_ade": float("nan") if sub is None else sub["metrics"]["min_k_per_agent"]["ade"],
-            "truth_zero": float((truth <= 0).mean()),
-            "truth_recovered": float((truth[zero] > 0).mean()) if zero.any() else float("nan"),
-            "truth_hidden_recovered": float("nan"),
-            "min_k_ade_per_window": np.linalg.norm(samples - windows.future[:, None], axis=-1).mean(-1).min(1),
-        }
+        row = option_row(samples, acceptance, windows, outside, blocked)
+        row.update(
+            seed=seed,
+            truth_zero=float((truth <= 0).mean()),
+            truth_recovered=float((truth[zero] > 0).mean()) if zero.any() else float("nan"),
+            truth_hidden_recovered=float("nan"),
+            min_k_ade_per_window=np.linalg.norm(samples - windows.future[:, None], axis=-1).mean(-1).min(1),
+        )
         if hidden is not None and (hidden & zero).any():
             row["truth_hidden_recovered"] = float((truth[hidden & zero] > 0).mean())
-        if blocked is not None:
-            row["violations"] = scene_violations(samples, windows.past[:, -1], blocked)
         rows[name] = row
         if progress is not None:
             progress(f"{name}: min_{k} ADE {row['metrics']['min_k_per_agent']['ade']:.3f}")
     return rows, kept
+
+
+def option_row(
+    samples: np.ndarray,
+    acceptance: np.ndarray,
+    windows: WindowSet,
+    outside: np.ndarray,
+    blocked: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """What an option did to ``windows``: the metrics of its samples (W, k, N, 2) metres, its
+    mean acceptance rate (``acceptance`` (W,)), min_k ADE on the windows ``outside`` (W,) bool
+    whose true future leaves the view, and with ``blocked`` (world points -> bool, where the
+    world is known) the shares of accepted waypoints and segments on blocked ground."""
+    sub = evaluate(samples[outside], windows.subset(np.flatnonzero(outside))) if outside.any() else None
+    row: dict[str, Any] = {
+        "metrics": evaluate(samples, windows)["metrics"],
+        "acceptance_rate": float(acceptance.mean()),
+        "out_of_view_min_k_ade": float("nan") if sub is None else sub["metrics"]["min_k_per_agent"]["ade"],
+    }
+    if blocked is not None:
+        row["violations"] = scene_violations(samples, windows.past[:, -1], blocked)
+    return row
 
 
 def summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -337,7 +354,8 @@ def summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
         for m in ("ade", "fde"):
             out[f"{proto}_{m}"] = mean("metrics", proto, m)
     for key in ("acceptance_rate", "out_of_view_min_k_ade", "truth_zero", "truth_recovered", "truth_hidden_recovered"):
-        out[key] = mean(key)
+        if all(key in r for r in runs):  # where the truth's scores were measured (the bags)
+            out[key] = mean(key)
     if all("violations" in r for r in runs):
         out["violations_waypoints"] = mean("violations", "waypoints")
         out["violations_segments"] = mean("violations", "segments")
@@ -404,28 +422,33 @@ def recovered_cases(
     return np.asarray(out, dtype=np.int64), np.asarray(kinds, dtype=np.int64)
 
 
-def fuse_with_causal_prior(
+def fuse_by_moment(
     est: IntentEstimator,
     windows: WindowSet,
     scene: SceneInputs,
     seed: int,
-    base: TrackPrior,
-    timed: list[np.ndarray],
-) -> np.ndarray:
-    """Rejection sampling with a prior that learns as the recording goes on: window w (extras
-    ``time``, s, and ``file``) sees ``base`` (e.g. other recordings of the same place) plus
-    every position of its own recording observed up to its present, ``timed[file]`` rows
-    (time s, x, y metres); nothing after. Windows sharing a present are fused together.
-    Returns samples (W, k, N, 2) metres."""
+    base: TrackPrior | None = None,
+    timed: list[np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rejection sampling of the windows sharing a present (extras ``time``, s, and ``file``)
+    together, seeded per moment (seed * 100 003 + its first window: paired across options).
+    With ``base``, a prior that learns as the recording goes on: window w sees ``base`` (e.g.
+    other recordings of the same place) plus every position of its own recording observed up to
+    its present, ``timed[file]`` rows (time s, x, y metres); nothing after. Returns samples
+    (W, k, N, 2) metres and each window's acceptance rate (W,)."""
+    if base is not None and timed is None:
+        raise ValueError("a causal prior needs the recordings' timed positions")
     samples = np.zeros((len(windows), est.fusion.k, windows.pred_len, 2))
+    acceptance = np.zeros(len(windows))
     time, file = windows.extras["time"], windows.extras["file"]
     for f in np.unique(file):
-        prior = base.copy()
-        rows = timed[int(f)][np.argsort(timed[int(f)][:, 0], kind="stable")]
+        prior = None if base is None else base.copy()
+        rows = np.zeros((0, 3)) if timed is None else timed[int(f)][np.argsort(timed[int(f)][:, 0], kind="stable")]
         added = 0
         for t in np.unique(time[file == f]):
             upto = int(np.searchsorted(rows[:, 0], t, side="right"))
-            prior.add(rows[added:upto, 1:])
+            if prior is not None:
+                prior.add(rows[added:upto, 1:])
             added = upto
             idx = np.flatnonzero((file == f) & (time == t))
             res = est.estimate_batch(
@@ -438,5 +461,5 @@ def fuse_with_causal_prior(
                 group=windows.group[idx],  # a model with neighbours sees the others of the moment
                 kinematics=None if windows.kinematics is None else windows.kinematics[idx],
             )
-            samples[idx] = res.samples
-    return samples
+            samples[idx], acceptance[idx] = res.samples, res.acceptance_rate
+    return samples, acceptance
