@@ -89,6 +89,12 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     assert 0 <= opts["truth_violations"]["waypoints"] < 0.2 and 0 <= opts["out_of_view_windows"] <= 181
     md = (tmp_path / "res" / "eth_ucy_scene.md").read_text()
     assert "## Scene options beside the paper's rule" in md and "| all |" in md
+    # a row whose pieces are gone is carried from the replaced table, marked
+    (tmp_path / "res/eth_ucy_scene/runs/gan_eth_s0.json").unlink()
+    kept = eth_ucy_scene.merge(tmp_path / "res")["scenes"]["eth"]["gan"]
+    same = json.dumps({**stable["scenes"]["eth"]["gan"], "carried": True}, sort_keys=True)  # NaN-safe
+    assert json.dumps(kept, sort_keys=True) == same
+    assert "| eth | GAN (paper) † | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
 
 
 def test_piece_configs():

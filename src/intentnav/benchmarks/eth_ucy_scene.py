@@ -214,16 +214,27 @@ def run(pieces: eth_ucy.Pieces) -> dict[str, Any]:
 
 
 def merge(results: Path) -> dict[str, Any]:
-    """Aggregate the pieces into eth_ucy_scene.json and .md."""
+    """Aggregate the pieces into eth_ucy_scene.json and .md. A (scene, model) whose pieces are
+    not on disk keeps the replaced table's row, marked as carried (as ``eth_ucy.merge``)."""
+    import json
+
     from intentnav.evaluation import ablation
     from intentnav.scene.prior import PriorConfig
 
+    path = Path(results) / f"{SUITE}.json"
+    previous = json.loads(path.read_text())["scenes"] if path.exists() else {}
+    recorded = runner.by_scene(runner.load_pieces(Path(results) / SUITE / "runs"), SCENES)
     per_scene: dict[str, Any] = {}
-    for scene, all_rs in runner.by_scene(runner.load_pieces(Path(results) / SUITE / "runs"), SCENES).items():
+    for scene in SCENES:
+        all_rs = recorded.get(scene, [])
+        if not all_rs and scene not in previous:
+            continue
         per_scene[scene] = {}
         for model in eth_ucy.MODELS:
             rs = [r for r in all_rs if r.get("model", "gan") == model]
             if not rs:
+                if model in previous.get(scene, {}):
+                    per_scene[scene][model] = {**previous[scene][model], "carried": True}
                 continue
             entry: dict[str, Any] = {"seeds": sorted(r["seed"] for r in rs)}
             prior = all("with_prior" in r for r in rs)
@@ -280,8 +291,9 @@ def merge(results: Path) -> dict[str, Any]:
             for i, proto in enumerate(PROTOCOLS):
                 p_ = e[proto]
                 acc = f"{e['acceptance_rate_mean']['mean']:.3f}" if i == 0 else ""
+                label = eth_ucy.LABELS[model] + (" †" if e.get("carried") else "")
                 lines.append(
-                    f"| {scene if i == j == 0 else ''} | {eth_ucy.LABELS[model] if i == 0 else ''} "
+                    f"| {scene if i == j == 0 else ''} | {label if i == 0 else ''} "
                     f"| {proto.replace('min_k', 'min_20')} | {runner.fmt(p_['no_scene']['ade'])} "
                     f"| {cell(p_, 'with_scene', 'change_pct', 'ade')} "
                     f"| {cell(p_, 'with_prior', 'change_pct_prior', 'ade')} "
@@ -305,6 +317,12 @@ def merge(results: Path) -> dict[str, Any]:
                 f"| {sc} | {pr['place_tracks']} | {pr['walkable_rated_walked']:.1%} | {pr['blocked_rated_walked']:.1%} "
                 f"| {pr['truth_on_blocked']:.1%} | {pr['truth_on_blocked_rated_walked']:.1%} |"
             )
+    if any(e.get("carried") for models in per_scene.values() for e in models.values()):
+        lines += [
+            "",
+            "† Carried from the table this one replaced: that row's piece records (`eth_ucy_scene/runs/`) were not "
+            "on the machine that merged this one.",
+        ]
     lines += options_markdown(per_scene)
     lines.append("")
     runner.write_table(results, SUITE, table, "\n".join(lines))
