@@ -1,6 +1,9 @@
 import json
 
+import numpy as np
+
 from intentnav.benchmarks import eth_ucy, eth_ucy_scene
+from intentnav.data.windows import WindowSet
 from intentnav.evaluation import experiments
 
 
@@ -159,3 +162,16 @@ def test_ablation_table_keeps_a_departure_only_if_better_on_every_validation_spl
     # an improvement everywhere keeps it
     records += [record("sgan-batch", s, 0, 0.45, 0.6) for s in scenes]
     assert eth_ucy.merge_ablation(records)["rows"]["sgan-batch"]["better_on_every_val"] is True
+
+
+def test_the_options_ablation_fuses_whole_moments_evenly_spaced():
+    # 6 moments (file, time) of 2, 1, 3, 1, 2, 1 windows, in shuffled order
+    file = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 1])
+    time = np.array([1.0, 1.0, 2.0, 3.0, 3.0, 3.0, 4.0, 1.0, 1.0, 2.0])
+    order = np.random.default_rng(0).permutation(10)
+    file, time = file[order], time[order]
+    ws = WindowSet(np.zeros((10, 2, 2)), np.zeros((10, 1, 2)), np.arange(10), 0.4, "t", {"file": file, "time": time})
+    assert sorted(eth_ucy_scene.option_moments(ws, limit=10)) == list(range(10))
+    half = eth_ucy_scene.option_moments(ws, limit=5)  # stride 2: moments 0, 2 and 4 of the six, whole
+    picked = sorted(zip(file[half].tolist(), time[half].tolist(), strict=True))
+    assert picked == [(0, 1.0), (0, 1.0), (0, 3.0), (0, 3.0), (0, 3.0), (1, 1.0), (1, 1.0)]

@@ -28,6 +28,20 @@ PRIOR_COMBINE = "max"
 # The options ablation's footprint: a walker's half-width, fixed before any test run (the bags'
 # 0.35 m is the chair's).
 FOOTPRINT = 0.25  # metres
+# The options ablation fuses at most about this many test windows per scene: whole moments, evenly
+# spaced (univ's 24 334 windows would take an hour a seed for its eight options).
+OPTIONS_WINDOWS = 3000
+
+
+def option_moments(windows: Any, limit: int = OPTIONS_WINDOWS) -> np.ndarray:
+    """Indices of the windows the options ablation fuses: every moment's windows (extras
+    ``file`` and ``time``) when there are at most ``limit``, else every s-th moment's in time
+    order, s = ceil(windows / limit)."""
+    moments, inverse = np.unique(
+        np.stack([windows.extras["file"], windows.extras["time"]], 1), axis=0, return_inverse=True
+    )
+    stride = max(1, -(-len(windows) // limit))
+    return np.flatnonzero(np.isin(inverse.ravel(), np.arange(0, len(moments), stride)))
 
 
 def options() -> dict[str, Any]:
@@ -73,9 +87,10 @@ def mask_blocked(scene: Any) -> Any:
 
 
 def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0) -> dict[str, Any]:
-    """Every option of ``options()`` on the test windows, fused moment by moment with the same
-    seeds (paired rows): ``ablation.option_row`` per option, the share of true waypoints and
-    segments on blocked mask pixels, and how many windows' true future leaves the image."""
+    """Every option of ``options()`` on the test windows of ``option_moments``, fused moment by
+    moment with the same seeds (paired rows): ``ablation.option_row`` per option, the share of
+    true waypoints and segments on blocked mask pixels, and how many windows' true future leaves
+    the image. The causal prior still learns from every position observed before each moment."""
     import dataclasses
 
     from intentnav.estimator import IntentEstimator
@@ -83,6 +98,9 @@ def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0)
     from intentnav.fusion.rejection import FusionConfig
     from intentnav.metrics import scene_violations
 
+    keep = option_moments(test)
+    test = test.subset(keep)
+    scene = dataclasses.replace(scene, cameras=tuple(scene.cameras[i] for i in keep), map_index=scene.map_index[keep])
     outside = ablation.out_of_view(test, scene)
     blocked = mask_blocked(scene)
     timed = adapter.timed_positions("test")
@@ -95,6 +113,7 @@ def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0)
         rows[name] = ablation.option_row(samples, acceptance, test, outside, blocked)
     return {
         "rows": rows,
+        "windows": len(test),
         "out_of_view_windows": int(outside.sum()),
         "truth_violations": scene_violations(test.future[:, None], test.past[:, -1], blocked),
     }
@@ -259,6 +278,7 @@ def merge(results: Path) -> dict[str, Any]:
             if all("options" in r for r in rs):
                 names = list(rs[0]["options"]["rows"])
                 entry["options"] = {n: ablation.summary([r["options"]["rows"][n] for r in rs]) for n in names}
+                entry["options_windows"] = rs[0]["options"].get("windows", entry["windows"])
                 entry["out_of_view_windows"] = rs[0]["options"]["out_of_view_windows"]
                 entry["truth_violations"] = rs[0]["options"]["truth_violations"]
             per_scene[scene][model] = entry
@@ -347,7 +367,9 @@ def options_markdown(per_scene: dict[str, Any]) -> list[str]:
         f"checked every {PATH_SPACING:g} m, a footprint of {FOOTPRINT:g} m (a walker's half-width) around each "
         "checked point, the causal prior of the mask + prior column, and all three (the path every 1 m, beta 1); "
         "ground memory and occlusion awareness do not apply to a fixed camera over a mask. Constants fixed before "
-        "any test run. min_20 is per agent; its change is against no scene (beta 0). Violations: accepted "
+        f"any test run. Scenes with more than {OPTIONS_WINDOWS} test windows are fused on every s-th moment "
+        "(their windows fused are counted below the table). min_20 is per agent; its change is against no scene "
+        "(beta 0). Violations: accepted "
         "waypoints / segments (every 0.25 m) on pixels the walkable mask calls blocked; out-of-view: min_20 ADE "
         "on the windows whose true future leaves the image.",
         "",
@@ -372,10 +394,11 @@ def options_markdown(per_scene: dict[str, Any]) -> list[str]:
             )
     lines += [
         "",
-        "True futures on blocked mask pixels (waypoints / segments) and windows whose true future leaves the image: "
+        "True futures on blocked mask pixels (waypoints / segments), and windows whose true future leaves the image "
+        "of the windows fused: "
         + "; ".join(
             f"{sc} {e['truth_violations']['waypoints']:.2%} / {e['truth_violations']['segments']:.2%}, "
-            f"{e['out_of_view_windows']} of {e['windows']}"
+            f"{e['out_of_view_windows']} of {e['options_windows']}"
             for sc, e in {sc: e for sc, _, e in have}.items()
         )
         + ".",
