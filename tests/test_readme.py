@@ -22,6 +22,7 @@ SMALL = {  # appended to a command (after the subcommand words) to cut it down
 # The node spins until stopped (tests/online/test_ros2.py runs it); the heavy benchmarks have
 # small versions in their own tests.
 PARSED_ONLY = (
+    "benchmark eth-ucy-scene",  # its options ablation: minutes on zara1; tests/benchmarks runs eth's
     "benchmark simulation",
     "benchmark faults",
     "benchmark fuzz",
