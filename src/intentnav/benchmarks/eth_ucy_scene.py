@@ -37,11 +37,9 @@ def option_moments(windows: Any, limit: int = OPTIONS_WINDOWS) -> np.ndarray:
     """Indices of the windows the options ablation fuses: every moment's windows (extras
     ``file`` and ``time``) when there are at most ``limit``, else every s-th moment's in time
     order, s = ceil(windows / limit)."""
-    moments, inverse = np.unique(
-        np.stack([windows.extras["file"], windows.extras["time"]], 1), axis=0, return_inverse=True
-    )
+    _, moment = np.unique(np.stack([windows.extras["file"], windows.extras["time"]], 1), axis=0, return_inverse=True)
     stride = max(1, -(-len(windows) // limit))
-    return np.flatnonzero(np.isin(inverse.ravel(), np.arange(0, len(moments), stride)))
+    return np.flatnonzero(moment.ravel() % stride == 0)
 
 
 def options() -> dict[str, Any]:
@@ -69,21 +67,18 @@ def options() -> dict[str, Any]:
     }
 
 
-def mask_blocked(scene: Any) -> Any:
-    """World points (..., 2) metres -> (...) bool: on a pixel the scene's walkable mask calls
-    blocked (outside the image: unknown, not blocked)."""
+def on_mask(scene: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points (..., 2) metres -> (inside, blocked), each (...) bool: whether a point's
+    nearest pixel lies in the image, and whether the scene's walkable mask calls it blocked
+    (False outside the image: unknown)."""
     cam, walkable = scene.cameras[0], scene.maps[0] > 0.5
-
-    def blocked(points: np.ndarray) -> np.ndarray:
-        pts = np.asarray(points, dtype=np.float64)
-        pix, _, vis = cam.project(pts.reshape(-1, 2))
-        uv = np.floor(np.where(vis[:, None], pix, 0.0) + 0.5).astype(np.int64)
-        inside = vis & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
-        out = np.zeros(len(uv), dtype=bool)
-        out[inside] = ~walkable[uv[inside, 1], uv[inside, 0]]
-        return out.reshape(pts.shape[:-1])
-
-    return blocked
+    pts = np.asarray(points, dtype=np.float64)
+    pix, _, vis = cam.project(pts.reshape(-1, 2))
+    uv = np.floor(np.where(vis[:, None], pix, 0.0) + 0.5).astype(np.int64)
+    inside = vis & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    blocked = np.zeros(len(uv), dtype=bool)
+    blocked[inside] = ~walkable[uv[inside, 1], uv[inside, 0]]
+    return inside.reshape(pts.shape[:-1]), blocked.reshape(pts.shape[:-1])
 
 
 def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0) -> dict[str, Any]:
@@ -102,14 +97,17 @@ def option_rows(motion: Any, adapter: Any, test: Any, scene: Any, seed: int = 0)
     test = test.subset(keep)
     scene = dataclasses.replace(scene, cameras=tuple(scene.cameras[i] for i in keep), map_index=scene.map_index[keep])
     outside = ablation.out_of_view(test, scene)
-    blocked = mask_blocked(scene)
+
+    def blocked(points: np.ndarray) -> np.ndarray:
+        return on_mask(scene, points)[1]
+
     timed = adapter.timed_positions("test")
     rows: dict[str, Any] = {}
     for name, o in options().items():
         trav = dataclasses.replace(o.traversability(scene.blind_zone), foot_radius=SCENE_FOOT_RADIUS)
         est = IntentEstimator(motion, None, trav, FusionConfig(k=eth_ucy.PROTOCOL["k"], seed=seed, beta=o.beta))
         base = mask_prior(adapter, scene, o.prior_floor) if o.prior else None
-        samples, acceptance = ablation.fuse_by_moment(est, test, scene, seed, base, timed if o.prior else None)
+        samples, acceptance = ablation.fuse_by_moment(est, test, scene, seed, base, timed)
         rows[name] = ablation.option_row(samples, acceptance, test, outside, blocked)
     return {
         "rows": rows,
@@ -147,11 +145,9 @@ def prior_vs_mask(prior: Any, scene: Any, test: Any) -> dict[str, float]:
     p = prior.lookup(world) > 0.5
     m = mask[v.ravel(), u.ravel()]
     pts = np.concatenate([test.past.reshape(-1, 2), test.future.reshape(-1, 2)])
-    pp, _, vis = cam.project(pts)
-    uv = np.floor(pp[vis] + 0.5).astype(int)
-    ok = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
-    blocked = ~mask[uv[ok, 1], uv[ok, 0]]
-    on_blocked = pts[vis][ok][blocked]
+    inside, on = on_mask(scene, pts)
+    blocked = on[inside]
+    on_blocked = pts[on]
     return {
         "walkable_rated_walked": float(p[m].mean()) if m.any() else float("nan"),
         "blocked_rated_walked": float(p[~m].mean()) if (~m).any() else float("nan"),
@@ -278,7 +274,7 @@ def merge(results: Path) -> dict[str, Any]:
             if all("options" in r for r in rs):
                 names = list(rs[0]["options"]["rows"])
                 entry["options"] = {n: ablation.summary([r["options"]["rows"][n] for r in rs]) for n in names}
-                entry["options_windows"] = rs[0]["options"].get("windows", entry["windows"])
+                entry["options_windows"] = rs[0]["options"]["windows"]
                 entry["out_of_view_windows"] = rs[0]["options"]["out_of_view_windows"]
                 entry["truth_violations"] = rs[0]["options"]["truth_violations"]
             per_scene[scene][model] = entry
@@ -352,7 +348,7 @@ def merge(results: Path) -> dict[str, Any]:
 def options_markdown(per_scene: dict[str, Any]) -> list[str]:
     """The options ablation's table (scene -> model -> merged entry with ``options``) and, when
     every scene has it, each option's five-scene average."""
-    from intentnav.evaluation.ablation import PATH_SPACING
+    from intentnav.evaluation.ablation import ALL, PATH_SPACING
 
     have = [(sc, model, e) for sc, models in per_scene.items() for model, e in models.items() if "options" in e]
     if not have:
@@ -365,15 +361,15 @@ def options_markdown(per_scene: dict[str, Any]) -> list[str]:
         f"The same test windows fused moment by moment, every option with the same seeds (paired rows; seeds "
         f"{', '.join(map(str, seeds))}, means over seeds): soft acceptance (beta), the path to each waypoint "
         f"checked every {PATH_SPACING:g} m, a footprint of {FOOTPRINT:g} m (a walker's half-width) around each "
-        "checked point, the causal prior of the mask + prior column, and all three (the path every 1 m, beta 1); "
+        f"checked point, the causal prior of the mask + prior column, and all three (the path every "
+        f"{ALL.path_spacing:g} m, beta 1); "
         "ground memory and occlusion awareness do not apply to a fixed camera over a mask. Constants fixed before "
         f"any test run. Scenes with more than {OPTIONS_WINDOWS} test windows are fused on every s-th moment "
         "(their windows fused are counted below the table). min_20 is per agent; its change is against no scene "
         "(beta 0). The path check and the footprint read the mask alone, not the mask combined with the prior "
         "(their kernels read the image's map), so in *all* they reject near blocked pixels that the prior lifts. "
-        "Violations: accepted "
-        "waypoints / segments (every 0.25 m) on pixels the walkable mask calls blocked; out-of-view: min_20 ADE "
-        "on the windows whose true future leaves the image.",
+        "Violations: accepted waypoints / segments (every 0.25 m) on pixels the walkable mask calls blocked; "
+        "out-of-view: min_20 ADE on the windows whose true future leaves the image.",
         "",
         "| scene | model | option | random ADE / FDE | mean ADE / FDE | min_20 ADE / FDE | min_20 change ADE / FDE "
         "| acceptance | violations waypoints / segments | out-of-view min_20 ADE |",

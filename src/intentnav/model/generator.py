@@ -76,7 +76,7 @@ class Generator(nn.Module):
     def blocks(self, past_rel: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """``forward`` on blocks of at most ``SAMPLE_ROWS`` samples, concatenated: the same
         (B, k, N, 2) displacements (past_rel (B, M, 2), noise (B, k, noise_dim)), faster when
-        B x k is large. For training's search of the best of k, under ``torch.no_grad``."""
+        B x k is large (sampling, and training's search of the best of k)."""
         k = noise.shape[1]
         blocks = window_blocks(len(past_rel), k, self.SAMPLE_ROWS)
         return torch.cat([self(past_rel[w], k, noise=noise[w]) for w in blocks])
