@@ -157,6 +157,37 @@ def test_prior_fills_unknown_waypoints_and_combines_in_view():
         TraversabilityConfig(prior_combine="sum")
 
 
+def test_path_and_footprint_points_read_the_prior_combined_with_the_map():
+    # world metres are pixels; column 10 is blocked on the map, but a track walked along it
+    cam = Camera.from_homography(np.eye(3), 20, 20)
+    trav = np.ones((1, 20, 20), dtype=np.float32)
+    trav[0, :, 10] = 0.0
+    prior = TrackPrior.from_tracks([np.stack([np.full(20, 10.0), np.arange(20.0)], 1)], PriorConfig(floor=0.2))
+    cur = np.array([5.0, 5.0])
+    circle = np.array([9.0, 5.0]) + np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], 1)
+    interior = np.stack([5.0 + np.arange(1, 20) / 2, np.full(19, 5.0)], 1)  # 0.5 m apart from (5, 5) to (15, 5)
+
+    def lowest_on_column(points):  # the lowest prior value of the checked points on column 10
+        on = points[np.floor(points[:, 0] + 0.5) == 10]
+        assert len(on) >= 2
+        return prior.lookup(on).min()
+
+    cases = (
+        (np.array([[[[4.0, 0.0]]]]), TraversabilityConfig(footprint_radius=1.0), lowest_on_column(circle)),
+        (np.array([[[[10.0, 0.0]]]]), TraversabilityConfig(path_spacing=0.5), lowest_on_column(interior)),
+    )
+    for pts, cfg, walked in cases:
+        assert walked > 0.6
+        alone = waypoint_likelihood(pts, cam.relative_to(cur), trav, cfg=cfg, prior=prior, origins=cur[None])
+        assert alone[0, 0, 0] == 0.0  # fallback: the prior is not read in view
+        lifted = replace(cfg, prior_combine="max")
+        lik = waypoint_likelihood(pts, cam.relative_to(cur), trav, cfg=lifted, prior=prior, origins=cur[None])
+        np.testing.assert_allclose(lik[0, 0, 0], walked)
+        product = replace(cfg, prior_combine="product")
+        lik = waypoint_likelihood(pts, cam.relative_to(cur), trav, cfg=product, prior=prior, origins=cur[None])
+        assert lik[0, 0, 0] == 0.0
+
+
 def test_prior_is_floor_far_from_tracks_and_grows_with_visits():
     cfg = PriorConfig(resolution=0.1, bandwidth=0.3, saturation=2.0, floor=0.1)
     prior = TrackPrior((0.0, 0.0, 10.0, 10.0), cfg)

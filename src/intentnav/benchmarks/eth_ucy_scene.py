@@ -366,8 +366,8 @@ def options_markdown(per_scene: dict[str, Any]) -> list[str]:
         "ground memory and occlusion awareness do not apply to a fixed camera over a mask. Constants fixed before "
         f"any test run. Scenes with more than {OPTIONS_WINDOWS} test windows are fused on every s-th moment "
         "(their windows fused are counted below the table). min_20 is per agent; its change is against no scene "
-        "(beta 0). The path check and the footprint read the mask alone, not the mask combined with the prior "
-        "(their kernels read the image's map), so in *all* they reject near blocked pixels that the prior lifts. "
+        "(beta 0). In *all* the path check's and the footprint's points read the mask combined with the prior, "
+        "as the waypoints do. "
         "Violations: accepted waypoints / segments (every 0.25 m) on pixels the walkable mask calls blocked; "
         "out-of-view: min_20 ADE on the windows whose true future leaves the image.",
         "",

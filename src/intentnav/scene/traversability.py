@@ -61,7 +61,8 @@ the waypoint would have without it (what the memory saw may have changed, and a 
 where they look). A prior may also be combined with the segmentation where the image does see
 the ground (``prior_combine``): "fallback" only for unknown waypoints, "max" takes the larger of
 the two (ground people walked counts even where the segmentation says otherwise, e.g. shop doors
-on ETH/UCY's masks), "product" multiplies them.
+on ETH/UCY's masks), "product" multiplies them; the path check's and the footprint's points read
+that combined value too.
 """
 
 from __future__ import annotations
@@ -211,7 +212,22 @@ def waypoint_likelihood(
         free, ginv = np.full((1, 1), -1.0, dtype=np.float32), g
     if (memory is not None or prior is not None) and origins is None:
         raise ValueError("a memory or a prior needs the windows' origins")
-    view = (g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin)
+    combine = COMBINE_CODE[cfg.prior_combine] if prior is not None else 0
+    if prior is not None and combine:
+        # the prior's grid goes into the kernels, so the path and footprint points read it too
+        grid = (
+            np.ascontiguousarray(prior.values()),
+            np.asarray(prior.origin, dtype=np.float64),
+            float(prior.cfg.resolution),
+            float(prior.lookup(np.full(2, np.nan))),  # the value off the grid
+            np.ascontiguousarray(origins, dtype=np.float64).reshape(b, 2),
+        )
+    else:
+        grid = (np.zeros((1, 1)), np.zeros(2), 1.0, 0.0, np.zeros((1, 2)))
+    view = (
+        g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin,
+        combine, *grid,
+    )  # fmt: skip
 
     def score(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out = np.empty(pts.shape[:3])
@@ -226,10 +242,6 @@ def waypoint_likelihood(
     world = None
     if origins is not None and (memory is not None or prior is not None):
         world = points + np.asarray(origins, dtype=np.float64)[:, None, None]
-    if prior is not None and world is not None and cfg.prior_combine != "fallback":
-        seen = state == IN_VIEW
-        p = prior.lookup(world[seen])
-        out[seen] = np.maximum(out[seen], p) if cfg.prior_combine == "max" else out[seen] * p
     if unknown.any():
         value = np.full(int(unknown.sum()), cfg.outside_value)
         if world is not None:
@@ -263,14 +275,20 @@ FOOTPRINT_CIRCLE = np.stack(
 
 # The kernels read the view through one tuple (homographies (B, 3, 3), their inverses, maps,
 # map scale, map index (B,), squared foot radius, blind zone, free-space rows, occlusion,
-# occlusion margin), built once per call by waypoint_likelihood.
-View = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, bool, np.ndarray, bool, float]
+# occlusion margin, then the prior's combination code, its (Gy, Gx) values, grid origin
+# (2,), resolution, value off the grid and the windows' origins (B, 2)), built once per call
+# by waypoint_likelihood.
+View = tuple[
+    np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, bool, np.ndarray, bool, float,
+    int, np.ndarray, np.ndarray, float, float, np.ndarray,
+]  # fmt: skip
+COMBINE_CODE = {"fallback": 0, "max": 1, "product": 2}
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
     """One ground point of window b: (value, state), as waypoint_likelihood scores it."""
-    g, ginv, maps, scale, map_index, foot_r2, blind, free, occlusion, margin = view
+    g, ginv, maps, scale, map_index, foot_r2, blind, free, occlusion, margin = view[:10]
     m = map_index[b]
     height, width = maps.shape[1], maps.shape[2]
     if x * x + y * y <= foot_r2:
@@ -296,6 +314,12 @@ def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
                 foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
                 if foot > MIN_DEPTH and w > foot + margin:
                     return value, OCCLUDED
+    combine, pvals, porigin, res, off, origins = view[10:]
+    if combine:  # the learned prior where the image sees: the same nearest cell as TrackPrior.lookup
+        j = math.floor((x + origins[b, 0] - porigin[0]) / res)
+        i = math.floor((y + origins[b, 1] - porigin[1]) / res)
+        p = pvals[i, j] if 0 <= i < pvals.shape[0] and 0 <= j < pvals.shape[1] else off
+        value = max(value, p) if combine == 1 else value * p
     return value, IN_VIEW
 
 
