@@ -130,6 +130,7 @@ def test_the_footprint_kernel_equals_scoring_each_circle_point():
         view = (
             gg, np.linalg.inv(gg), trav, 1.0, np.zeros(2, np.int64), cfg.foot_radius**2, True,
             free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, cfg.occlusion_margin,
+            *tr.NO_PRIOR,
         )  # fmt: skip
         tr._likelihood_kernel(ring, view, val, st)
         low = np.where(st == tr.IN_VIEW, val, 1.0).reshape(2, 16, 5, -1).min(-1)
@@ -153,7 +154,7 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
         val, st = np.empty(pts.shape[:3]), np.empty(pts.shape[:3], np.int8)
         view = (
             gg[:1], np.linalg.inv(gg[:1]), trav, 1.0, np.zeros(1, np.int64), 0.25, True,
-            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5,
+            free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5, *tr.NO_PRIOR,
         )  # fmt: skip
         tr._likelihood_kernel(pts, view, val, st)
         return np.where(st == tr.IN_VIEW, val, 1.0).ravel()

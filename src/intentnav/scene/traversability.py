@@ -69,7 +69,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numba
 import numpy as np
@@ -213,20 +213,20 @@ def waypoint_likelihood(
     if (memory is not None or prior is not None) and origins is None:
         raise ValueError("a memory or a prior needs the windows' origins")
     combine = COMBINE_CODE[cfg.prior_combine] if prior is not None else 0
+    tail: tuple[Any, ...] = NO_PRIOR
     if prior is not None and combine:
         # the prior's grid goes into the kernels, so the path and footprint points read it too
-        grid = (
+        tail = (
+            combine,
             np.ascontiguousarray(prior.values()),
             np.asarray(prior.origin, dtype=np.float64),
             float(prior.cfg.resolution),
             float(prior.lookup(np.full(2, np.nan))),  # the value off the grid
             np.ascontiguousarray(origins, dtype=np.float64).reshape(b, 2),
         )
-    else:
-        grid = (np.zeros((1, 1)), np.zeros(2), 1.0, 0.0, np.zeros((1, 2)))
     view = (
         g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin,
-        combine, *grid,
+        *tail,
     )  # fmt: skip
 
     def score(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -283,6 +283,7 @@ View = tuple[
     int, np.ndarray, np.ndarray, float, float, np.ndarray,
 ]  # fmt: skip
 COMBINE_CODE = {"fallback": 0, "max": 1, "product": 2}
+NO_PRIOR = (0, np.zeros((1, 1)), np.zeros(2), 1.0, 0.0, np.zeros((1, 2)))  # the view's tail without a prior in view
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
