@@ -202,3 +202,8 @@ def test_prior_is_floor_far_from_tracks_and_grows_with_visits():
     assert prior.lookup(np.array([9.0, 9.0])) == pytest.approx(0.1)
     assert prior.lookup(np.array([500.0, 5.0])) == pytest.approx(0.1)  # off the grid
     assert prior.values().min() >= 0.1 and prior.values().max() < 1.0
+    # the values are kept until the next visit, which the kernels then read
+    before = prior.values()
+    assert prior.values() is before and not before.flags.writeable
+    prior.add(np.array([[2.0, 2.0]]))
+    assert prior.values()[70, 70] > before[70, 70]  # (2, 2): the grid starts 5 m (the margin) below 0

@@ -65,11 +65,12 @@ class TrackPrior:
         self.cfg = cfg
         self.origin = np.array([x0 - cfg.margin, y0 - cfg.margin])  # world position of cell (0, 0)'s corner
         self.visits = np.zeros(shape)
+        self._values: np.ndarray | None = None  # values() until the next add()
 
     @classmethod
     def _of(cls, cfg: PriorConfig, origin: np.ndarray, visits: np.ndarray) -> TrackPrior:
         prior = cls.__new__(cls)
-        prior.cfg, prior.origin, prior.visits = cfg, origin, visits
+        prior.cfg, prior.origin, prior.visits, prior._values = cfg, origin, visits, None
         return prior
 
     @property
@@ -120,6 +121,7 @@ class TrackPrior:
         p = p[np.isfinite(p).all(1)]
         if not len(p):
             return
+        self._values = None
         res = self.cfg.resolution
         r = int(np.ceil(3 * self.cfg.bandwidth / res))  # kernel half-width, cells
         # each point's kernel, centred on its own position (not its cell's), sampled at cell centres
@@ -137,8 +139,12 @@ class TrackPrior:
         np.add.at(self.visits, (rows[inside], cols[inside]), w[inside])
 
     def values(self) -> np.ndarray:
-        """(Gy, Gx) P(traversable) of every cell."""
-        return self._value(self.visits)
+        """(Gy, Gx) P(traversable) of every cell, read-only (computed once per ``add``: the
+        traversability kernels read it on every call)."""
+        if self._values is None:
+            self._values = self._value(self.visits)
+            self._values.flags.writeable = False
+        return self._values
 
     def _value(self, visits: np.ndarray) -> np.ndarray:
         f = self.cfg.floor
