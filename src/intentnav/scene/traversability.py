@@ -212,16 +212,16 @@ def waypoint_likelihood(
         free, ginv = np.full((1, 1), -1.0, dtype=np.float32), g
     if (memory is not None or prior is not None) and origins is None:
         raise ValueError("a memory or a prior needs the windows' origins")
-    combine = COMBINE_CODE[cfg.prior_combine] if prior is not None else 0
     tail: tuple[Any, ...] = NO_PRIOR
-    if prior is not None and combine:
-        # the prior's grid goes into the kernels, so the path and footprint points read it too
+    if prior is not None and cfg.prior_combine != "fallback":
+        # the prior's grid goes into the kernels, so the path and footprint points read it too;
+        # off the grid a prior reads its floor
         tail = (
-            combine,
-            np.ascontiguousarray(prior.values()),
+            COMBINE_CODE[cfg.prior_combine],
+            prior.values(),
             np.asarray(prior.origin, dtype=np.float64),
             float(prior.cfg.resolution),
-            float(prior.lookup(np.full(2, np.nan))),  # the value off the grid
+            float(prior.cfg.floor),
             np.ascontiguousarray(origins, dtype=np.float64).reshape(b, 2),
         )
     view = (
