@@ -353,7 +353,10 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 def _record_config(args: argparse.Namespace, **fixed: Any) -> Any:
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.renderer import CameraConfig
+    from intentnav.sim.walkers import WalkerConfig
 
+    if "walkers" in vars(args):
+        fixed["walking"] = config_from(args, WalkerConfig)
     return config_from(args, RecordConfig, camera=config_from(args, CameraConfig), **fixed)
 
 
@@ -667,12 +670,15 @@ def _online_options(p: argparse.ArgumentParser) -> None:
     _common(p)
 
 
-def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+def _record_options(p: argparse.ArgumentParser, skip: tuple[str, ...] = (), walkers: bool = True) -> None:
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.renderer import CameraConfig
+    from intentnav.sim.walkers import WalkerConfig
 
     add_fields(p.add_argument_group("recording"), RecordConfig, skip=skip)
     add_fields(p.add_argument_group("camera"), CameraConfig)
+    if walkers:  # CARLA brings its own
+        add_fields(p.add_argument_group("walkers"), WalkerConfig)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -762,7 +768,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help=".bag file to write")
     p.add_argument("--seed", type=SEED, default=0, help="rider seed (>= 0)")
     add_fields(p.add_argument_group("CARLA"), CarlaConfig)
-    _record_options(p, skip=("compressed", "rgb_format", "storage"))
+    _record_options(p, skip=("compressed", "rgb_format", "storage"), walkers=False)
     p.set_defaults(func=cmd_carla_record)
 
     p = sub.add_parser("reproduce", help="the paper end to end: simulate, train, fuse, evaluate, report")

@@ -29,7 +29,8 @@ from intentnav.geometry.camera import look_at
 from intentnav.io import temporary_name
 from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.renderer import CameraConfig, render
-from intentnav.sim.rider import Rider, RiderConfig, VehicleState
+from intentnav.sim.rider import DETOUR_FULL, Rider, RiderConfig, VehicleState
+from intentnav.sim.walkers import WalkerConfig, Walkers
 from intentnav.sim.world import World, WorldConfig, build_world
 
 START_NS = 1_700_000_000 * 10**9  # bag clock origin
@@ -46,6 +47,7 @@ class RecordConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     rider: RiderConfig = field(default_factory=RiderConfig)
+    walking: WalkerConfig = field(default_factory=WalkerConfig)
     topics: Topics = field(default_factory=Topics)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {"minutes": (0.01, 1440.0), "image_rate": (0.1, 20.0)}
@@ -278,7 +280,9 @@ def record_bag(
     Returns a summary: duration, odometry and image counts, distance driven.
     """
     world = world or build_world(cfg.world)
-    rider = Rider(world, cfg.rider, np.random.default_rng(seed))
+    rc = cfg.rider
+    walkers = Walkers(world, cfg.walking, np.random.default_rng([seed, 2]), (rc.detour, rc.detour_length, DETOUR_FULL))
+    rider = Rider(world, rc, np.random.default_rng(seed), walkers)
     rec = BagRecorder(path, cfg)
     ticks = int(round(cfg.minutes * 60 / cfg.rider.dt))
     every = int(round(1.0 / (cfg.image_rate * cfg.rider.dt)))
@@ -290,7 +294,7 @@ def record_bag(
             ns = START_NS + k * dt_ns
             cam = rec.tick(ns, state)
             if k % every == 0:
-                f = render(world, cam[:3, :3], cam[:3, 3], cfg.camera)
+                f = render(walkers.drawn_into(world), cam[:3, :3], cam[:3, 3], cfg.camera)
                 rec.frame(ns, f.rgb, PALETTE[f.label], f.depth)
                 pending += 1
                 if progress is not None and pending >= 20:
@@ -312,4 +316,5 @@ def record_bag(
         "images": rec.images,
         "distance_m": dist,
         "blocked_steps": rider.blocked_steps,
+        "walkers": len(walkers),
     }

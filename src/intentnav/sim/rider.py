@@ -11,7 +11,8 @@ joystick-like noise (Ornstein-Uhlenbeck on speed and turn rate) and the vehicle'
 a step that would is not taken (the chair stops and turns towards its path). An obstacle
 standing on the centre line (``World.obstacles``) is passed on the block's side: the path
 bends ``detour`` metres sideways from ``detour_length`` metres before it to as far after
-(fully aside within DETOUR_FULL metres of it).
+(fully aside within DETOUR_FULL metres of it). It never drives into a walker
+(``intentnav.sim.walkers``): behind a slower one it slows down and follows.
 
 So the future is multi-modal, and the scene explains part of it: walls, buildings, benches
 and parked cars rule out some of the directions a motion model alone would propose.
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from intentnav.sim.walkers import Walkers, detour_offset, edge_obstacles
 from intentnav.sim.world import World
 
 DETOUR_FULL = 2.5  # metres before (and after) an obstacle within which the path is fully aside
@@ -73,8 +75,11 @@ def _wrap(a: float) -> float:
 class Rider:
     """Drives one vehicle through a world; ``step()`` advances one ``cfg.dt``."""
 
-    def __init__(self, world: World, cfg: RiderConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, world: World, cfg: RiderConfig, rng: np.random.Generator, walkers: Walkers | None = None
+    ) -> None:
         self.world, self.cfg, self.rng = world, cfg, rng
+        self.walkers = walkers  # stepped with the chair; it never drives into one
         self.adj: dict[int, list[tuple[int, int]]] = {}
         for (a, b), kind in zip(world.edges, world.edge_kind, strict=True):
             self.adj.setdefault(int(a), []).append((int(b), int(kind)))
@@ -126,18 +131,11 @@ class Rider:
         s = float(np.clip(np.dot(p - a, ab) / max(length**2, 1e-9), 0.0, 1.0)) * length
         s = min(s + self.cfg.lookahead, length)
         point = a + ab * (s / max(length, 1e-9))
-        obs = self.world.obstacles
-        if len(obs) and self.kind == 0:
-            t = ab / max(length, 1e-9)
-            rel = obs[:, :2] - a
-            along = rel @ t
-            across = np.abs(rel @ np.array([-t[1], t[0]]))
-            on = (across < 0.5) & (along > -1.0) & (along < length + 1.0)
-            if on.any():  # full offset within DETOUR_FULL of an obstacle, none beyond detour_length
-                span = max(self.cfg.detour_length - DETOUR_FULL, 1e-6)
-                ramp = np.clip((self.cfg.detour_length - np.abs(s - along[on])) / span, 0, 1)
-                j = int(np.argmax(ramp))
-                point = point + self.cfg.detour * ramp[j] * obs[on][j, 2:]
+        if len(self.world.obstacles) and self.kind == 0:
+            along, inward = edge_obstacles(self.world, a, b)
+            if len(along):
+                cfg = self.cfg
+                point = point + detour_offset(along, inward, np.asarray(s), cfg.detour, cfg.detour_length, DETOUR_FULL)
         return point
 
     def step(self) -> VehicleState:
@@ -164,7 +162,11 @@ class Rider:
         # Slow down near obstacles: probe ahead and to the sides.
         c, s = np.cos(st.yaw), np.sin(st.yaw)
         ahead = np.array([[st.x + d * c, st.y + d * s] for d in (1.0, 2.0)])
+        here = np.array([st.x, st.y])
         near = self.world.blocked(ahead)
+        if self.walkers is not None:
+            self.walkers.step(dt, here)
+            near |= self.walkers.blocks(here, ahead)
         if near[1]:
             v_cmd *= 0.5
         if near[0]:
@@ -185,7 +187,8 @@ class Rider:
         omega = float(st.omega + np.clip(w_cmd - st.omega, -cfg.max_turn_accel * dt, cfg.max_turn_accel * dt))
         yaw = _wrap(st.yaw + omega * dt)
         nx, ny = st.x + v * np.cos(yaw) * dt, st.y + v * np.sin(yaw) * dt
-        if self.world.blocked(np.array([nx, ny])):
+        to = np.array([nx, ny])
+        if self.world.blocked(to) or (self.walkers is not None and self.walkers.blocks(here, to)):
             # Never through a solid object: stay, and turn towards the path.
             v, nx, ny = 0.0, st.x, st.y
             omega = float(np.clip(cfg.heading_gain * err, -cfg.max_turn_rate, cfg.max_turn_rate))
