@@ -107,7 +107,9 @@ class Walkers:
         self.lateral = np.zeros(n)
         self.radius = rng.uniform(0.22, 0.3, size=n)
         self.height = rng.uniform(1.5, 1.9, size=n)
-        self.color = np.clip(rng.normal([90, 70, 100], 35, size=(n, 3)), 0, 255).astype(np.uint8)
+        # The standing people's purple: a segmenter trained on the city reads them as people
+        # (with clothes of every colour, sd 35, the shipped one read most as building).
+        self.color = np.clip(rng.normal([80, 60, 120], 8, size=(n, 3)), 0, 255).astype(np.uint8)
         self.xy = np.zeros((n, 2))
         self._place()
 
