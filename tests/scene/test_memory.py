@@ -60,3 +60,29 @@ def test_out_of_view_waypoints_are_scored_from_memory():
     with_mem = est.estimate_batch(past[None], trav, [now], memory=mem)
     without = est.estimate_batch(past[None], trav, [now])
     assert without.likelihood[0, 0] == 0.5 and with_mem.likelihood[0, 0] == 0.0
+
+
+def test_ground_behind_an_occluder_is_not_remembered_as_the_occluder():
+    """A person 3 m ahead fills the image's centre columns above their foot: without the
+    free-space rows the memory writes the person onto the ground behind them (a blocked shadow);
+    with them, that ground stays unknown, and only the margin beyond the foot is the person's."""
+    cam = _cam(0, 0, 0.0)
+    ((foot_u, foot_v),) = cam.project(np.array([[3.0, 0.0]]))[0]
+    band = slice(int(foot_u) - 10, int(foot_u) + 10)
+    row = int(np.floor(foot_v))  # the first non-ground pixel from the bottom: the foot's
+    trav = np.ones((240, 320), np.float32)
+    trav[: row + 1, band] = 0.0
+    free = np.full(320, -1.0, np.float32)
+    free[band] = row
+    points = np.array([[6.0, 0.0], [3.2, 0.0], [2.0, 0.0], [6.0, 2.0]])
+    plain = GroundMemory(MemoryConfig(resolution=0.1))
+    plain.add(trav, cam, 0.0)
+    val, known = plain.lookup(points)
+    assert known.all() and val[0] == 0.0  # the shadow
+    aware = GroundMemory(MemoryConfig(resolution=0.1))
+    aware.add(trav, cam, 0.0, free, margin=0.5)
+    val, known = aware.lookup(points)
+    assert known.tolist() == [False, True, True, True]
+    np.testing.assert_allclose(val[1:], [0.0, 1.0, 1.0])
+    with pytest.raises(DataError, match="free-space rows"):
+        aware.add(trav, cam, 1.0, free[:10], margin=0.5)

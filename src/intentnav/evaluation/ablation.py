@@ -220,7 +220,9 @@ def fuse_in_time_order(
         )
         samples[i], acceptance[i] = res.samples[0], res.acceptance_rate[0]
         if memory is not None:
-            memory.add(scene.map(i), scene.cameras[i], float(windows.extras["time"][i]))
+            rows = None if free is None else free[scene.map_index[i]]
+            stamp = float(windows.extras["time"][i])
+            memory.add(scene.map(i), scene.cameras[i], stamp, rows, est.trav_cfg.occlusion_margin)
     return samples, acceptance, truth
 
 

@@ -361,11 +361,11 @@ class IntentStream:
             self.segmented += 1
             vehicle = None if self.memory is None else self._vehicle_at(job.stamp)
         if vehicle is not None:
-            self._remember(job, trav, vehicle)
+            self._remember(job, trav, free, vehicle)
         if self.on_frame is not None:
             self.on_frame()
 
-    def _remember(self, job: _Pending, trav: np.ndarray, vehicle: np.ndarray) -> None:
+    def _remember(self, job: _Pending, trav: np.ndarray, free: np.ndarray | None, vehicle: np.ndarray) -> None:
         """Add a segmented frame to the ground memory (a frame whose pose had not arrived
         when it was segmented, or that is older than the memory's newest, is not added)."""
         assert self._info is not None
@@ -375,7 +375,7 @@ class IntentStream:
             camera = Camera.from_matrices(job.K, pose[:3, :3], pose[:3, 3], width, height)
             with self._memory_lock:
                 if self.memory is not None and job.stamp >= self.memory.time:
-                    self.memory.add(trav, camera, job.stamp)
+                    self.memory.add(trav, camera, job.stamp, free, self.cfg.occlusion_margin)
         except DataError as exc:
             with self._lock:
                 self._problem("memory", f"frame not remembered: {one_line(str(exc))}")

@@ -6,7 +6,10 @@ nearest one) and fused over frames as a weighted mean. An observation's weight i
 1 / (1 + (d / ``falloff``)^2) for a cell d metres from the camera (far ground covers few
 pixels and is segmented less reliably), and all weights halve every ``half_life`` seconds,
 so recent, near views dominate and old ones fade. A cell whose weight fell below
-``min_weight`` (or was never seen) is unknown. Memory is bounded: the grid covers
+``min_weight`` (or was never seen) is unknown. Given the frame's free-space rows
+(``traversability.free_space_rows``), ground more than ``margin`` metres beyond a column's
+occluder foot is not remembered: its pixel shows the occluder (a person walking ahead would
+otherwise leave a blocked shadow on the ground behind them). Memory is bounded: the grid covers
 ``radius`` metres around the newest camera and is recentred (shifted by whole cells, what
 falls off is forgotten) when the camera moves more than a quarter of it.
 
@@ -75,11 +78,22 @@ class GroundMemory:
             value[dst], weight[dst] = self.value[src], self.weight[src]
         self.value, self.weight, self.origin = value, weight, self.origin + shift * res
 
-    def add(self, traversability: np.ndarray, camera: Camera, stamp: float) -> None:
-        """Fuse one frame: its (H, W) P(traversable) map, the camera that took it, its stamp."""
+    def add(
+        self,
+        traversability: np.ndarray,
+        camera: Camera,
+        stamp: float,
+        free_space: np.ndarray | None = None,
+        margin: float = 0.0,
+    ) -> None:
+        """Fuse one frame: its (H, W) P(traversable) map, the camera that took it, its stamp;
+        optionally its (W,) free-space rows (-1: no occluder) and the occlusion margin (metres),
+        so that ground hidden behind an occluder is left out as the scorer leaves it out."""
         trav = np.asarray(traversability, dtype=np.float32)
         if trav.shape != (camera.height, camera.width):
             raise DataError(f"memory: map {trav.shape} does not match the camera")
+        if free_space is not None and np.shape(free_space) != (camera.width,):
+            raise DataError(f"memory: free-space rows {np.shape(free_space)} do not match the width {camera.width}")
         if camera.t is None:
             raise DataError("memory: the camera needs a metric pose (K, R, t)")
         if stamp < self.time:
@@ -94,7 +108,9 @@ class GroundMemory:
             self.weight *= decay
         self.time = stamp
         g = camera.relative_to(self.origin)
-        pix, _, visible = project_ground(self._cells, g, camera.width, camera.height)
+        pix, depth, visible = project_ground(self._cells, g, camera.width, camera.height)
+        if free_space is not None:
+            visible &= ~_occluded(pix, depth, g, np.asarray(free_space, dtype=np.float64), margin)
         if not visible.any():
             return
         u = np.floor(pix[visible, 0] + 0.5).astype(np.int64)
@@ -118,3 +134,19 @@ class GroundMemory:
         known = w > max(self.cfg.min_weight, 1e-12)
         out[known] = np.clip(self.value[i[known], j[known]] / w[known], 0.0, 1.0)  # rounding
         return out, known
+
+
+def _occluded(pix: np.ndarray, depth: np.ndarray, g: np.ndarray, rows: np.ndarray, margin: float) -> np.ndarray:
+    """Ground points (pixels (..., 2), depths (...,)) that lie above their column's first
+    non-ground pixel and more than ``margin`` metres deeper than that pixel's bottom edge on
+    the ground (``traversability._score_point``'s test); ``g`` the points' metric homography."""
+    width = len(rows)
+    ok = np.isfinite(pix).all(-1)
+    u = np.clip(np.floor(np.where(ok, pix[..., 0], 0.0) + 0.5), 0, width - 1).astype(np.int64)
+    v = np.floor(np.where(ok, pix[..., 1], 0.0) + 0.5)
+    foot = np.c_[np.arange(width), rows + 0.5, np.ones(width)] @ np.linalg.inv(g).T  # (W, 3) on the ground
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = foot[:, :2] / foot[:, 2:]
+    foot_depth = xy @ g[2, :2] + g[2, 2]
+    r = rows[u]
+    return ok & (r >= 0) & (v < r) & (foot_depth[u] > 0) & (depth > foot_depth[u] + margin)
