@@ -77,6 +77,11 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     # the footprint only lowers scores: it zeroes every true waypoint the paper's rule does, and maybe more
     fp = t["options"][f"footprint {ablation.FOOTPRINT:g} m"]
     assert fp["truth_zero"] >= t["options"]["paper"]["truth_zero"]
+    # two processes sharing the options give the same rows (every option draws from its own seed)
+    t2 = scene_options.run(tmp_path / "res2", out, seeds=(0,), jobs=2)
+    assert list(t2["options"]) == list(t["options"])
+    for name, o in t["options"].items():
+        assert t2["options"][name]["runs"][0]["metrics"] == o["runs"][0]["metrics"], name
     g = scene_options.run(tmp_path / "res", out, seeds=(0,), model="gan")
     assert g["model"] == "gan" and (tmp_path / "res" / "scene_options_gan.md").is_file()
     # the report's ablation and its stage outputs

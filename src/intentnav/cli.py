@@ -342,6 +342,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             args.models[0],
             split=args.split,
             segmentation=args.segmentation,
+            jobs=args.jobs,
         )
     elif args.suite == "online":
         online.run(args.results, args.cache, args.checkpoint or CHECKPOINTS["online"], args.ros_seconds)

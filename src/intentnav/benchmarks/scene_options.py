@@ -21,6 +21,8 @@ import numpy as np
 from intentnav.benchmarks.runner import one_thread, write_table
 from intentnav.errors import ConfigError
 
+K = 20  # samples per window
+
 
 def depth_check(bag: Path, windows: Any, scene: Any) -> dict[str, Any]:
     """The free-space boundary's depth from the camera geometry against the bag's rendered
@@ -82,13 +84,13 @@ def run(
     model: str = "flow",
     split: str = "test",
     segmentation: Path | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
+    """The table (see the module docstring); ``jobs`` processes share the seeds' options."""
     from intentnav.data.rosbag import BagDataset
     from intentnav.evaluation import ablation
-    from intentnav.evaluation.experiments import reproduce_checkpoint
     from intentnav.metrics import scene_violations
-    from intentnav.model.training import load_model
-    from intentnav.sim.world import WorldConfig, build_world
+    from intentnav.process import map_with_progress
     from intentnav.viz.figures import beta_figure
 
     out = Path(reproduce_out)
@@ -98,7 +100,7 @@ def run(
     if split not in ("val", "test"):
         raise ConfigError(f"scene-options runs on the val or the test bag, not {split!r}")
     one_thread()
-    world = build_world(WorldConfig(**json.loads(stage.read_text())["inputs"]["record"]["world"]))
+    world = _world(out)
     ds = BagDataset(out / "dataset" / "cache")
     windows = ds.load(split)
     seg = Path(segmentation) if segmentation is not None else out / "segment"
@@ -106,11 +108,10 @@ def run(
     oracle = ds.scene_inputs(split, windows, seg / "oracle")
     if scene.free_space is None or oracle.free_space is None:
         raise ConfigError(f"{seg}: no free-space rows (free_{split}.npy); re-run `intentnav segment` into it")
-    train = ds.load("train")
     hidden = ablation.hidden_truth(windows, oracle, ablation.ALL.occlusion_margin)
     meta = json.loads((out / "dataset" / "cache" / "meta.json").read_text())
     bag = out / "simulate" / "bags" / Path(meta["splits"][split]["bags"][0]["bag"]).name  # the split's bag, here
-    k = 20
+    k = K
     table: dict[str, Any] = {
         "model": model,
         "split": split,
@@ -122,27 +123,21 @@ def run(
         "truth_violations": scene_violations(windows.future[:, None], windows.past[:, -1], world.blocked),
         "depth_check": depth_check(bag, windows, scene) if bag.exists() else {"available": False},
     }
+    names = list(ablation.options(split))
+    parts = [names[:1] + names[1::2], names[:1] + names[2::2]] if jobs > 1 else [names]
+    work = [(str(out), str(seg), split, seed, model, part, i == 0) for seed in seeds for i, part in enumerate(parts)]
+    total = sum(len(w[5]) for w in work)
+    got = map_with_progress(_part, work, jobs, total, f"scene options on the {split} bag", "option")
     rows: dict[str, list[dict[str, Any]]] = {}
-    for seed in seeds:
-        motion = load_model(reproduce_checkpoint(out, model, seed))
-
-        def say(line: str, s: int = seed) -> None:
-            print(f"seed {s} {line}", flush=True)
-
-        got, _ = ablation.run_options(
-            motion,
-            windows,
-            scene,
-            train,
-            seed,
-            ablation.options(split),
-            world.blocked,
-            hidden,
-            k,
-            progress=say,
-        )
-        for name, row in got.items():
-            rows.setdefault(name, []).append(row)
+    for seed in seeds:  # in the options' own order, seed by seed
+        mine = {
+            name: row
+            for (_, _, _, s_, *_), part in zip(work, got, strict=True)
+            if s_ == seed
+            for name, row in part.items()
+        }
+        for name in names:
+            rows.setdefault(name, []).append(mine[name])
     table["options"] = {name: ablation.summary(r) for name, r in rows.items()}
     name = "scene_options" + ("_val" if split == "val" else "") + ("" if model == "flow" else f"_{model}")
     beta_figure(
@@ -164,6 +159,51 @@ def run(
         replace_block(Path("README.md"), "scene-options-results", head + "\n\n" + "\n".join(lines[4:]).strip())
     print("\n".join(lines))
     return table
+
+
+def _world(out: Path) -> Any:
+    """The simulated city that ``intentnav reproduce`` recorded its bags in."""
+    from intentnav.sim.world import WorldConfig, build_world
+
+    return build_world(
+        WorldConfig(**json.loads((out / "simulate" / "stage.json").read_text())["inputs"]["record"]["world"])
+    )
+
+
+def _part(job: tuple[str, str, str, int, str, list[str], bool]) -> dict[str, dict[str, Any]]:
+    """Some options (the paper's rule first: recovery is measured against it) for one seed's
+    model, in a worker process; the paper's row is returned by the seed's first part only."""
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation import ablation
+    from intentnav.evaluation.experiments import reproduce_checkpoint
+    from intentnav.model.training import load_model
+    from intentnav.process import report_progress
+
+    one_thread()
+    out_s, seg_s, split, seed, model, names, first = job
+    out, seg = Path(out_s), Path(seg_s)
+    world = _world(out)
+    ds = BagDataset(out / "dataset" / "cache")
+    windows = ds.load(split)
+    scene = ds.scene_inputs(split, windows, seg / "builtin")
+    oracle = ds.scene_inputs(split, windows, seg / "oracle")
+    hidden = ablation.hidden_truth(windows, oracle, ablation.ALL.occlusion_margin)
+    chosen = {name: o for name, o in ablation.options(split).items() if name in names}
+    rows, _ = ablation.run_options(
+        load_model(reproduce_checkpoint(out, model, seed)),
+        windows,
+        scene,
+        ds.load("train"),
+        seed,
+        chosen,
+        world.blocked,
+        hidden,
+        K,
+        progress=lambda _: report_progress(),
+    )
+    if not first:
+        rows.pop("paper")
+    return rows
 
 
 def _markdown(t: dict[str, Any]) -> list[str]:

@@ -168,7 +168,13 @@ def options(split: str = "test") -> dict[str, Option]:
         for spacing in (PATH_SPACING, 0.5, 1.0, 2.0):
             if spacing != c.path_spacing:
                 out[f"all, path {spacing:g} m"] = replace(c, path_spacing=spacing)
+        for margin in (0.25, 0.5, 1.0):
+            if margin != c.occlusion_margin:
+                out[f"all, occlusion {margin:g} m"] = replace(c, occlusion_margin=margin)
         out["all but prior"] = replace(c, prior="")
+        out["all but footprint"] = replace(c, footprint=0.0)
+        out["all but path"] = replace(c, path_spacing=0.0)
+        out["all but footprint and path"] = replace(c, footprint=0.0, path_spacing=0.0)
     return out
 
 
