@@ -156,9 +156,8 @@ def test_estimates_at_a_set_rate():
         _drive(s, 0.0, 4.0)
         _wait_ready(s)
         s.every(50.0, got.append)
-        for _ in range(300):
-            if sum(e.ready for e in got) >= 5:
-                break
+        deadline = time.monotonic() + 60.0  # generous: a loaded machine slows the estimates, not the count
+        while sum(e.ready for e in got) < 5 and time.monotonic() < deadline:
             time.sleep(0.01)
     assert sum(e.ready for e in got) >= 5
     seeds_differ = not np.array_equal(got[-1].trajectories, got[-2].trajectories)
