@@ -399,12 +399,24 @@ class Pipeline:
             from intentnav.process import map_with_progress
 
             names = list(ablation_options())
-            # Each part starts with the paper's rule (the recovery rates are measured against
-            # it); every option draws from the same seed, so the split does not change a row.
-            parts = [["paper", *names[1:][i :: self.cfg.jobs]] for i in range(min(self.cfg.jobs, len(names) - 1))]
-            jobs = [(str(ds.cache), str(self.out), seed, self.cfg.k, part, i == 0) for i, part in enumerate(parts)]
+            parts = ablation.split_options(names, self.cfg.jobs)
+            seg = self.out / "segment"
+            jobs = [
+                (
+                    str(self.out),
+                    str(seg),
+                    "test",
+                    "flow",
+                    seed,
+                    self.cfg.k,
+                    part,
+                    i == 0,
+                    ("paper", "all") if i == 0 else ("all",),
+                )
+                for i, part in enumerate(parts)
+            ]
             got = map_with_progress(
-                _ablation_part,
+                ablation.run_reproduce_part,
                 jobs,
                 self.cfg.jobs,
                 len(names) + len(parts) - 1,  # every part runs the paper's rule
@@ -417,7 +429,7 @@ class Pipeline:
             test = ds.load("test")
             scene = ds.scene_inputs("test", test, self.out / "segment" / "builtin")
             oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
-            hidden = ablation.hidden_truth(test, oracle, ablation.ALL.occlusion_margin)
+            hidden = ablation.hidden_truth(test, oracle, ablation.HIDDEN_MARGIN)
             cases, kinds = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
             with atomic_path(folder / "cases.npz") as tmp:
                 np.savez(tmp, index=cases, kind=kinds, paper=kept["paper"][cases], all=kept["all"][cases])
@@ -496,46 +508,6 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
 
     run = train_run(CONFIGS[kind].from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
-
-
-def _ablation_part(job: tuple[str, str, int, int, list[str], bool]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Some options of the report's ablation (the paper's rule first) for the flow of ``seed``,
-    in a worker process: their rows and the samples of "paper" and "all" among them."""
-    import torch
-
-    from intentnav.data.rosbag import BagDataset
-    from intentnav.evaluation import ablation
-    from intentnav.evaluation.experiments import reproduce_checkpoint
-    from intentnav.model.training import load_model
-    from intentnav.process import report_progress
-    from intentnav.sim.world import WorldConfig, build_world
-
-    torch.set_num_threads(1)
-    cache, out, seed, k, names, first = job
-    ds = BagDataset(Path(cache))
-    record = json.loads((Path(out) / "simulate" / "stage.json").read_text())["inputs"]["record"]
-    world = build_world(WorldConfig(**record["world"]))
-    test = ds.load("test")
-    scene = ds.scene_inputs("test", test, Path(out) / "segment" / "builtin")
-    oracle = ds.scene_inputs("test", test, Path(out) / "segment" / "oracle")
-    hidden = ablation.hidden_truth(test, oracle, ablation.ALL.occlusion_margin)
-    chosen = {name: o for name, o in ablation_options().items() if name in names}
-    rows, kept = ablation.run_options(
-        load_model(reproduce_checkpoint(Path(out), "flow", seed)),
-        test,
-        scene,
-        ds.load("train"),
-        seed,
-        chosen,
-        world.blocked,
-        hidden,
-        k,
-        keep=("paper", "all") if first else ("all",),
-        progress=lambda _: report_progress(),
-    )
-    if not first:
-        rows.pop("paper")  # the first part's copy is the one kept
-    return rows, kept
 
 
 def evaluate_seeds(

@@ -107,6 +107,28 @@ def test_an_option_says_what_it_turns_on():
         "footprint 0.35 m + prior fallback floor 0.5"
     )
     assert Option(beta=2.0, occlusion=True, occlusion_margin=1.0).describe() == "occlusion 1 m + beta 2"
+    assert Option(prior="product", prior_bandwidth=1.5).describe() == "prior product floor 0.2 bandwidth 1.5 m"
+
+
+def test_the_validation_grid_moves_one_constant_of_all_at_a_time_and_parts_keep_every_option():
+    from dataclasses import asdict
+
+    from intentnav.evaluation.ablation import ALL, GRID_CENTRE, options, split_options
+
+    grid = options("val")
+    assert grid["all"] == ALL and grid["centre"] == GRID_CENTRE and set(options("test")) <= set(grid)
+    for name, o in grid.items():
+        if name.startswith(("centre, ", "centre but ")) or name == "all":
+            moved = {f for f, v in asdict(o).items() if v != asdict(GRID_CENTRE)[f]}
+            assert len(moved) == 1, (name, moved)
+    descriptions = [o.describe() for o in grid.values()]
+    assert len(set(descriptions)) == len(descriptions)  # no row is another one again
+    names = list(grid)
+    for n in (1, 2, 3):
+        parts = split_options(names, n)
+        assert len(parts) == n and all(p[0] == "paper" for p in parts)
+        assert sorted(x for p in parts for x in p[1:]) == sorted(names[1:])
+    assert split_options(["paper"], 2) == [["paper"]]
 
 
 def test_the_footprint_kernel_equals_scoring_each_circle_point():

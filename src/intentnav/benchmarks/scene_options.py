@@ -100,7 +100,7 @@ def run(
     if split not in ("val", "test"):
         raise ConfigError(f"scene-options runs on the val or the test bag, not {split!r}")
     one_thread()
-    world = _world(out)
+    world = ablation.reproduce_world(out)
     ds = BagDataset(out / "dataset" / "cache")
     windows = ds.load(split)
     seg = Path(segmentation) if segmentation is not None else out / "segment"
@@ -108,7 +108,7 @@ def run(
     oracle = ds.scene_inputs(split, windows, seg / "oracle")
     if scene.free_space is None or oracle.free_space is None:
         raise ConfigError(f"{seg}: no free-space rows (free_{split}.npy); re-run `intentnav segment` into it")
-    hidden = ablation.hidden_truth(windows, oracle, ablation.ALL.occlusion_margin)
+    hidden = ablation.hidden_truth(windows, oracle, ablation.HIDDEN_MARGIN)
     meta = json.loads((out / "dataset" / "cache" / "meta.json").read_text())
     bag = out / "simulate" / "bags" / Path(meta["splits"][split]["bags"][0]["bag"]).name  # the split's bag, here
     k = K
@@ -124,18 +124,18 @@ def run(
         "depth_check": depth_check(bag, windows, scene) if bag.exists() else {"available": False},
     }
     names = list(ablation.options(split))
-    parts = [names[:1] + names[1::2], names[:1] + names[2::2]] if jobs > 1 else [names]
-    work = [(str(out), str(seg), split, seed, model, part, i == 0) for seed in seeds for i, part in enumerate(parts)]
-    total = sum(len(w[5]) for w in work)
-    got = map_with_progress(_part, work, jobs, total, f"scene options on the {split} bag", "option")
+    work = [
+        (str(out), str(seg), split, model, seed, K, part, i == 0, ())
+        for seed in seeds
+        for i, part in enumerate(ablation.split_options(names, 2 if jobs > 1 else 1))
+    ]
+    total = sum(len(w[6]) for w in work)
+    got = map_with_progress(
+        ablation.run_reproduce_part, work, jobs, total, f"scene options on the {split} bag", "option"
+    )
     rows: dict[str, list[dict[str, Any]]] = {}
     for seed in seeds:  # in the options' own order, seed by seed
-        mine = {
-            name: row
-            for (_, _, _, s_, *_), part in zip(work, got, strict=True)
-            if s_ == seed
-            for name, row in part.items()
-        }
+        mine = {name: row for w, (part, _) in zip(work, got, strict=True) if w[4] == seed for name, row in part.items()}
         for name in names:
             rows.setdefault(name, []).append(mine[name])
     table["options"] = {name: ablation.summary(r) for name, r in rows.items()}
@@ -161,51 +161,6 @@ def run(
     return table
 
 
-def _world(out: Path) -> Any:
-    """The simulated city that ``intentnav reproduce`` recorded its bags in."""
-    from intentnav.sim.world import WorldConfig, build_world
-
-    return build_world(
-        WorldConfig(**json.loads((out / "simulate" / "stage.json").read_text())["inputs"]["record"]["world"])
-    )
-
-
-def _part(job: tuple[str, str, str, int, str, list[str], bool]) -> dict[str, dict[str, Any]]:
-    """Some options (the paper's rule first: recovery is measured against it) for one seed's
-    model, in a worker process; the paper's row is returned by the seed's first part only."""
-    from intentnav.data.rosbag import BagDataset
-    from intentnav.evaluation import ablation
-    from intentnav.evaluation.experiments import reproduce_checkpoint
-    from intentnav.model.training import load_model
-    from intentnav.process import report_progress
-
-    one_thread()
-    out_s, seg_s, split, seed, model, names, first = job
-    out, seg = Path(out_s), Path(seg_s)
-    world = _world(out)
-    ds = BagDataset(out / "dataset" / "cache")
-    windows = ds.load(split)
-    scene = ds.scene_inputs(split, windows, seg / "builtin")
-    oracle = ds.scene_inputs(split, windows, seg / "oracle")
-    hidden = ablation.hidden_truth(windows, oracle, ablation.ALL.occlusion_margin)
-    chosen = {name: o for name, o in ablation.options(split).items() if name in names}
-    rows, _ = ablation.run_options(
-        load_model(reproduce_checkpoint(out, model, seed)),
-        windows,
-        scene,
-        ds.load("train"),
-        seed,
-        chosen,
-        world.blocked,
-        hidden,
-        K,
-        progress=lambda _: report_progress(),
-    )
-    if not first:
-        rows.pop("paper")
-    return rows
-
-
 def _markdown(t: dict[str, Any]) -> list[str]:
     from intentnav.evaluation import ablation
 
@@ -229,9 +184,16 @@ def _markdown(t: dict[str, Any]) -> list[str]:
         + "`.",
         "",
         f"The rider passes behind something (true waypoints the ground-truth labels show hidden behind a non-ground "
-        f"object that is not a structure, more than {ablation.ALL.occlusion_margin:g} m beyond the occluder's "
+        f"object that is not a structure, more than {ablation.HIDDEN_MARGIN:g} m beyond the occluder's "
         f"foot): {hid['waypoints']:.2%} of true waypoints, in {hid['windows']:.1%} of windows.",
     ]
+    lines.append(f"*all*: {ablation.ALL.describe()}.")
+    if val:
+        lines[-1] += (
+            f' *centre*: {ablation.GRID_CENTRE.describe()}; the rows "centre, ..." and "centre but ..." move '
+            'one of its constants at a time, and *all* is the best of them by the rule "no selection (random, '
+            "mean, min_k) worse than the paper's rule, then the best min_k\"."
+        )
     if dc.get("available"):
         lines.append(
             f"Free-space boundary against the bag's depth images: over {dc['columns']} columns of {dc['frames']} "

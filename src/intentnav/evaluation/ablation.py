@@ -28,9 +28,11 @@ it recovers (scores above 0) — all of them, and those hidden behind an occlude
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -43,6 +45,9 @@ from intentnav.model.motion import MotionModel
 from intentnav.scene.memory import GroundMemory
 from intentnav.scene.prior import PriorConfig, TrackPrior
 from intentnav.scene.traversability import TraversabilityConfig, waypoint_likelihood
+
+if TYPE_CHECKING:
+    from intentnav.sim.world import World
 
 PATH_SPACING = 0.25  # metres
 
@@ -69,7 +74,8 @@ class Option:
             f"footprint {self.footprint:g} m" if self.footprint else "",
             ("memory" + (f" trust {self.memory_trust:g}" if self.memory_trust != 1.0 else "")) if self.memory else "",
             f"occlusion {self.occlusion_margin:g} m" if self.occlusion else "",
-            f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "",
+            (f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "")
+            + (f" bandwidth {self.prior_bandwidth:g} m" if self.prior and self.prior_bandwidth != 0.5 else ""),
             f"beta {self.beta:g}" if self.beta != 1.0 else "",
         ]
         return " + ".join(p for p in parts if p) or "the paper's rule"
@@ -92,29 +98,32 @@ class Option:
 FOOTPRINT = 0.35  # metres
 
 # Each option's constants were chosen on the validation bag (`benchmark scene-options --split
-# val`, seeds 0 and 1, benchmarks/results/scene_options_val.md). Each option alone: path 0.25 m
-# -0.1 % min_20 ADE against no scene, memory -1.6 %, occlusion +0.5-0.6 % at every margin (the
-# validation bag has no true waypoint behind an occluder; 1 m lifts the fewest non-traversable
-# readings), prior fallback with floor 0.5 -1.7 %; a product prior gains more min_k (floor 0.5:
-# -7.9 %, floor 0.8: -5.3 %) but worsens the random sample (+9.5 %, +2.5 % against the paper's
-# rule). Everything on, the constants follow the rule "no selection (random, mean, min_k) worse
-# than the paper's rule, then the best min_k": a fully trusted memory lets turn-backs out of view
-# through (random +4 %), so the memory counts a quarter against the unseen 0.5 (the rule ranks
-# 0.25 above 0.1 by a thousandth of min_20 ADE, within noise: DEVELOPERS.md); the path check
-# every 0.25 m costs min_k beside the footprint, so only segments longer than 1 m are checked
-# inside; beta 1 (soft acceptance at 0.5 worsens the random sample). That combination also wins
-# the rule over every partial one (footprint + prior: min_20 ADE 0.304 against its 0.302).
-ALL = Option(
+# val`, flow seeds 0-2, benchmarks/results/scene_options_val.md). On the bags with walkers
+# (session 21) the rider follows people and the true future runs behind and through them:
+# occlusion at 0.25 m is the best single option (min_20 ADE +6.7 % against no scene, the
+# paper's rule +12.9 %; 1 m +12.6 %), and every footprint reads the walker beside or ahead of a
+# waypoint (+38 to +60 % alone), so the combination leaves it out. A fully trusted memory lets
+# turn-backs out of view through, so it counts a quarter against the unseen 0.5, and the path
+# check inside the combination only looks at segments longer than 1 m. That is GRID_CENTRE; the
+# validation grid moves one of its constants at a time ("centre, ..." and "centre but ...") and
+# ALL is its best row by the rule "no selection (random, mean, min_k) worse than the paper's
+# rule, then the best min_k": soft acceptance at beta 0.5 (min_20 ADE 0.267 against the
+# centre's 0.269, random 0.757 against 0.762; DEVELOPERS.md has the table).
+GRID_CENTRE = Option(
     path_spacing=1.0,
-    footprint=FOOTPRINT,
     memory=True,
     memory_trust=0.25,
     occlusion=True,
-    occlusion_margin=1.0,
+    occlusion_margin=0.25,
     prior="fallback",
     prior_floor=0.5,
-    beta=1.0,
 )
+ALL = replace(GRID_CENTRE, beta=0.5)
+
+# What counts as a true waypoint *hidden* behind an occluder (``hidden_truth``): more than this
+# far beyond the occluder's foot, so a waypoint where a walker stands now is not counted. The
+# definition of the measurement, not a constant of any option.
+HIDDEN_MARGIN = 1.0  # metres
 
 
 # Soft acceptance's trade-off curve: beside 0 (no scene) and 1 (the paper's rule).
@@ -124,7 +133,7 @@ BETAS = (0.25, 0.5, 1.5, 2.0, 3.0)
 def options(split: str = "test") -> dict[str, Option]:
     """Option name -> Option; "paper" is the paper's rule, "all" every option on (the
     combination the validation bag picks). The validation bag also gets the grids the constants
-    and the combination are picked from."""
+    and the combination are picked from ("centre": GRID_CENTRE; "all" is among its moves)."""
     c = ALL
     out = {
         "paper": Option(),
@@ -138,7 +147,7 @@ def options(split: str = "test") -> dict[str, Option]:
         "all": c,
     }
     if split == "val":
-        for m in (0.25, 0.5, 1.0):
+        for m in (0.1, 0.25, 0.5, 1.0):
             out.setdefault(f"occlusion {m:g} m", Option(occlusion=True, occlusion_margin=m))
         out.pop(f"prior {c.prior} floor {c.prior_floor:g}")  # in the grid below, in its order
         for mode in TraversabilityConfig.COMBINE:
@@ -148,33 +157,28 @@ def options(split: str = "test") -> dict[str, Option]:
                         continue  # max and fallback: the floor only matters where nothing else is known
                     name = f"prior {mode} floor {floor:g}" + (f" bandwidth {bw:g} m" if bw != 0.5 else "")
                     out.setdefault(name, Option(prior=mode, prior_floor=floor, prior_bandwidth=bw))
-        for r in (0.25, 0.45):
+        for r in (0.15, 0.25, 0.45):
             out[f"footprint {r:g} m"] = Option(footprint=r)
-        fp = Option(footprint=FOOTPRINT)
-        out["footprint + path"] = replace(fp, path_spacing=PATH_SPACING)
-        out["footprint + memory"] = replace(fp, memory=True)
-        out["footprint + occlusion"] = replace(fp, occlusion=True, occlusion_margin=c.occlusion_margin)
-        out["footprint + prior"] = replace(fp, prior=c.prior, prior_floor=c.prior_floor)
-        out["footprint + prior + occlusion"] = replace(
-            out["footprint + prior"], occlusion=True, occlusion_margin=c.occlusion_margin
-        )
-        # every option on, one constant moved at a time (its own value is the "all" row)
-        for beta in (0.5, 1.0, 2.0):
-            if beta != c.beta:
-                out[f"all, beta {beta:g}"] = replace(c, beta=beta)
-        for trust in (0.1, 0.25, 0.5, 1.0):
-            if trust != c.memory_trust:
-                out[f"all, memory trust {trust:g}"] = replace(c, memory_trust=trust)
-        for spacing in (PATH_SPACING, 0.5, 1.0, 2.0):
-            if spacing != c.path_spacing:
-                out[f"all, path {spacing:g} m"] = replace(c, path_spacing=spacing)
-        for margin in (0.25, 0.5, 1.0):
-            if margin != c.occlusion_margin:
-                out[f"all, occlusion {margin:g} m"] = replace(c, occlusion_margin=margin)
-        out["all but prior"] = replace(c, prior="")
-        out["all but footprint"] = replace(c, footprint=0.0)
-        out["all but path"] = replace(c, path_spacing=0.0)
-        out["all but footprint and path"] = replace(c, footprint=0.0, path_spacing=0.0)
+        # every option on, one constant moved at a time from the grid's centre
+        c = GRID_CENTRE
+        out["centre"] = c
+        moved = [
+            *((f"beta {b:g}", replace(c, beta=b)) for b in (0.5, 2.0)),
+            *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.25, 0.5, 1.0)),
+            *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 1.0, 2.0)),
+            *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.25, 0.5, 1.0)),
+            *((f"footprint {r:g} m", replace(c, footprint=r)) for r in (0.15, FOOTPRINT)),
+            *((f"prior {m} floor 0.5", replace(c, prior=m, prior_floor=0.5)) for m in ("fallback", "max")),
+        ]
+        out.update({f"centre, {name}": o for name, o in moved if o not in (c, ALL)})
+        off = {
+            "prior": replace(c, prior=""),
+            "path": replace(c, path_spacing=0.0),
+            "memory": replace(c, memory=False),
+            "occlusion": replace(c, occlusion=False),
+            "footprint": replace(c, footprint=0.0),
+        }
+        out.update({f"centre but {name}": o for name, o in off.items() if o not in (c, ALL)})
     return out
 
 
@@ -471,3 +475,60 @@ def fuse_by_moment(
             )
             samples[idx], acceptance[idx] = res.samples, res.acceptance_rate
     return samples, acceptance
+
+
+def reproduce_world(out: Path) -> World:
+    """The simulated city an ``intentnav reproduce`` output folder ``out`` recorded its bags in."""
+    from intentnav.sim.world import WorldConfig, build_world
+
+    record = json.loads((Path(out) / "simulate" / "stage.json").read_text())["inputs"]["record"]
+    return build_world(WorldConfig(**record["world"]))
+
+
+def run_reproduce_part(
+    job: tuple[str, str, str, str, int, int, list[str], bool, tuple[str, ...]],
+) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
+    """In a worker process (one thread, progress per option): the options ``names`` of
+    ``options(split)`` (the paper's rule first) for the ``model`` of ``seed`` on the ``split``
+    bag of the ``intentnav reproduce`` output ``out``, scored against its world, with the
+    segmentations ``seg``/builtin and ``seg``/oracle (with free-space rows). ``job`` is (out,
+    seg, split, model, seed, k, names, first, keep); the paper's row is returned by the part
+    marked ``first`` only. Returns the rows and the samples of the options named in keep."""
+    import torch
+
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.experiments import reproduce_checkpoint
+    from intentnav.model.training import load_model
+    from intentnav.process import report_progress
+
+    out_s, seg_s, split, model, seed, k, names, first, keep = job
+    torch.set_num_threads(1)
+    out, seg = Path(out_s), Path(seg_s)
+    ds = BagDataset(out / "dataset" / "cache")
+    windows = ds.load(split)
+    scene = ds.scene_inputs(split, windows, seg / "builtin")
+    oracle = ds.scene_inputs(split, windows, seg / "oracle")
+    rows, kept = run_options(
+        load_model(reproduce_checkpoint(out, model, seed)),
+        windows,
+        scene,
+        ds.load("train"),
+        seed,
+        {name: o for name, o in options(split).items() if name in names},
+        reproduce_world(out).blocked,
+        hidden_truth(windows, oracle, HIDDEN_MARGIN),
+        k,
+        keep=keep,
+        progress=lambda _: report_progress(),
+    )
+    if not first:
+        rows.pop("paper")
+    return rows, kept
+
+
+def split_options(names: list[str], parts: int) -> list[list[str]]:
+    """``names`` (the paper's rule first) in up to ``parts`` interleaved parts, each starting
+    with the paper's rule (recovery is measured against it). Every option draws from the same
+    seed, so how the options are split does not change a row."""
+    rest = names[1:]
+    return [[names[0], *rest[i::parts]] for i in range(max(1, min(parts, len(rest))))]
