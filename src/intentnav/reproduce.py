@@ -427,8 +427,8 @@ class Pipeline:
             rows = {name: rows[name] for name in names}
             kept = {name: a for _, part_kept in got for name, a in part_kept.items()}
             test = ds.load("test")
-            scene = ds.scene_inputs("test", test, self.out / "segment" / "builtin")
-            oracle = ds.scene_inputs("test", test, self.out / "segment" / "oracle")
+            scene = ds.scene_inputs("test", test, seg / "builtin")
+            oracle = ds.scene_inputs("test", test, seg / "oracle")
             hidden = ablation.hidden_truth(test, oracle, ablation.HIDDEN_MARGIN)
             cases, kinds = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
             with atomic_path(folder / "cases.npz") as tmp:
