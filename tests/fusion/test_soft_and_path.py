@@ -120,7 +120,8 @@ def test_the_validation_grid_moves_one_constant_of_all_at_a_time_and_parts_keep_
     for name, o in grid.items():
         if name.startswith(("centre, ", "centre but ")) or name == "all":
             moved = {f for f, v in asdict(o).items() if v != asdict(GRID_CENTRE)[f]}
-            assert len(moved) == 1, (name, moved)
+            # what unseen ground scores is one constant: the prior's floor, or without the prior its value
+            assert len(moved) == 1 or moved == {"prior", "unseen"}, (name, moved)
     descriptions = [o.describe() for o in grid.values()]
     assert len(set(descriptions)) == len(descriptions)  # no row is another one again
     names = list(grid)

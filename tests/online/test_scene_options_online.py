@@ -5,7 +5,7 @@ import pytest
 
 from intentnav.cli import main
 from intentnav.errors import DataError
-from intentnav.evaluation.ablation import ALL
+from intentnav.evaluation.ablation import ALL, Option
 from intentnav.online.bagfeed import feed_bag
 from intentnav.online.build import build_stream
 from intentnav.online.stream import OnlineConfig
@@ -24,16 +24,16 @@ def test_prior_round_trips_and_foreign_files_are_refused(tmp_path):
 
 
 def test_stream_with_every_option_on_estimates_along_a_bag(tmp_path, checkpoint, sim_bag):
-    assert OnlineConfig().prior_combine == ALL.prior  # the online default is the ablation's choice
+    assert OnlineConfig().unseen == Option().unseen  # the paper's 0.5 unless asked
     prior = TrackPrior.from_tracks([np.array([[0.0, 0.0]])]).save(tmp_path / "prior.npz")
     cfg = OnlineConfig(
         memory=True, memory_trust=0.5, occlusion=True, occlusion_margin=1.0, footprint_radius=0.35,
-        path_spacing=0.25, beta=0.5, prior=str(prior),
+        path_spacing=0.25, beta=0.5, prior=str(prior), unseen=ALL.unseen,
     )  # fmt: skip
     stream = build_stream(checkpoint, "builtin", k=5, online=cfg, threaded=False)
     t = stream.estimator.trav_cfg
     assert t.occlusion and t.occlusion_margin == 1.0 and t.path_spacing == 0.25 and t.footprint_radius == 0.35
-    assert t.memory_trust == 0.5
+    assert t.memory_trust == 0.5 and t.outside_value == ALL.unseen
     assert stream.prior is not None and stream.estimator.fusion.beta == 0.5
     stats = feed_bag(sim_bag, stream, rate=0.0)
     assert stats.summary()["estimates"] > 5 and stream.problems.total() == 0

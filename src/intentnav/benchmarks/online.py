@@ -4,8 +4,8 @@ Writes ``<results>/online.{json,md}``.
 1. End to end, one thread: every frame of the test bag through ``IntentStream`` in one thread
    (segmentation inside ``add_image``), latency from a frame's arrival to its intentions, and
    the trajectory part alone (resampling, proposals, fusion); once with the paper's rule and
-   once with every scene option on (ground memory, occlusion awareness, the whole-path check,
-   the prior of the cache's training tracks; evaluation.ablation.ALL).
+   once with every scene option on as the validation bag chose them (evaluation.ablation.ALL:
+   ground memory, occlusion awareness, the whole-path check, soft acceptance, unseen ground).
 2. Through ROS 2: ``intentnav ros2`` in its own process, the bag's messages published from a
    second node on loopback at real time for ``ros_seconds``; latency from publishing a frame to
    receiving the status of the intentions computed from it.
@@ -57,14 +57,17 @@ def _stream(checkpoint: Path, threaded: bool, online: Any = None) -> Any:
 
 
 def all_options(cache: Path, folder: Path) -> Any:
-    """The stream's config with every scene option on, as the ablation chose them; the prior
-    from the cache's training tracks, written to ``folder`` (a temporary one)."""
+    """The stream's config with every scene option on, as the ablation chose them; a prior (if
+    the combination has one) from the cache's training tracks, written to ``folder`` (a
+    temporary one)."""
     from intentnav.data.rosbag import BagDataset
     from intentnav.evaluation.ablation import ALL, training_prior
     from intentnav.online.stream import OnlineConfig
 
-    train = BagDataset(cache).load("train")
-    prior = training_prior(train, ALL.prior_floor, ALL.prior_bandwidth).save(Path(folder) / "prior.npz")
+    prior = ""
+    if ALL.prior:
+        train = BagDataset(cache).load("train")
+        prior = str(training_prior(train, ALL.prior_floor, ALL.prior_bandwidth).save(Path(folder) / "prior.npz"))
     return OnlineConfig(
         memory=ALL.memory,
         memory_trust=ALL.memory_trust,
@@ -73,8 +76,9 @@ def all_options(cache: Path, folder: Path) -> Any:
         footprint_radius=ALL.footprint,
         path_spacing=ALL.path_spacing,
         beta=ALL.beta,
-        prior=str(prior),
+        prior=prior,
         prior_combine=ALL.prior or "fallback",
+        unseen=ALL.unseen,
     )
 
 

@@ -66,6 +66,7 @@ class Option:
     prior: str = ""  # "" (none) or TraversabilityConfig.prior_combine
     prior_floor: float = 0.2
     prior_bandwidth: float = 0.5  # metres
+    unseen: float = 0.5  # what ground nothing knows scores without a prior (the paper's 0.5)
 
     def describe(self) -> str:
         """What the option turns on, e.g. "footprint 0.35 m + prior fallback floor 0.5"."""
@@ -76,6 +77,7 @@ class Option:
             f"occlusion {self.occlusion_margin:g} m" if self.occlusion else "",
             (f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "")
             + (f" bandwidth {self.prior_bandwidth:g} m" if self.prior and self.prior_bandwidth != 0.5 else ""),
+            f"unseen {self.unseen:g}" if self.unseen != 0.5 else "",
             f"beta {self.beta:g}" if self.beta != 1.0 else "",
         ]
         return " + ".join(p for p in parts if p) or "the paper's rule"
@@ -89,6 +91,7 @@ class Option:
             occlusion_margin=self.occlusion_margin,
             prior_combine=self.prior or "fallback",
             memory_trust=self.memory_trust,
+            outside_value=self.unseen,
         )
 
 
@@ -103,12 +106,13 @@ FOOTPRINT = 0.35  # metres
 # occlusion at 0.25 m is the best single option (min_20 ADE +6.7 % against no scene, the
 # paper's rule +12.9 %; 1 m +12.6 %), and every footprint reads the walker beside or ahead of a
 # waypoint (+38 to +60 % alone), so the combination leaves it out. A fully trusted memory lets
-# turn-backs out of view through, so it counts a quarter against the unseen 0.5, and the path
-# check inside the combination only looks at segments longer than 1 m. That is GRID_CENTRE; the
-# validation grid moves one of its constants at a time ("centre, ..." and "centre but ...") and
+# turn-backs out of view through, so it counts a quarter against what unseen ground scores, and
+# the path check inside the combination only looks at segments longer than 1 m. The validation
+# grid moves one constant at a time from GRID_CENTRE ("centre, ..." and "centre but ...") and
 # ALL is its best row by the rule "no selection (random, mean, min_k) worse than the paper's
-# rule, then the best min_k": soft acceptance at beta 0.5 (min_20 ADE 0.267 against the
-# centre's 0.269, random 0.757 against 0.762; DEVELOPERS.md has the table).
+# rule, then the best min_k". Session 22's grid, centred on beta 1, picked beta 0.5; session
+# 23's, centred there, lets unseen ground score 1 (the track prior's fallback with floor 1 is
+# exactly that, so the combination has no prior). DEVELOPERS.md has the tables.
 GRID_CENTRE = Option(
     path_spacing=1.0,
     memory=True,
@@ -117,8 +121,11 @@ GRID_CENTRE = Option(
     occlusion_margin=0.25,
     prior="fallback",
     prior_floor=0.5,
+    beta=0.5,
 )
-ALL = replace(GRID_CENTRE, beta=0.5)
+ALL = replace(GRID_CENTRE, prior="", unseen=1.0)
+# The learned prior's row on its own (the grid's centre has it; ALL does not).
+PRIOR = Option(prior=GRID_CENTRE.prior, prior_floor=GRID_CENTRE.prior_floor)
 
 # What counts as a true waypoint *hidden* behind an occluder (``hidden_truth``): more than this
 # far beyond the occluder's foot, so a waypoint where a walker stands now is not counted. The
@@ -143,13 +150,14 @@ def options(split: str = "test") -> dict[str, Option]:
         f"footprint {FOOTPRINT:g} m": Option(footprint=FOOTPRINT),
         "memory": Option(memory=True),
         f"occlusion {c.occlusion_margin:g} m": Option(occlusion=True, occlusion_margin=c.occlusion_margin),
-        f"prior {c.prior} floor {c.prior_floor:g}": Option(prior=c.prior, prior_floor=c.prior_floor),
+        PRIOR.describe(): PRIOR,
+        f"unseen {c.unseen:g}": Option(unseen=c.unseen),
         "all": c,
     }
     if split == "val":
         for m in (0.1, 0.25, 0.5, 1.0):
             out.setdefault(f"occlusion {m:g} m", Option(occlusion=True, occlusion_margin=m))
-        out.pop(f"prior {c.prior} floor {c.prior_floor:g}")  # in the grid below, in its order
+        out.pop(PRIOR.describe())  # in the grid below, in its order
         for mode in TraversabilityConfig.COMBINE:
             for floor in (0.2, 0.5, 0.8):
                 for bw in (0.5, 1.5):
@@ -163,12 +171,15 @@ def options(split: str = "test") -> dict[str, Option]:
         c = GRID_CENTRE
         out["centre"] = c
         moved = [
-            *((f"beta {b:g}", replace(c, beta=b)) for b in (0.5, 2.0)),
-            *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.25, 0.5, 1.0)),
-            *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 1.0, 2.0)),
-            *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.25, 0.5, 1.0)),
+            *((f"beta {b:g}", replace(c, beta=b)) for b in (1.0, 2.0)),
+            *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.5, 1.0)),
+            *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 2.0)),
+            *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.5, 1.0)),
             *((f"footprint {r:g} m", replace(c, footprint=r)) for r in (0.15, FOOTPRINT)),
-            *((f"prior {m} floor 0.5", replace(c, prior=m, prior_floor=0.5)) for m in ("fallback", "max")),
+            ("prior max floor 0.5", replace(c, prior="max")),
+            *((f"prior fallback floor {f:g}", replace(c, prior_floor=f)) for f in (0.2, 0.8)),
+            # what unseen ground scores: the prior's floor, or without the prior this value
+            *((f"unseen {u:g}", replace(c, prior="", unseen=u)) for u in (0.8, 1.0)),
         ]
         out.update({f"centre, {name}": o for name, o in moved if o not in (c, ALL)})
         off = {

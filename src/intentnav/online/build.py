@@ -65,6 +65,7 @@ def build_stream(
         path_spacing=online.path_spacing,
         prior_combine=online.prior_combine,
         memory_trust=online.memory_trust,
+        outside_value=online.unseen,
     )
     est = IntentEstimator(load_model(checkpoint), make_segmenter(online_backend(segmenter), weights), trav, fusion)
     prior = TrackPrior.load(online.prior) if online.prior else None

@@ -67,6 +67,7 @@ class OnlineConfig:
     beta: float = 1.0  # accept with probability L^beta (1: the paper's rule)
     prior: str = ""  # a TrackPrior .npz (`intentnav prior`) of where riders went, in the odometry frame
     prior_combine: str = "fallback"  # how the prior meets the segmentation in view: fallback, max or product
+    unseen: float = 0.5  # P(traversable) of ground no frame, memory or prior knows (0.5: the paper's)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "dt": (0.001, 60.0),
@@ -79,6 +80,7 @@ class OnlineConfig:
         "footprint_radius": (0.0, 10.0),
         "path_spacing": (0.0, 100.0),
         "beta": (0.0, 100.0),
+        "unseen": (0.0, 1.0),
     }
 
     def __post_init__(self) -> None:
