@@ -134,6 +134,18 @@ def test_occlusion_lifts_waypoints_behind_an_occluder_to_unknown():
         waypoint_likelihood(pts, g, trav, cfg=cfg)
 
 
+def test_unseen_ground_scores_its_value_which_a_prior_of_floor_1_equals():
+    cam, trav, _ = _pole_scene()
+    pts = np.array([[[[-3.5, 0.0], [-3.5, 6.0], [5.0, 3.0]]]])  # two behind the camera, one in view
+    g, o = cam.relative_to([0, 0]), np.zeros((1, 2))
+    paper = waypoint_likelihood(pts, g, trav)
+    lifted = waypoint_likelihood(pts, g, trav, cfg=TraversabilityConfig(outside_value=1.0))
+    np.testing.assert_array_equal(paper[0, 0, :2], [0.5, 0.5])
+    np.testing.assert_array_equal(lifted[0, 0], [1.0, 1.0, paper[0, 0, 2]])
+    flat = TrackPrior.from_tracks([np.array([[-3.5, 0.0]])], PriorConfig(floor=1.0))
+    np.testing.assert_array_equal(waypoint_likelihood(pts, g, trav, prior=flat, origins=o), lifted)
+
+
 def test_prior_fills_unknown_waypoints_and_combines_in_view():
     cam, trav, _ = _pole_scene()
     trav[0, :, :100] = 0.25  # the left of the image: a doubtful reading
