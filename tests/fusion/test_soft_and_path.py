@@ -116,12 +116,16 @@ def test_the_validation_grid_moves_one_constant_of_all_at_a_time_and_parts_keep_
     from intentnav.evaluation.ablation import ALL, GRID_CENTRE, options, split_options
 
     grid = options("val")
-    assert grid["all"] == ALL and grid["centre"] == GRID_CENTRE and set(options("test")) <= set(grid)
+    assert grid["all"] == ALL and set(options("test")) <= set(grid)
+    assert grid.get("centre", GRID_CENTRE) == GRID_CENTRE
     for name, o in grid.items():
         if name.startswith(("centre, ", "centre but ")) or name == "all":
             moved = {f for f, v in asdict(o).items() if v != asdict(GRID_CENTRE)[f]}
-            # what unseen ground scores is one constant: the prior's floor, or without the prior its value
-            assert len(moved) == 1 or moved == {"prior", "unseen"}, (name, moved)
+            # one constant each: a prior with its floor is what unseen ground scores, a footprint of structures
+            assert len(moved) <= 1 or moved in ({"prior", "prior_floor"}, {"footprint", "footprint_structures"}), (
+                name,
+                moved,
+            )
     descriptions = [o.describe() for o in grid.values()]
     assert len(set(descriptions)) == len(descriptions)  # no row is another one again
     names = list(grid)
@@ -141,8 +145,10 @@ def test_the_footprint_kernel_equals_scoring_each_circle_point():
     trav = rng.uniform(0, 1, (1, 240, 320)).astype(np.float32)
     free = rng.integers(-1, 240, (1, 320)).astype(np.float32)
     offsets = rng.normal(0, 3, (2, 16, 5, 2)) + [4.0, 0.0]
-    for occlusion in (False, True):
-        cfg = TraversabilityConfig(occlusion=occlusion, footprint_radius=0.35)
+    for occlusion, structures_only in [(False, False), (True, False), (True, True)]:
+        cfg = TraversabilityConfig(
+            occlusion=occlusion, footprint_radius=0.35, footprint_structures_only=structures_only
+        )
         got = waypoint_likelihood(offsets, g, trav, np.zeros(2, int), cfg, free_space=free)
         plain = waypoint_likelihood(
             offsets, g, trav, np.zeros(2, int), replace(cfg, footprint_radius=0.0), free_space=free
@@ -156,8 +162,10 @@ def test_the_footprint_kernel_equals_scoring_each_circle_point():
             *tr.NO_PRIOR,
         )  # fmt: skip
         tr._likelihood_kernel(ring, view, val, st)
-        low = np.where(st == tr.IN_VIEW, val, 1.0).reshape(2, 16, 5, -1).min(-1)
+        evidence = (st == tr.IN_VIEW) | ((st == tr.AT_OCCLUDER) & (not structures_only))
+        low = np.where(evidence, val, 1.0).reshape(2, 16, 5, -1).min(-1)
         np.testing.assert_array_equal(got, plain * low)
+        assert (st == tr.AT_OCCLUDER).any() == occlusion  # some circle points stand on an occluder
 
 
 def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
@@ -172,7 +180,7 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
     free = rng.integers(-1, 240, (1, 320)).astype(np.float32)
     offsets = rng.normal(0, 1.5, (2, 16, 5, 2)).cumsum(2) + [1.0, 0.0]
 
-    def score(pts, occlusion):  # (P, 2) points of window 0 -> value where in view, else 1
+    def score(pts, occlusion, occluders=True):  # (P, 2) points of window 0 -> value where in view, else 1
         pts = np.ascontiguousarray(np.asarray(pts, float).reshape(1, 1, -1, 2))
         val, st = np.empty(pts.shape[:3]), np.empty(pts.shape[:3], np.int8)
         view = (
@@ -180,10 +188,14 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
             free if occlusion else np.full((1, 1), -1.0, np.float32), occlusion, 0.5, *tr.NO_PRIOR,
         )  # fmt: skip
         tr._likelihood_kernel(pts, view, val, st)
-        return np.where(st == tr.IN_VIEW, val, 1.0).ravel()
+        evidence = (st == tr.IN_VIEW) | ((st == tr.AT_OCCLUDER) & occluders)
+        return np.where(evidence, val, 1.0).ravel()
 
-    for occlusion, radius in [(False, 0.0), (True, 0.0), (False, 0.35), (True, 0.35)]:
-        cfg = TraversabilityConfig(occlusion=occlusion, footprint_radius=radius, path_spacing=0.3)
+    cases = [(False, 0.0, False), (True, 0.0, False), (False, 0.35, False), (True, 0.35, False), (True, 0.35, True)]
+    for occlusion, radius, structures_only in cases:
+        cfg = TraversabilityConfig(
+            occlusion=occlusion, footprint_radius=radius, path_spacing=0.3, footprint_structures_only=structures_only
+        )
         got = waypoint_likelihood(offsets, g, trav, np.zeros(2, int), cfg, free_space=free)
         without = waypoint_likelihood(
             offsets, g, trav, np.zeros(2, int), replace(cfg, path_spacing=0.0), free_space=free
@@ -200,7 +212,8 @@ def test_the_path_kernel_equals_scoring_each_interior_and_corridor_point():
             value = score(pts, occlusion)
             if radius:
                 side = np.array([-seg[1], seg[0]]) * radius / length
-                value = value * np.minimum(score(pts + side, occlusion), score(pts - side, occlusion))
+                edges = [score(pts + d, occlusion, not structures_only) for d in (side, -side)]
+                value = value * np.minimum(*edges)
             low[b, k, n] = value.min()
         np.testing.assert_allclose(got, without * low, rtol=1e-12, atol=0)
         assert (low < 1).any() and (low == 0).any()  # the check did bite

@@ -134,6 +134,27 @@ def test_occlusion_lifts_waypoints_behind_an_occluder_to_unknown():
         waypoint_likelihood(pts, g, trav, cfg=cfg)
 
 
+def test_a_footprint_of_structures_only_passes_beside_a_pole_but_not_beside_a_building():
+    """The circle around a waypoint beside a pole reads the pole; with structures only it is no
+    evidence there, but a building's face (its columns occlude nothing) still zeroes it."""
+    cam, trav, free = _pole_scene()
+    face = np.zeros_like(trav[0])
+    face[trav[0] == 0] = 1.0
+    building = free_space_rows(trav[0], face)[None]
+    pts = np.array([[[[4.3, 0.3], [4.3, 0.5], [4.3, 2.0]]]])  # beside the pole; clear of it
+    g = cam.relative_to([0, 0])
+    cfg = TraversabilityConfig(occlusion=True, occlusion_margin=0.5, footprint_radius=0.35)
+    only = replace(cfg, footprint_structures_only=True)
+    np.testing.assert_array_equal(waypoint_likelihood(pts, g, trav, cfg=cfg, free_space=free)[0, 0], [0, 0, 1])
+    np.testing.assert_array_equal(waypoint_likelihood(pts, g, trav, cfg=only, free_space=free)[0, 0], [1, 1, 1])
+    np.testing.assert_array_equal(waypoint_likelihood(pts, g, trav, cfg=only, free_space=building)[0, 0], [0, 0, 1])
+    # the waypoint itself still reads the pole
+    on = np.array([[[[4.0, 0.0]]]])
+    assert waypoint_likelihood(on, g, trav, cfg=only, free_space=free)[0, 0, 0] == 0.0
+    with pytest.raises(ConfigError, match="occlusion"):
+        TraversabilityConfig(footprint_radius=0.35, footprint_structures_only=True)
+
+
 def test_unseen_ground_scores_its_value_which_a_prior_of_floor_1_equals():
     cam, trav, _ = _pole_scene()
     pts = np.array([[[[-3.5, 0.0], [-3.5, 6.0], [5.0, 3.0]]]])  # two behind the camera, one in view

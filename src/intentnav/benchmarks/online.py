@@ -74,6 +74,7 @@ def all_options(cache: Path, folder: Path) -> Any:
         occlusion=ALL.occlusion,
         occlusion_margin=ALL.occlusion_margin,
         footprint_radius=ALL.footprint,
+        footprint_structures=ALL.footprint_structures,
         path_spacing=ALL.path_spacing,
         beta=ALL.beta,
         prior=prior,

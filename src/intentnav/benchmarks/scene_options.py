@@ -189,10 +189,11 @@ def _markdown(t: dict[str, Any]) -> list[str]:
     ]
     lines.append(f"*all*: {ablation.ALL.describe()}.")
     if val:
+        centre = "*all*" if ablation.GRID_CENTRE == ablation.ALL else f"*centre* ({ablation.GRID_CENTRE.describe()})"
         lines[-1] += (
-            f' *centre*: {ablation.GRID_CENTRE.describe()}; the rows "centre, ..." and "centre but ..." move '
-            'one of its constants at a time, and *all* is the best of them by the rule "no selection (random, '
-            "mean, min_k) worse than the paper's rule, then the best min_k\"."
+            f' The rows "centre, ..." and "centre but ..." move one constant at a time from the grid\'s centre, '
+            f'{centre}, and *all* is the best of them by the rule "no selection (random, mean, min_k) worse than the '
+            "paper's rule, then the best min_k\"."
         )
     if dc.get("available"):
         lines.append(

@@ -58,6 +58,7 @@ class Option:
 
     path_spacing: float = 0.0
     footprint: float = 0.0  # metres
+    footprint_structures: bool = False  # the footprint reads structures only, not what one passes (needs occlusion)
     beta: float = 1.0
     memory: bool = False
     memory_trust: float = 1.0
@@ -72,7 +73,9 @@ class Option:
         """What the option turns on, e.g. "footprint 0.35 m + prior fallback floor 0.5"."""
         parts = [
             f"path {self.path_spacing:g} m" if self.path_spacing else "",
-            f"footprint {self.footprint:g} m" if self.footprint else "",
+            (f"footprint {self.footprint:g} m" + (" of structures" if self.footprint_structures else ""))
+            if self.footprint
+            else "",
             ("memory" + (f" trust {self.memory_trust:g}" if self.memory_trust != 1.0 else "")) if self.memory else "",
             f"occlusion {self.occlusion_margin:g} m" if self.occlusion else "",
             (f"prior {self.prior} floor {self.prior_floor:g}" if self.prior else "")
@@ -87,6 +90,7 @@ class Option:
             blind_zone=blind_zone,
             path_spacing=self.path_spacing,
             footprint_radius=self.footprint,
+            footprint_structures_only=self.footprint_structures and self.footprint > 0,
             occlusion=self.occlusion,
             occlusion_margin=self.occlusion_margin,
             prior_combine=self.prior or "fallback",
@@ -112,20 +116,23 @@ FOOTPRINT = 0.35  # metres
 # ALL is its best row by the rule "no selection (random, mean, min_k) worse than the paper's
 # rule, then the best min_k". Session 22's grid, centred on beta 1, picked beta 0.5; session
 # 23's, centred there, lets unseen ground score 1 (the track prior's fallback with floor 1 is
-# exactly that, so the combination has no prior). DEVELOPERS.md has the tables.
+# exactly that, so the combination has no prior); session 24's is centred on that. The
+# footprint of structures (a circle that reads buildings, walls and fences, not the walkers and
+# poles one passes) halves the violations and costs every selection. DEVELOPERS.md has the tables.
 GRID_CENTRE = Option(
     path_spacing=1.0,
     memory=True,
     memory_trust=0.25,
     occlusion=True,
     occlusion_margin=0.25,
-    prior="fallback",
-    prior_floor=0.5,
+    unseen=1.0,
     beta=0.5,
 )
-ALL = replace(GRID_CENTRE, prior="", unseen=1.0)
-# The learned prior's row on its own (the grid's centre has it; ALL does not).
-PRIOR = Option(prior=GRID_CENTRE.prior, prior_floor=GRID_CENTRE.prior_floor)
+ALL = GRID_CENTRE
+# The footprint of structures on top of ALL: the row that shows what halving the violations costs.
+ALL_FOOTPRINT = replace(ALL, footprint=FOOTPRINT, footprint_structures=True)
+# The learned prior's row on its own (as session 22's combination had it).
+PRIOR = Option(prior="fallback", prior_floor=0.5)
 
 # What counts as a true waypoint *hidden* behind an occluder (``hidden_truth``): more than this
 # far beyond the occluder's foot, so a waypoint where a walker stands now is not counted. The
@@ -153,6 +160,7 @@ def options(split: str = "test") -> dict[str, Option]:
         PRIOR.describe(): PRIOR,
         f"unseen {c.unseen:g}": Option(unseen=c.unseen),
         "all": c,
+        f"all + footprint {FOOTPRINT:g} m of structures": ALL_FOOTPRINT,
     }
     if split == "val":
         for m in (0.1, 0.25, 0.5, 1.0):
@@ -169,27 +177,30 @@ def options(split: str = "test") -> dict[str, Option]:
             out[f"footprint {r:g} m"] = Option(footprint=r)
         # every option on, one constant moved at a time from the grid's centre
         c = GRID_CENTRE
-        out["centre"] = c
+        if c not in out.values():  # the centre is "all" until a move beats it
+            out["centre"] = c
         moved = [
-            *((f"beta {b:g}", replace(c, beta=b)) for b in (1.0, 2.0)),
+            *((f"beta {b:g}", replace(c, beta=b)) for b in (0.25, 1.0, 2.0)),
             *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.5, 1.0)),
             *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 2.0)),
             *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.5, 1.0)),
             *((f"footprint {r:g} m", replace(c, footprint=r)) for r in (0.15, FOOTPRINT)),
-            ("prior max floor 0.5", replace(c, prior="max")),
-            *((f"prior fallback floor {f:g}", replace(c, prior_floor=f)) for f in (0.2, 0.8)),
-            # what unseen ground scores: the prior's floor, or without the prior this value
-            *((f"unseen {u:g}", replace(c, prior="", unseen=u)) for u in (0.8, 1.0)),
+            *(
+                (f"footprint {r:g} m of structures", replace(c, footprint=r, footprint_structures=True))
+                for r in (0.25, FOOTPRINT, 0.45)
+            ),
+            *((f"unseen {u:g}", replace(c, unseen=u)) for u in (0.5, 0.8)),
+            # what unseen ground scores, from the learned prior instead (its fallback's floor)
+            *((f"prior {m} floor 0.5", replace(c, prior=m, prior_floor=0.5)) for m in ("fallback", "max")),
         ]
-        out.update({f"centre, {name}": o for name, o in moved if o not in (c, ALL)})
+        rows = list(out.values())
+        out.update({f"centre, {name}": o for name, o in moved if o not in rows})
         off = {
-            "prior": replace(c, prior=""),
             "path": replace(c, path_spacing=0.0),
             "memory": replace(c, memory=False),
             "occlusion": replace(c, occlusion=False),
-            "footprint": replace(c, footprint=0.0),
         }
-        out.update({f"centre but {name}": o for name, o in off.items() if o not in (c, ALL)})
+        out.update({f"centre but {name}": o for name, o in off.items() if o not in rows})
     return out
 
 

@@ -63,6 +63,7 @@ class OnlineConfig:
     occlusion: bool = False  # waypoints behind an occluder are unseen, not blocked (scene.traversability)
     occlusion_margin: float = 0.5  # metres beyond the occluder's foot before a waypoint counts as behind it
     footprint_radius: float = 0.0  # metres: check a circle this wide around each point (the vehicle's half-width)
+    footprint_structures: bool = False  # the footprint reads structures only, not people or poles (needs occlusion)
     path_spacing: float = 0.0  # metres between checked points along each segment (0: waypoints only)
     beta: float = 1.0  # accept with probability L^beta (1: the paper's rule)
     prior: str = ""  # a TrackPrior .npz (`intentnav prior`) of where riders went, in the odometry frame

@@ -38,7 +38,12 @@ multiplied by the smallest of those that the image sees (circle points outside t
 the foot count 1: no evidence). With the path check on as well, each interior point also reads
 the two points that far either side of its segment, so the check covers the corridor the
 vehicle sweeps between waypoints (the disc swept along a segment is that corridor plus the
-discs at its ends) at a quarter of the cost of a circle per interior point.
+discs at its ends) at a quarter of the cost of a circle per interior point. With occlusion
+awareness and ``footprint_structures_only``, a circle point whose pixel shows a non-structure
+occluder (at or above its column's free-space boundary: a walker, a pole, a parked car) is no
+evidence either, so the circle checks the vehicle's body against the structures (building,
+wall, fence) and the ground: a walker beside the path moves on, and what stands still there is
+still read by the waypoint itself.
 
 Occlusion awareness (``occlusion``, not the paper's): the paper assumes every pixel shows the
 ground, so a waypoint behind a pole or a person reads the pole's pixel and scores 0. Per image
@@ -97,6 +102,7 @@ class TraversabilityConfig:
     prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
     footprint_radius: float = 0.0  # metres: also check a circle this wide around each point (0: the point, the paper's)
     memory_trust: float = 1.0  # weight of the ground memory's value against the unseen value (0: memory ignored)
+    footprint_structures_only: bool = False  # the footprint ignores non-structure occluders (needs occlusion)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "foot_radius": (0.0, 100.0),
@@ -118,6 +124,8 @@ class TraversabilityConfig:
             raise ConfigError(f"prior_combine must be one of {', '.join(self.COMBINE)}, got {self.prior_combine!r}")
         if self.occlusion and not self.ground:
             raise ConfigError("occlusion awareness needs at least one ground class")
+        if self.footprint_structures_only and not self.occlusion:
+            raise ConfigError("a footprint of structures only needs occlusion awareness (the free-space rows)")
 
 
 def traversable_indices(labels: tuple[str, ...], traversable: tuple[str, ...]) -> list[int]:
@@ -155,7 +163,9 @@ def free_space_rows(ground: np.ndarray, structure: np.ndarray | None = None, thr
     return np.where(occluder, first, -1).astype(np.float32)
 
 
-IN_VIEW, UNSEEN, OCCLUDED, FOOT = 0, 1, 2, 3  # what the kernel found at a waypoint
+# What the kernel found at a point; AT_OCCLUDER is in view, on a non-structure occluder's pixels
+# within the occlusion margin of its foot (everything but the footprint's circles reads it as in view).
+IN_VIEW, UNSEEN, OCCLUDED, FOOT, AT_OCCLUDER = 0, 1, 2, 3, 4
 
 
 def waypoint_likelihood(
@@ -256,11 +266,14 @@ def waypoint_likelihood(
         out[unknown] = np.where(occluded, np.maximum(out[unknown], value), value)
     # Both checks skip points already at 0 (``out > 0``): what they return multiplies them.
     low = np.empty(points.shape[:3])
+    skip = AT_OCCLUDER if cfg.footprint_structures_only else -1  # the state the circles take as no evidence
     if cfg.path_spacing > 0 and points.size:
-        _path_kernel(points, np.ascontiguousarray(out > 0), cfg.path_spacing, cfg.footprint_radius, view, low)
+        _path_kernel(points, np.ascontiguousarray(out > 0), cfg.path_spacing, cfg.footprint_radius, skip, view, low)
         out = out * low
     if cfg.footprint_radius > 0 and points.size:
-        _footprint_kernel(points, np.ascontiguousarray(out > 0), FOOTPRINT_CIRCLE, cfg.footprint_radius, view, low)
+        _footprint_kernel(
+            points, np.ascontiguousarray(out > 0), FOOTPRINT_CIRCLE, cfg.footprint_radius, skip, view, low
+        )
         out = out * low
     return out
 
@@ -304,6 +317,7 @@ def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
     if v > height - 1:  # below the bottom edge, within the columns: the blind zone
         return 0.0, FOOT if blind else UNSEEN
     value = maps[m, int(v), int(u)] * scale
+    state = IN_VIEW
     if occlusion:
         row = free[m, int(u)]
         if row >= 0 and v < row:  # above the column's first non-ground pixel
@@ -315,13 +329,15 @@ def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
                 foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
                 if foot > MIN_DEPTH and w > foot + margin:
                     return value, OCCLUDED
+                if foot > MIN_DEPTH:
+                    state = AT_OCCLUDER
     combine, pvals, porigin, res, off, origins = view[10:]
     if combine:  # the learned prior where the image sees: the same nearest cell as TrackPrior.lookup
         j = math.floor((x + origins[b, 0] - porigin[0]) / res)
         i = math.floor((y + origins[b, 1] - porigin[1]) / res)
         p = pvals[i, j] if 0 <= i < pvals.shape[0] and 0 <= j < pvals.shape[1] else off
         value = max(value, p) if combine == 1 else value * p
-    return value, IN_VIEW
+    return value, state
 
 
 @numba.njit(cache=True, nogil=True)
@@ -335,9 +351,10 @@ def _likelihood_kernel(points: np.ndarray, view: View, out: np.ndarray, state: n
 
 @numba.njit(cache=True, nogil=True)
 def _footprint_kernel(
-    points: np.ndarray, need: np.ndarray, circle: np.ndarray, radius: float, view: View, out: np.ndarray
+    points: np.ndarray, need: np.ndarray, circle: np.ndarray, radius: float, skip: int, view: View, out: np.ndarray
 ) -> None:
-    """Per needed point, the smallest in-view value on its circle (1 if none is in view)."""
+    """Per needed point, the smallest in-view value on its circle (1 if none is in view; points
+    in state ``skip`` are no evidence)."""
     for b in range(points.shape[0]):
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
@@ -345,7 +362,7 @@ def _footprint_kernel(
                 for p in range(circle.shape[0] if need[b, k, n] else 0):
                     x, y = points[b, k, n, 0] + radius * circle[p, 0], points[b, k, n, 1] + radius * circle[p, 1]
                     value, st = _score_point(x, y, b, view)
-                    if st == IN_VIEW and value < low:
+                    if st in (IN_VIEW, AT_OCCLUDER) and st != skip and value < low:
                         low = value
                         if low <= 0.0:  # nothing is lower
                             break
@@ -358,10 +375,12 @@ def _path_kernel(
     need: np.ndarray,
     spacing: float,
     radius: float,
+    skip: int,
     view: View,
     out: np.ndarray,
 ) -> None:
-    """Per needed waypoint, the smallest value along its incoming segment (1 if none is in view)."""
+    """Per needed waypoint, the smallest value along its incoming segment (1 if none is in view;
+    the corridor's edge points in state ``skip`` are no evidence)."""
     for b in range(points.shape[0]):
         for k in range(points.shape[1]):
             for n in range(points.shape[2]):
@@ -382,13 +401,13 @@ def _path_kernel(
                     f = j / (count + 1)
                     px, py = x0 + f * dx, y0 + f * dy
                     value, st = _score_point(px, py, b, view)
-                    if st != IN_VIEW:
+                    if st not in (IN_VIEW, AT_OCCLUDER):
                         value = 1.0
                     if value > 0.0 and radius > 0:
                         edge = 1.0
                         for side in (1.0, -1.0):
                             v2, st2 = _score_point(px + side * ex, py + side * ey, b, view)
-                            if st2 == IN_VIEW and v2 < edge:
+                            if st2 in (IN_VIEW, AT_OCCLUDER) and st2 != skip and v2 < edge:
                                 edge = v2
                         value *= edge
                     if value < low:
