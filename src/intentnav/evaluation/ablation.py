@@ -116,9 +116,11 @@ FOOTPRINT = 0.35  # metres
 # ALL is its best row by the rule "no selection (random, mean, min_k) worse than the paper's
 # rule, then the best min_k". Session 22's grid, centred on beta 1, picked beta 0.5; session
 # 23's, centred there, lets unseen ground score 1 (the track prior's fallback with floor 1 is
-# exactly that, so the combination has no prior); session 24's is centred on that. The
-# footprint of structures (a circle that reads buildings, walls and fences, not the walkers and
-# poles one passes) halves the violations and costs every selection. DEVELOPERS.md has the tables.
+# exactly that, so the combination has no prior); session 24's, centred on that, drops the ground
+# memory (with unseen ground at 1 a remembered value can only lower a waypoint's score; the lead
+# over beta 0.25 is 0.00003 m, a coin the rule tosses). The footprint of structures (a circle
+# that reads buildings, walls and fences, not the walkers and poles one passes) halves the
+# violations and costs every selection. DEVELOPERS.md has the tables.
 GRID_CENTRE = Option(
     path_spacing=1.0,
     memory=True,
@@ -128,7 +130,7 @@ GRID_CENTRE = Option(
     unseen=1.0,
     beta=0.5,
 )
-ALL = GRID_CENTRE
+ALL = replace(GRID_CENTRE, memory=False)
 # The footprint of structures on top of ALL: the row that shows what halving the violations costs.
 ALL_FOOTPRINT = replace(ALL, footprint=FOOTPRINT, footprint_structures=True)
 # The learned prior's row on its own (as session 22's combination had it).
