@@ -28,12 +28,12 @@ def test_stream_with_every_option_on_estimates_along_a_bag(tmp_path, checkpoint,
     prior = TrackPrior.from_tracks([np.array([[0.0, 0.0]])]).save(tmp_path / "prior.npz")
     cfg = OnlineConfig(
         memory=True, memory_trust=0.5, occlusion=True, occlusion_margin=1.0, footprint_radius=0.35,
-        path_spacing=0.25, beta=0.5, prior=str(prior), unseen=ALL.unseen,
+        footprint_structures=True, path_spacing=0.25, beta=0.5, prior=str(prior), unseen=ALL.unseen,
     )  # fmt: skip
     stream = build_stream(checkpoint, "builtin", k=5, online=cfg, threaded=False)
     t = stream.estimator.trav_cfg
     assert t.occlusion and t.occlusion_margin == 1.0 and t.path_spacing == 0.25 and t.footprint_radius == 0.35
-    assert t.memory_trust == 0.5 and t.outside_value == ALL.unseen
+    assert t.memory_trust == 0.5 and t.outside_value == ALL.unseen and t.footprint_structures_only
     assert stream.prior is not None and stream.estimator.fusion.beta == 0.5
     stats = feed_bag(sim_bag, stream, rate=0.0)
     assert stats.summary()["estimates"] > 5 and stream.problems.total() == 0
