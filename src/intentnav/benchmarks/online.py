@@ -5,7 +5,7 @@ Writes ``<results>/online.{json,md}``.
    (segmentation inside ``add_image``), latency from a frame's arrival to its intentions, and
    the trajectory part alone (resampling, proposals, fusion); once with the paper's rule and
    once with every scene option on as the validation bag chose them (evaluation.ablation.ALL:
-   ground memory, occlusion awareness, the whole-path check, soft acceptance, unseen ground).
+   occlusion awareness, the whole-path check, soft acceptance, unseen ground; whatever it holds).
 2. Through ROS 2: ``intentnav ros2`` in its own process, the bag's messages published from a
    second node on loopback at real time for ``ros_seconds``; latency from publishing a frame to
    receiving the status of the intentions computed from it.
