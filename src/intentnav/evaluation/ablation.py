@@ -90,7 +90,7 @@ class Option:
             blind_zone=blind_zone,
             path_spacing=self.path_spacing,
             footprint_radius=self.footprint,
-            footprint_structures_only=self.footprint_structures and self.footprint > 0,
+            footprint_structures_only=self.footprint_structures,
             occlusion=self.occlusion,
             occlusion_margin=self.occlusion_margin,
             prior_combine=self.prior or "fallback",

@@ -62,7 +62,7 @@ def build_stream(
         occlusion=online.occlusion,
         occlusion_margin=online.occlusion_margin,
         footprint_radius=online.footprint_radius,
-        footprint_structures_only=online.footprint_structures and online.footprint_radius > 0,
+        footprint_structures_only=online.footprint_structures,
         path_spacing=online.path_spacing,
         prior_combine=online.prior_combine,
         memory_trust=online.memory_trust,

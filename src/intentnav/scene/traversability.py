@@ -102,7 +102,7 @@ class TraversabilityConfig:
     prior_combine: str = "fallback"  # with a learned prior, in view: fallback (ignore it), max or product
     footprint_radius: float = 0.0  # metres: also check a circle this wide around each point (0: the point, the paper's)
     memory_trust: float = 1.0  # weight of the ground memory's value against the unseen value (0: memory ignored)
-    footprint_structures_only: bool = False  # the footprint ignores non-structure occluders (needs occlusion)
+    footprint_structures_only: bool = False  # a footprint ignores non-structure occluders (needs occlusion)
 
     RANGES: ClassVar[dict[str, tuple[float, float]]] = {
         "foot_radius": (0.0, 100.0),
@@ -124,7 +124,7 @@ class TraversabilityConfig:
             raise ConfigError(f"prior_combine must be one of {', '.join(self.COMBINE)}, got {self.prior_combine!r}")
         if self.occlusion and not self.ground:
             raise ConfigError("occlusion awareness needs at least one ground class")
-        if self.footprint_structures_only and not self.occlusion:
+        if self.footprint_structures_only and self.footprint_radius > 0 and not self.occlusion:
             raise ConfigError("a footprint of structures only needs occlusion awareness (the free-space rows)")
 
 
@@ -327,9 +327,9 @@ def _score_point(x: float, y: float, b: int, view: View) -> tuple[float, int]:
                 fx = (ginv[b, 0, 0] * u + ginv[b, 0, 1] * vf + ginv[b, 0, 2]) / hw
                 fy = (ginv[b, 1, 0] * u + ginv[b, 1, 1] * vf + ginv[b, 1, 2]) / hw
                 foot = g[b, 2, 0] * fx + g[b, 2, 1] * fy + g[b, 2, 2]
-                if foot > MIN_DEPTH and w > foot + margin:
-                    return value, OCCLUDED
                 if foot > MIN_DEPTH:
+                    if w > foot + margin:
+                        return value, OCCLUDED
                     state = AT_OCCLUDER
     combine, pvals, porigin, res, off, origins = view[10:]
     if combine:  # the learned prior where the image sees: the same nearest cell as TrackPrior.lookup
