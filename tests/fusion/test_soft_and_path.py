@@ -110,22 +110,28 @@ def test_an_option_says_what_it_turns_on():
     assert Option(prior="product", prior_bandwidth=1.5).describe() == "prior product floor 0.2 bandwidth 1.5 m"
 
 
-def test_the_validation_grid_moves_one_constant_of_all_at_a_time_and_parts_keep_every_option():
+@pytest.mark.parametrize("model", ["flow", "gan"])
+def test_the_validation_grid_moves_one_constant_of_all_at_a_time_and_parts_keep_every_option(model: str):
     from dataclasses import asdict
 
-    from intentnav.evaluation.ablation import ALL, GRID_CENTRE, options, split_options
+    from intentnav.evaluation.ablation import COMBINATIONS, GRID_CENTRES, options, split_options
 
-    grid = options("val")
-    assert grid["all"] == ALL and set(options("test")) <= set(grid)
-    assert grid.get("centre", GRID_CENTRE) == GRID_CENTRE
+    centre = GRID_CENTRES[model]
+    grid = options("val", model)
+    assert grid["all"] == COMBINATIONS[model] and set(options("test", model)) <= set(grid)
+    assert grid.get("centre", centre) == centre
     for name, o in grid.items():
         if name.startswith(("centre, ", "centre but ")) or name == "all":
-            moved = {f for f, v in asdict(o).items() if v != asdict(GRID_CENTRE)[f]}
-            # one constant each: a prior with its floor is what unseen ground scores, a footprint of structures
-            assert len(moved) <= 1 or moved in ({"prior", "prior_floor"}, {"footprint", "footprint_structures"}), (
-                name,
-                moved,
-            )
+            moved = {f for f, v in asdict(o).items() if v != asdict(centre)[f]}
+            # one constant each: a prior with its floor is what unseen ground scores, a footprint of
+            # structures, an option turned on with its constant (memory and its trust)
+            assert len(moved) <= 1 or moved in (
+                {"prior", "prior_floor"},
+                {"footprint", "footprint_structures"},
+                {"memory", "memory_trust"},
+            ), (name, moved)
+    with pytest.raises(ConfigError, match="combination"):
+        options("val", "sgan")
     descriptions = [o.describe() for o in grid.values()]
     assert len(set(descriptions)) == len(descriptions)  # no row is another one again
     names = list(grid)

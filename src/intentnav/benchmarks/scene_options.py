@@ -123,7 +123,7 @@ def run(
         "truth_violations": scene_violations(windows.future[:, None], windows.past[:, -1], world.blocked),
         "depth_check": depth_check(bag, windows, scene) if bag.exists() else {"available": False},
     }
-    names = list(ablation.options(split))
+    names = list(ablation.options(split, model))
     work = [
         (str(out), str(seg), split, model, seed, K, part, i == 0, ())
         for seed in seeds
@@ -187,9 +187,10 @@ def _markdown(t: dict[str, Any]) -> list[str]:
         f"object that is not a structure, more than {ablation.HIDDEN_MARGIN:g} m beyond the occluder's "
         f"foot): {hid['waypoints']:.2%} of true waypoints, in {hid['windows']:.1%} of windows.",
     ]
-    lines.append(f"*all*: {ablation.ALL.describe()}.")
+    combination, grid_centre = ablation.COMBINATIONS[t["model"]], ablation.GRID_CENTRES[t["model"]]
+    lines.append(f"*all*: {combination.describe()}.")
     if val:
-        centre = "*all*" if ablation.GRID_CENTRE == ablation.ALL else f"*centre* ({ablation.GRID_CENTRE.describe()})"
+        centre = "*all*" if grid_centre == combination else f"*centre* ({grid_centre.describe()})"
         lines[-1] += (
             f' The rows "centre, ..." and "centre but ..." move one constant at a time from the grid\'s centre, '
             f'{centre}, and *all* is the best of them by the rule "no selection (random, mean, min_k) worse than the '

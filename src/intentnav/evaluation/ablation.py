@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from intentnav.data.windows import SceneInputs, WindowSet
+from intentnav.errors import ConfigError
 from intentnav.estimator import IntentEstimator
 from intentnav.evaluation.experiments import evaluate
 from intentnav.fusion.rejection import FusionConfig
@@ -131,10 +132,60 @@ GRID_CENTRE = Option(
     beta=0.5,
 )
 ALL = replace(GRID_CENTRE, memory=False)
-# The footprint of structures on top of ALL: the row that shows what halving the violations costs.
-ALL_FOOTPRINT = replace(ALL, footprint=FOOTPRINT, footprint_structures=True)
+# The paper's GAN proposes far more futures the scene rules out (12 % of its waypoints against the
+# flow's 4.5 % on the validation bag), many of them backwards and out of view, so scoring unseen
+# ground 1 lets them through (random ADE +17 % against the paper's rule). Its own grid (session
+# 25) is centred on its two best single options there: occlusion at 0.1 m and the learned prior
+# as a floor under every score (max, floor 0.2).
+GAN_CENTRE = Option(occlusion=True, occlusion_margin=0.1, prior="max", prior_floor=0.2)
+ALL_GAN = GAN_CENTRE
+# Per proposal kind: the validation grid's centre and the combination its rule picks ("all").
+GRID_CENTRES = {"flow": GRID_CENTRE, "gan": GAN_CENTRE}
+COMBINATIONS = {"flow": ALL, "gan": ALL_GAN}
 # The learned prior's row on its own (as session 22's combination had it).
 PRIOR = Option(prior="fallback", prior_floor=0.5)
+
+
+def with_footprint(o: Option) -> Option:
+    """``o`` with the footprint of structures (the row that shows what halving the violations costs)."""
+    return replace(o, footprint=FOOTPRINT, footprint_structures=True)
+
+
+def grid_moves(model: str) -> list[tuple[str, Option]]:
+    """The validation grid's rows around ``GRID_CENTRES[model]``, one constant moved each."""
+    c = GRID_CENTRES[model]
+    if model == "gan":
+        return [
+            *((f"beta {b:g}", replace(c, beta=b)) for b in (0.5, 1.5, 2.0)),
+            *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.25, 0.5)),
+            *((f"prior max floor {f:g}", replace(c, prior_floor=f)) for f in (0.1, 0.35, 0.5)),
+            ("prior bandwidth 1.5 m", replace(c, prior_bandwidth=1.5)),
+            ("prior fallback", replace(c, prior="fallback")),
+            *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 1.0)),
+            *((f"memory trust {t:g}", replace(c, memory=True, memory_trust=t)) for t in (0.25, 1.0)),
+            ("unseen 0.8", replace(c, unseen=0.8)),
+            (f"footprint {FOOTPRINT:g} m of structures", with_footprint(c)),
+            ("but occlusion", replace(c, occlusion=False, occlusion_margin=0.5)),
+            ("but prior", replace(c, prior="", prior_floor=0.2)),
+        ]
+    return [
+        *((f"beta {b:g}", replace(c, beta=b)) for b in (0.25, 1.0, 2.0)),
+        *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.5, 1.0)),
+        *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 2.0)),
+        *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.5, 1.0)),
+        *((f"footprint {r:g} m", replace(c, footprint=r)) for r in (0.15, FOOTPRINT)),
+        *(
+            (f"footprint {r:g} m of structures", replace(c, footprint=r, footprint_structures=True))
+            for r in (0.25, FOOTPRINT, 0.45)
+        ),
+        *((f"unseen {u:g}", replace(c, unseen=u)) for u in (0.5, 0.8)),
+        # what unseen ground scores, from the learned prior instead (its fallback's floor)
+        *((f"prior {m} floor 0.5", replace(c, prior=m, prior_floor=0.5)) for m in ("fallback", "max")),
+        ("but path", replace(c, path_spacing=0.0)),
+        ("but memory", replace(c, memory=False)),
+        ("but occlusion", replace(c, occlusion=False)),
+    ]
+
 
 # What counts as a true waypoint *hidden* behind an occluder (``hidden_truth``): more than this
 # far beyond the occluder's foot, so a waypoint where a walker stands now is not counted. The
@@ -146,11 +197,14 @@ HIDDEN_MARGIN = 1.0  # metres
 BETAS = (0.25, 0.5, 1.5, 2.0, 3.0)
 
 
-def options(split: str = "test") -> dict[str, Option]:
+def options(split: str = "test", model: str = "flow") -> dict[str, Option]:
     """Option name -> Option; "paper" is the paper's rule, "all" every option on (the
-    combination the validation bag picks). The validation bag also gets the grids the constants
-    and the combination are picked from ("centre": GRID_CENTRE; "all" is among its moves)."""
-    c = ALL
+    combination the validation bag picks for the ``model``'s proposals, ``COMBINATIONS``). The
+    validation bag also gets the grid the combination is picked from ("centre":
+    ``GRID_CENTRES[model]``; "all" is among its rows)."""
+    if model not in COMBINATIONS:
+        raise ConfigError(f"no scene-option combination for {model!r} proposals; use one of {', '.join(COMBINATIONS)}")
+    c = ALL  # the single options' constants are the flow's combination's
     out = {
         "paper": Option(),
         "no scene (beta 0)": Option(beta=0.0),
@@ -161,8 +215,8 @@ def options(split: str = "test") -> dict[str, Option]:
         f"occlusion {c.occlusion_margin:g} m": Option(occlusion=True, occlusion_margin=c.occlusion_margin),
         PRIOR.describe(): PRIOR,
         f"unseen {c.unseen:g}": Option(unseen=c.unseen),
-        "all": c,
-        f"all + footprint {FOOTPRINT:g} m of structures": ALL_FOOTPRINT,
+        "all": COMBINATIONS[model],
+        f"all + footprint {FOOTPRINT:g} m of structures": with_footprint(COMBINATIONS[model]),
     }
     if split == "val":
         for m in (0.1, 0.25, 0.5, 1.0):
@@ -178,31 +232,13 @@ def options(split: str = "test") -> dict[str, Option]:
         for r in (0.15, 0.25, 0.45):
             out[f"footprint {r:g} m"] = Option(footprint=r)
         # every option on, one constant moved at a time from the grid's centre
-        c = GRID_CENTRE
+        c = GRID_CENTRES[model]
         if c not in out.values():  # the centre is "all" until a move beats it
             out["centre"] = c
-        moved = [
-            *((f"beta {b:g}", replace(c, beta=b)) for b in (0.25, 1.0, 2.0)),
-            *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.5, 1.0)),
-            *((f"path {s:g} m", replace(c, path_spacing=s)) for s in (PATH_SPACING, 0.5, 2.0)),
-            *((f"occlusion {m:g} m", replace(c, occlusion_margin=m)) for m in (0.1, 0.5, 1.0)),
-            *((f"footprint {r:g} m", replace(c, footprint=r)) for r in (0.15, FOOTPRINT)),
-            *(
-                (f"footprint {r:g} m of structures", replace(c, footprint=r, footprint_structures=True))
-                for r in (0.25, FOOTPRINT, 0.45)
-            ),
-            *((f"unseen {u:g}", replace(c, unseen=u)) for u in (0.5, 0.8)),
-            # what unseen ground scores, from the learned prior instead (its fallback's floor)
-            *((f"prior {m} floor 0.5", replace(c, prior=m, prior_floor=0.5)) for m in ("fallback", "max")),
-        ]
         rows = list(out.values())
-        out.update({f"centre, {name}": o for name, o in moved if o not in rows})
-        off = {
-            "path": replace(c, path_spacing=0.0),
-            "memory": replace(c, memory=False),
-            "occlusion": replace(c, occlusion=False),
-        }
-        out.update({f"centre but {name}": o for name, o in off.items() if o not in rows})
+        for name, o in grid_moves(model):
+            if o not in rows:
+                out[f"centre{'' if name.startswith('but ') else ','} {name}"] = o
     return out
 
 
@@ -513,7 +549,7 @@ def run_reproduce_part(
     job: tuple[str, str, str, str, int, int, list[str], bool, tuple[str, ...]],
 ) -> tuple[dict[str, dict[str, Any]], dict[str, np.ndarray]]:
     """In a worker process (one thread, progress per option): the options ``names`` of
-    ``options(split)`` (the paper's rule first) for the ``model`` of ``seed`` on the ``split``
+    ``options(split, model)`` (the paper's rule first) for the ``model`` of ``seed`` on the ``split``
     bag of the ``intentnav reproduce`` output ``out``, scored against its world, with the
     segmentations ``seg``/builtin and ``seg``/oracle (with free-space rows). ``job`` is (out,
     seg, split, model, seed, k, names, first, keep); the paper's row is returned by the part
@@ -538,7 +574,7 @@ def run_reproduce_part(
         scene,
         ds.load("train"),
         seed,
-        {name: o for name, o in options(split).items() if name in names},
+        {name: o for name, o in options(split, model).items() if name in names},
         reproduce_world(out).blocked,
         hidden_truth(windows, oracle, HIDDEN_MARGIN),
         k,
