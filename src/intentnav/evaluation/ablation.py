@@ -135,10 +135,13 @@ ALL = replace(GRID_CENTRE, memory=False)
 # The paper's GAN proposes far more futures the scene rules out (12 % of its waypoints against the
 # flow's 4.5 % on the validation bag), many of them backwards and out of view, so scoring unseen
 # ground 1 lets them through (random ADE +17 % against the paper's rule). Its own grid (session
-# 25) is centred on its two best single options there: occlusion at 0.1 m and the learned prior
-# as a floor under every score (max, floor 0.2).
+# 25, GAN seeds 0-2) is centred on its two best single options there: occlusion at 0.1 m and the
+# learned prior as a floor under every score (max, floor 0.2); with that floor, occlusion changes
+# no score (an occluded waypoint gets the prior's value, as a blocked one does), but the footprint
+# of structures needs it. The rule adds the path check at 1 m (0.001 m of min_20 ahead of the
+# centre, within the seeds' noise).
 GAN_CENTRE = Option(occlusion=True, occlusion_margin=0.1, prior="max", prior_floor=0.2)
-ALL_GAN = GAN_CENTRE
+ALL_GAN = replace(GAN_CENTRE, path_spacing=1.0)
 # Per proposal kind: the validation grid's centre and the combination its rule picks ("all").
 GRID_CENTRES = {"flow": GRID_CENTRE, "gan": GAN_CENTRE}
 COMBINATIONS = {"flow": ALL, "gan": ALL_GAN}
