@@ -57,6 +57,13 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     assert o["soak"]["estimates"] > 0 and o["soak"]["rss_minute_1_mb"] > 0
     assert "skipped" in o["ros2"] or o["ros2"]["estimates"] > 0
     assert (tmp_path / "res" / "online.md").is_file()
+    # A GAN's stream gets the GAN's combination: the learned prior, from the cache's training tracks.
+    g = online.all_options(out / "dataset" / "cache", tmp_path, "gan")
+    assert g.prior_combine == ablation.ALL_GAN.prior == "max" and Path(g.prior).is_file()
+    assert (
+        g.path_spacing == ablation.ALL_GAN.path_spacing
+        and not online.all_options(out / "dataset" / "cache", tmp_path).prior
+    )
     # The scene options beside the paper's rule, one seed, on the same outputs.
     from intentnav.benchmarks import scene_options
 

@@ -4,8 +4,9 @@ Writes ``<results>/online.{json,md}``.
 1. End to end, one thread: every frame of the test bag through ``IntentStream`` in one thread
    (segmentation inside ``add_image``), latency from a frame's arrival to its intentions, and
    the trajectory part alone (resampling, proposals, fusion); once with the paper's rule and
-   once with every scene option on as the validation bag chose them (evaluation.ablation.ALL:
-   occlusion awareness, the whole-path check, soft acceptance, unseen ground; whatever it holds).
+   once with every scene option on as the validation bag chose them for the checkpoint's kind of
+   model (evaluation.ablation.COMBINATIONS; the flow's: occlusion awareness, the whole-path
+   check, soft acceptance, unseen ground; whatever it holds).
 2. Through ROS 2: ``intentnav ros2`` in its own process, the bag's messages published from a
    second node on loopback at real time for ``ros_seconds``; latency from publishing a frame to
    receiving the status of the intentions computed from it.
@@ -56,30 +57,31 @@ def _stream(checkpoint: Path, threaded: bool, online: Any = None) -> Any:
     return build_stream(checkpoint, k=K, threaded=threaded, online=online or OnlineConfig())
 
 
-def all_options(cache: Path, folder: Path) -> Any:
-    """The stream's config with every scene option on, as the ablation chose them; a prior (if
-    the combination has one) from the cache's training tracks, written to ``folder`` (a
-    temporary one)."""
+def all_options(cache: Path, folder: Path, kind: str = "flow") -> Any:
+    """The stream's config with every scene option on, as the ablation chose them for a ``kind``
+    (flow or gan) model's proposals; a prior (if the combination has one) from the cache's
+    training tracks, written to ``folder`` (a temporary one)."""
     from intentnav.data.rosbag import BagDataset
-    from intentnav.evaluation.ablation import ALL, training_prior
+    from intentnav.evaluation.ablation import COMBINATIONS, training_prior
     from intentnav.online.stream import OnlineConfig
 
+    c = COMBINATIONS[kind]
     prior = ""
-    if ALL.prior:
+    if c.prior:
         train = BagDataset(cache).load("train")
-        prior = str(training_prior(train, ALL.prior_floor, ALL.prior_bandwidth).save(Path(folder) / "prior.npz"))
+        prior = str(training_prior(train, c.prior_floor, c.prior_bandwidth).save(Path(folder) / "prior.npz"))
     return OnlineConfig(
-        memory=ALL.memory,
-        memory_trust=ALL.memory_trust,
-        occlusion=ALL.occlusion,
-        occlusion_margin=ALL.occlusion_margin,
-        footprint_radius=ALL.footprint,
-        footprint_structures=ALL.footprint_structures,
-        path_spacing=ALL.path_spacing,
-        beta=ALL.beta,
+        memory=c.memory,
+        memory_trust=c.memory_trust,
+        occlusion=c.occlusion,
+        occlusion_margin=c.occlusion_margin,
+        footprint_radius=c.footprint,
+        footprint_structures=c.footprint_structures,
+        path_spacing=c.path_spacing,
+        beta=c.beta,
         prior=prior,
-        prior_combine=ALL.prior or "fallback",
-        unseen=ALL.unseen,
+        prior_combine=c.prior or "fallback",
+        unseen=c.unseen,
     )
 
 
@@ -220,6 +222,7 @@ def run(
         raise ConfigError(f"{checkpoint}: missing; run `intentnav reproduce` or pass --checkpoint")
     one_thread()
     bag = test_bag(cache)
+    from intentnav.model.training import load_checkpoint
     from intentnav.online.build import online_backend
 
     out: dict[str, Any] = {
@@ -232,7 +235,8 @@ def run(
     }
     out["end_to_end"] = end_to_end(bag, checkpoint)
     with tempfile.TemporaryDirectory() as tmp:  # the prior file lives as long as the run
-        out["end_to_end_all_options"] = end_to_end(bag, checkpoint, all_options(cache, Path(tmp)))
+        kind = load_checkpoint(checkpoint)["kind"]
+        out["end_to_end_all_options"] = end_to_end(bag, checkpoint, all_options(cache, Path(tmp), kind))
     out["ros2"] = through_ros2(bag, checkpoint, ros_seconds)
     out["soak"] = soak(bag, checkpoint, soak_seconds)
     e, r = out["end_to_end"], out["ros2"]
