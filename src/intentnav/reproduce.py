@@ -357,25 +357,30 @@ class Pipeline:
 
     def _segment(self, ds: BagDataset) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            from tqdm import tqdm
-
             from intentnav.evaluation.experiments import reproduce_segmenter
+            from intentnav.process import map_with_progress
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
             from intentnav.scene.segmenters import OracleSegmenter
             from intentnav.scene.training import evaluate_segmenter, load_split
 
-            n = ds.num_images("test")
-            with tqdm(total=2 * n, desc="segment test images (network, oracle)", unit="img") as bar:
-                t0 = time.perf_counter()
-                net = NetworkSegmenter(reproduce_segmenter(self.out))
-                segment_split(ds, "test", net, folder / "builtin", progress=bar.update)
-                t_net = time.perf_counter() - t0
-                segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True, progress=bar.update)
+            # The network's chunks shared by --jobs processes (one thread each, so the numbers do
+            # not depend on --jobs), the oracle's in one more job; assembled here.
+            n, parts = ds.num_images("test"), self.cfg.jobs
+            jobs: list[tuple[str, str, str, tuple[int, int] | None]] = [
+                (str(ds.cache), str(self.out), str(folder / "builtin"), (p, parts)) for p in range(parts)
+            ]
+            jobs.append((str(ds.cache), str(self.out), str(folder / "oracle"), None))
+            seconds = map_with_progress(
+                _segment_part, jobs, self.cfg.jobs, 2 * n, "segment test images (network, oracle)", "img"
+            )
+            net = NetworkSegmenter(reproduce_segmenter(self.out))
+            segment_split(ds, "test", net, folder / "builtin")
+            segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True)
             images, labels = load_split(ds, "test", limit=300)
             metrics = evaluate_segmenter(net.model, images, labels)
             return {
-                "builtin_s_per_image": t_net / ds.num_images("test"),
+                "builtin_s_per_image": sum(seconds[:parts]) / n,  # one thread's time per image
                 "test_miou": metrics["miou"],
                 "test_iou": metrics["iou"],
             }
@@ -508,6 +513,31 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
 
     run = train_run(CONFIGS[kind].from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
+
+
+def _segment_part(job: tuple[str, str, str, tuple[int, int] | None]) -> float:
+    """In a worker (one thread): the test bag's chunks ``part`` of the reproduce output's
+    network segmenter into ``folder``, or with ``part`` None all of the oracle's. Returns the
+    seconds it took."""
+    import torch
+
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.experiments import reproduce_segmenter
+    from intentnav.process import report_progress
+    from intentnav.scene.network import NetworkSegmenter
+    from intentnav.scene.segment import segment_chunks
+    from intentnav.scene.segmenters import OracleSegmenter
+
+    torch.set_num_threads(1)
+    cache, out, folder, part = job
+    ds = BagDataset(cache)
+    t0 = time.perf_counter()
+    if part is None:
+        segment_chunks(ds, "test", OracleSegmenter(), folder, oracle=True, progress=report_progress)
+    else:
+        net = NetworkSegmenter(reproduce_segmenter(Path(out)))
+        segment_chunks(ds, "test", net, folder, progress=report_progress, part=part)
+    return time.perf_counter() - t0
 
 
 def evaluate_seeds(

@@ -57,7 +57,7 @@ def make_segmenter(backend: str, path: str | None = None) -> Segmenter:
     raise ConfigError(f"unknown segmenter backend {backend!r}")
 
 
-def segment_split(
+def segment_chunks(
     ds: BagDataset,
     split: str,
     segmenter: Segmenter,
@@ -67,12 +67,13 @@ def segment_split(
     ground: tuple[str, ...] = TraversabilityConfig.ground,
     structures: tuple[str, ...] = TraversabilityConfig.structures,
     progress: Callable[[int], None] | None = None,
-) -> Path:
-    """P(traversable) and the free-space rows of every image of ``split``; returns the
-    traversability .npy path. ``oracle`` feeds the label images instead of the RGB ones."""
+    part: tuple[int, int] = (0, 1),
+) -> list[Path]:
+    """The chunk files of ``segment_split`` (every chunk's path, in order); computes those
+    numbered ``part[0]`` modulo ``part[1]`` that are not on disk yet, so ``part[1]`` processes
+    can share a split (then one ``segment_split`` call assembles it)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    final, final_free = out / f"trav_{split}.npy", out / f"free_{split}.npy"
     n = ds.num_images(split)
     w, h = ds.image_size(split)
     idx = traversable_indices(tuple(segmenter.labels), traversable)
@@ -83,6 +84,8 @@ def segment_split(
         path = out / f".chunk_{split}_{c:05d}.npz"
         chunks.append(path)
         stop = min(start + CHUNK, n)
+        if c % part[1] != part[0]:
+            continue
         if path.exists():
             if progress is not None:
                 progress(stop - start)
@@ -98,6 +101,29 @@ def segment_split(
                 progress(1)
         with atomic_path(path) as tmp:  # one chunk file holds both (np.savez)
             np.savez(tmp, trav=block, free=free)
+    return chunks
+
+
+def segment_split(
+    ds: BagDataset,
+    split: str,
+    segmenter: Segmenter,
+    out: str | Path,
+    traversable: tuple[str, ...] = TraversabilityConfig.traversable,
+    oracle: bool = False,
+    ground: tuple[str, ...] = TraversabilityConfig.ground,
+    structures: tuple[str, ...] = TraversabilityConfig.structures,
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """P(traversable) and the free-space rows of every image of ``split``; returns the
+    traversability .npy path. ``oracle`` feeds the label images instead of the RGB ones.
+    Chunks already on disk (an interrupted run's, or ``segment_chunks``' from other
+    processes) are not computed again."""
+    out = Path(out)
+    final, final_free = out / f"trav_{split}.npy", out / f"free_{split}.npy"
+    n = ds.num_images(split)
+    w, h = ds.image_size(split)
+    chunks = segment_chunks(ds, split, segmenter, out, traversable, oracle, ground, structures, progress)
     parts = [np.load(p) for p in chunks]
     full = np.concatenate([q["trav"] for q in parts]) if parts else np.zeros((0, h, w), np.uint8)
     full_free = np.concatenate([q["free"] for q in parts]) if parts else np.zeros((0, w), np.float32)
