@@ -42,6 +42,7 @@ MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
 # Single-thread seconds per training step at the default configs on the bags (session 7's
 # reproduce): only their ratio matters, it orders the pool longest first and weighs the ETA.
 STEP_SECONDS = {"gan": 0.041, "flow": 0.0094}
+MIOU_IMAGES = 300  # test images the segmenter's mIoU is measured on
 
 
 @dataclass(frozen=True)
@@ -362,25 +363,24 @@ class Pipeline:
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
             from intentnav.scene.segmenters import OracleSegmenter
-            from intentnav.scene.training import evaluate_segmenter, load_split
 
             # The network's chunks shared by --jobs processes (one thread each, so the numbers do
-            # not depend on --jobs), the oracle's in one more job; assembled here.
+            # not depend on --jobs), then the oracle's and the segmenter's test mIoU, one job each;
+            # the splits are assembled here.
             n, parts = ds.num_images("test"), self.cfg.jobs
-            jobs: list[tuple[str, str, str, tuple[int, int] | None]] = [
-                (str(ds.cache), str(self.out), str(folder / "builtin"), (p, parts)) for p in range(parts)
+            jobs: list[tuple[str, str, str, tuple[int, int]]] = [
+                *((str(ds.cache), str(self.out), str(folder / "builtin"), (p, parts)) for p in range(parts)),
+                (str(ds.cache), str(self.out), str(folder / "oracle"), (0, 1)),
+                (str(ds.cache), str(self.out), "", (0, 1)),
             ]
-            jobs.append((str(ds.cache), str(self.out), str(folder / "oracle"), None))
-            seconds = map_with_progress(
-                _segment_part, jobs, self.cfg.jobs, 2 * n, "segment test images (network, oracle)", "img"
+            done = map_with_progress(
+                _segment_part, jobs, self.cfg.jobs, 2 * n + MIOU_IMAGES, "segment test images (network, oracle)", "img"
             )
-            net = NetworkSegmenter(reproduce_segmenter(self.out))
-            segment_split(ds, "test", net, folder / "builtin")
+            segment_split(ds, "test", NetworkSegmenter(reproduce_segmenter(self.out)), folder / "builtin")
             segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True)
-            images, labels = load_split(ds, "test", limit=300)
-            metrics = evaluate_segmenter(net.model, images, labels)
+            metrics = done[-1]
             return {
-                "builtin_s_per_image": sum(seconds[:parts]) / n,  # one thread's time per image
+                "builtin_s_per_image": sum(d["seconds"] for d in done[:parts]) / n,  # one thread's time per image
                 "test_miou": metrics["miou"],
                 "test_iou": metrics["iou"],
             }
@@ -515,10 +515,10 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
-def _segment_part(job: tuple[str, str, str, tuple[int, int] | None]) -> float:
-    """In a worker (one thread): the test bag's chunks ``part`` of the reproduce output's
-    network segmenter into ``folder``, or with ``part`` None all of the oracle's. Returns the
-    seconds it took."""
+def _segment_part(job: tuple[str, str, str, tuple[int, int]]) -> dict[str, Any]:
+    """In a worker (one thread), for the test bag: the network segmenter's chunks ``part`` into
+    ``folder`` (``builtin``), all of the oracle's (``oracle``), or with no folder the network's
+    mIoU on the first ``MIOU_IMAGES`` images. Returns the seconds it took (and the metrics)."""
     import torch
 
     from intentnav.data.rosbag import BagDataset
@@ -527,17 +527,23 @@ def _segment_part(job: tuple[str, str, str, tuple[int, int] | None]) -> float:
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.segment import segment_chunks
     from intentnav.scene.segmenters import OracleSegmenter
+    from intentnav.scene.training import evaluate_segmenter, load_split
 
     torch.set_num_threads(1)
     cache, out, folder, part = job
     ds = BagDataset(cache)
     t0 = time.perf_counter()
-    if part is None:
+    result: dict[str, Any] = {}
+    if not folder:
+        images, labels = load_split(ds, "test", limit=MIOU_IMAGES)
+        result = evaluate_segmenter(NetworkSegmenter(reproduce_segmenter(Path(out))).model, images, labels)
+        report_progress(MIOU_IMAGES)
+    elif Path(folder).name == "oracle":
         segment_chunks(ds, "test", OracleSegmenter(), folder, oracle=True, progress=report_progress)
     else:
         net = NetworkSegmenter(reproduce_segmenter(Path(out)))
         segment_chunks(ds, "test", net, folder, progress=report_progress, part=part)
-    return time.perf_counter() - t0
+    return {**result, "seconds": time.perf_counter() - t0}
 
 
 def evaluate_seeds(
