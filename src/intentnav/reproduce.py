@@ -368,10 +368,11 @@ class Pipeline:
             # not depend on --jobs), then the oracle's and the segmenter's test mIoU, one job each;
             # the splits are assembled here.
             n, parts = ds.num_images("test"), self.cfg.jobs
-            jobs: list[tuple[str, str, str, tuple[int, int]]] = [
-                *((str(ds.cache), str(self.out), str(folder / "builtin"), (p, parts)) for p in range(parts)),
-                (str(ds.cache), str(self.out), str(folder / "oracle"), (0, 1)),
-                (str(ds.cache), str(self.out), "", (0, 1)),
+            common = (str(ds.cache), str(self.out))
+            jobs = [
+                *((*common, "network", str(folder / "builtin"), (p, parts)) for p in range(parts)),
+                (*common, "oracle", str(folder / "oracle"), (0, 1)),
+                (*common, "miou", "", (0, 1)),
             ]
             done = map_with_progress(
                 _segment_part, jobs, self.cfg.jobs, 2 * n + MIOU_IMAGES, "segment test images (network, oracle)", "img"
@@ -515,10 +516,11 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     return {"best_val_ade": run.state.best_val_ade, "cpu_s": run.cpu_s, "steps": run.state.step}
 
 
-def _segment_part(job: tuple[str, str, str, tuple[int, int]]) -> dict[str, Any]:
-    """In a worker (one thread), for the test bag: the network segmenter's chunks ``part`` into
-    ``folder`` (``builtin``), all of the oracle's (``oracle``), or with no folder the network's
-    mIoU on the first ``MIOU_IMAGES`` images. Returns the seconds it took (and the metrics)."""
+def _segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, Any]:
+    """In a worker (one thread), for the test bag, ``task``: ``network``, the reproduce output's
+    network segmenter on the chunks ``part`` into ``folder``; ``oracle``, every chunk of the
+    ground-truth labels; ``miou``, the network's mIoU on the first ``MIOU_IMAGES`` images.
+    Returns the seconds it took (and the metrics)."""
     import torch
 
     from intentnav.data.rosbag import BagDataset
@@ -530,19 +532,20 @@ def _segment_part(job: tuple[str, str, str, tuple[int, int]]) -> dict[str, Any]:
     from intentnav.scene.training import evaluate_segmenter, load_split
 
     torch.set_num_threads(1)
-    cache, out, folder, part = job
+    cache, out, task, folder, part = job
     ds = BagDataset(cache)
     t0 = time.perf_counter()
     result: dict[str, Any] = {}
-    if not folder:
-        images, labels = load_split(ds, "test", limit=MIOU_IMAGES)
-        result = evaluate_segmenter(NetworkSegmenter(reproduce_segmenter(Path(out))).model, images, labels)
-        report_progress(MIOU_IMAGES)
-    elif Path(folder).name == "oracle":
+    if task == "oracle":
         segment_chunks(ds, "test", OracleSegmenter(), folder, oracle=True, progress=report_progress)
     else:
         net = NetworkSegmenter(reproduce_segmenter(Path(out)))
-        segment_chunks(ds, "test", net, folder, progress=report_progress, part=part)
+        if task == "miou":
+            images, labels = load_split(ds, "test", limit=MIOU_IMAGES)
+            result = evaluate_segmenter(net.model, images, labels)
+            report_progress(MIOU_IMAGES)
+        else:
+            segment_chunks(ds, "test", net, folder, progress=report_progress, part=part)
     return {**result, "seconds": time.perf_counter() - t0}
 
 

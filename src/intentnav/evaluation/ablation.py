@@ -168,9 +168,7 @@ def grid_moves(model: str) -> list[tuple[str, Option]]:
             *((f"memory trust {t:g}", replace(c, memory=True, memory_trust=t)) for t in (0.25, 1.0)),
             ("unseen 0.8", replace(c, unseen=0.8)),
             (f"footprint {FOOTPRINT:g} m of structures", with_footprint(c)),
-            ("but occlusion", replace(c, occlusion=False, occlusion_margin=0.5)),
-            ("but prior", replace(c, prior="", prior_floor=0.2)),
-        ]
+        ]  # without occlusion or without the prior: the single rows "prior max floor 0.2", "occlusion 0.1 m"
     return [
         *((f"beta {b:g}", replace(c, beta=b)) for b in (0.25, 1.0, 2.0)),
         *((f"memory trust {t:g}", replace(c, memory_trust=t)) for t in (0.1, 0.5, 1.0)),
