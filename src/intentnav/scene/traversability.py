@@ -74,7 +74,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numba
 import numpy as np
@@ -222,7 +222,7 @@ def waypoint_likelihood(
         free, ginv = np.full((1, 1), -1.0, dtype=np.float32), g
     if (memory is not None or prior is not None) and origins is None:
         raise ValueError("a memory or a prior needs the windows' origins")
-    tail: tuple[Any, ...] = NO_PRIOR
+    tail: PriorView = NO_PRIOR
     if prior is not None and cfg.prior_combine != "fallback":
         # the prior's grid goes into the kernels, so the path and footprint points read it too;
         # off the grid a prior reads its floor
@@ -234,7 +234,7 @@ def waypoint_likelihood(
             float(prior.cfg.floor),
             np.ascontiguousarray(origins, dtype=np.float64).reshape(b, 2),
         )
-    view = (
+    view: View = (
         g, ginv, maps, scale, idx, cfg.foot_radius**2, cfg.blind_zone, free, cfg.occlusion, cfg.occlusion_margin,
         *tail,
     )  # fmt: skip
@@ -291,12 +291,13 @@ FOOTPRINT_CIRCLE = np.stack(
 # occlusion margin, then the prior's combination code, its (Gy, Gx) values, grid origin
 # (2,), resolution, value off the grid and the windows' origins (B, 2)), built once per call
 # by waypoint_likelihood.
+PriorView = tuple[int, np.ndarray, np.ndarray, float, float, np.ndarray]  # the view's tail: the prior's grid
 View = tuple[
     np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, bool, np.ndarray, bool, float,
     int, np.ndarray, np.ndarray, float, float, np.ndarray,
 ]  # fmt: skip
 COMBINE_CODE = {"fallback": 0, "max": 1, "product": 2}
-NO_PRIOR = (0, np.zeros((1, 1)), np.zeros(2), 1.0, 0.0, np.zeros((1, 2)))  # the view's tail without a prior in view
+NO_PRIOR: PriorView = (0, np.zeros((1, 1)), np.zeros(2), 1.0, 0.0, np.zeros((1, 2)))  # no prior in view
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
