@@ -29,6 +29,21 @@ def test_summary_means_and_changes():
     assert np.allclose(ade["no_scene"], [1.1, half]) and np.allclose(ade["scene"][0], 1.05)
     assert np.allclose(ade["change_pct"], [-5.0, 12.706 * np.std([-10.0, 0.0], ddof=1)])
     assert s["acceptance_rate"] == 0.5 and s["seeds"] == 2
+    assert s["violations"] == {}  # results from before they were measured
+
+
+def test_violation_rates_are_averaged_over_seeds_and_said_beside_the_truths():
+    from intentnav.report import _violations
+
+    results = _results()
+    for i, seed in enumerate(results["models"]["gan"]["seeds"].values()):
+        for key, share in (("no_scene", 0.1), ("with_scene", 0.02 + 0.02 * i)):
+            seed["builtin"][key]["violations"] = {"waypoints": share, "segments": share}
+    s = summarise(results["models"]["gan"])
+    assert np.allclose([s["violations"]["no_scene"], s["violations"]["with_scene"]], [0.1, 0.03])
+    said = _violations(s, {"waypoints": 0.0, "segments": 0.0})
+    assert "10.00% of the scene-free samples, 3.00% of the accepted ones (the true futures: 0.00%)" in said
+    assert _violations(s, None) == "" and _violations(summarise(_results()["models"]["gan"]), {"waypoints": 0}) == ""
 
 
 def test_table_html_and_readme_block(tmp_path):

@@ -24,6 +24,13 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     for name in ("gan", "flow", "noisy_cv"):
         assert set(results["models"][name]["seeds"]) == {"0", "1", "2"}
     assert set(results["models"]["cv"]["seeds"]) == {"0"}
+    # Violations against the simulated world: the rider's own futures keep to traversable ground.
+    assert results["truth_violations"]["waypoints"] < 0.01
+    for name in ("gan", "flow", "noisy_cv", "cv"):
+        for entry in results["models"][name]["seeds"].values():
+            v = [entry[src][key]["violations"] for src in ("builtin", "oracle") for key in ("no_scene", "with_scene")]
+            assert all(0 <= x["waypoints"] <= x["segments"] <= 1 for x in v)
+    assert text.count("of the accepted ones (the true futures: ") == 2  # both Table 1s
     trained = json.loads((out / "train" / "stage.json").read_text())["outputs"]  # one pool, both models
     assert {kind: set(trained[kind]) for kind in ("gan", "flow")} == {"gan": {"0", "1", "2"}, "flow": {"0", "1", "2"}}
     for part in ("intentnav's flow", "noisy constant velocity", "constant velocity (k = 1)", "KDE NLL"):

@@ -43,6 +43,18 @@ def interval(values: np.ndarray) -> list[float]:
     return [float(np.mean(values)), half]
 
 
+def _violations(summary: dict[str, Any], truth: dict[str, float] | None) -> str:
+    """The sentence on a Table 1's violation rates (empty for results without them)."""
+    v = summary["violations"]
+    if len(v) < 2 or truth is None:
+        return ""
+    return (
+        f" Waypoints on ground the simulated world calls not traversable: {v['no_scene']:.2%} of the "
+        f"scene-free samples, {v['with_scene']:.2%} of the accepted ones (the true futures: "
+        f"{truth['waypoints']:.2%})."
+    )
+
+
 def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
     """Mean and 95 % interval (``interval``) over seeds of Table 1 (per-agent protocols) for
     one model's results (``results["models"][name]``) and one scene source."""
@@ -63,12 +75,19 @@ def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
     props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
     capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
     calib = [s["calibration"] for s in seeds if "calibration" in s]
+    # results from before the violations were measured have none
+    violations = {
+        key: float(np.mean([s[source][key]["violations"]["waypoints"] for s in seeds]))
+        for key in ("no_scene", "with_scene")
+        if all("violations" in s[source][key] for s in seeds)
+    }
     nll = [c["kde_nll"] for c in calib if c["kde_nll"] is not None]
     return {
         "table": table,
         "acceptance_rate": float(np.mean(acc)),
         "proposals": float(np.mean(props)),
         "capped_windows": float(np.mean(capped)),
+        "violations": violations,
         "seeds": len(seeds),
         "kde_nll": interval(np.array(nll)) if nll else None,
         "backwards_share": interval(np.array([c["backwards_share"] for c in calib])) if calib else None,
@@ -275,6 +294,7 @@ def write_report(
     oracle = summarise(results["models"]["gan"], "oracle")
     flow = summarise(results["models"]["flow"], "builtin")
     ncv = results["models"]["noisy_cv"]["fitted"]
+    truth = results.get("truth_violations")  # results from before session 26 have none
     d = info["dataset"]
     s = info["segment"]
     paper = {"train": 5252, "val": 1308, "test": 1261}
@@ -307,14 +327,14 @@ def write_report(
         "",
         f"Rejection sampling: acceptance rate {ours['acceptance_rate']:.3f} (mean over windows), "
         f"{ours['proposals']:.1f} proposals per window, {ours['capped_windows']:.1f} windows per seed hit the "
-        f"proposal cap (oracle: acceptance {oracle['acceptance_rate']:.3f}).",
+        f"proposal cap (oracle: acceptance {oracle['acceptance_rate']:.3f}).{_violations(ours, truth)}",
         "",
         "## Table 1 with intentnav's flow as the proposal",
         "",
         table1_markdown(results, "flow"),
         "",
         f"Rejection sampling: acceptance rate {flow['acceptance_rate']:.3f}, {flow['proposals']:.1f} proposals "
-        f"per window, {flow['capped_windows']:.1f} windows per seed capped.",
+        f"per window, {flow['capped_windows']:.1f} windows per seed capped.{_violations(flow, truth)}",
         "",
         "## Fig. 4: min_k against k",
         "",

@@ -555,8 +555,12 @@ def evaluate_seeds(
     """Table 1 and min_k curves, without scene, with the built-in segmenter and with the
     oracle labels: per model and seed, and for the two baselines (noisy constant velocity
     fitted on the validation bag, its noise drawn with each seed; constant velocity once).
-    Each also gets the calibration measures of its scene-free proposals. Runs go to ``jobs``
+    Each also gets the calibration measures of its scene-free proposals, and both its sample
+    sets the shares of waypoints and segments on ground the simulated world calls not
+    traversable (``metrics.scene_violations``). Runs go to ``jobs``
     processes; every run draws from its own seed, so the numbers do not depend on ``jobs``."""
+    from intentnav.evaluation.ablation import reproduce_world
+    from intentnav.metrics import scene_violations
     from intentnav.model.baselines import fit_noisy_cv
     from intentnav.process import map_with_progress
 
@@ -570,7 +574,9 @@ def evaluate_seeds(
     for (name, seed, _), entry in zip(runs, entries, strict=True):
         models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
     models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
-    return {"k": k, "windows": len(ds.load("test")), "models": models}
+    test = ds.load("test")
+    truth = scene_violations(test.future[:, None], test.past[:, -1], reproduce_world(out).blocked)
+    return {"k": k, "windows": len(test), "models": models, "truth_violations": truth}
 
 
 _EVAL_INPUTS: dict[tuple[str, str], Any] = {}  # per worker: the test windows and scenes, loaded once
@@ -582,7 +588,9 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
     import torch
 
     from intentnav.data.rosbag import BagDataset
+    from intentnav.evaluation.ablation import reproduce_world
     from intentnav.evaluation.experiments import calibration, evaluate_with_scene, reproduce_checkpoint, scene_estimator
+    from intentnav.metrics import scene_violations
     from intentnav.model.baselines import ConstantVelocity, NoisyConstantVelocity
     from intentnav.model.motion import MotionModel
     from intentnav.model.training import load_model
@@ -594,8 +602,8 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
         ds = BagDataset(Path(cache))
         test = ds.load("test")
         scenes = {src: ds.scene_inputs("test", test, Path(out) / "segment" / src) for src in ("builtin", "oracle")}
-        _EVAL_INPUTS[cache, out] = (test, scenes)
-    test, scenes = _EVAL_INPUTS[cache, out]
+        _EVAL_INPUTS[cache, out] = (test, scenes, reproduce_world(Path(out)).blocked)
+    test, scenes, blocked = _EVAL_INPUTS[cache, out]
     model: MotionModel
     if name in MODELS:
         model = load_model(reproduce_checkpoint(Path(out), name, seed))
@@ -606,7 +614,10 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
     entry: dict[str, Any] = {}
     for source, scene in scenes.items():
         est = scene_estimator(model, scene, k=k, seed=seed)
-        entry[source], _, _ = evaluate_with_scene(est, test, scene, seed=seed)
+        entry[source], plain, fused = evaluate_with_scene(est, test, scene, seed=seed)
+        # Where the samples go against the simulated world (the ground truth of traversability)
+        for key, samples in (("no_scene", plain), ("with_scene", fused.samples)):
+            entry[source][key]["violations"] = scene_violations(samples, test.past[:, -1], blocked)
         report_progress()
     entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
     report_progress()
