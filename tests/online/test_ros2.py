@@ -19,8 +19,8 @@ from intentnav.data.rosbag import stream_bag  # noqa: E402
 from intentnav.online.ros2 import BagPlayer  # noqa: E402
 
 RATE = 2.0
-# NaN poses between two camera frames, nine in a row: a best-effort depth-1 reader keeps only
-# the newest message, so a pose may be replaced by the next one before a busy node takes it.
+# NaN poses between two camera frames, nine in a row; the node's odometry queue holds them all
+# while it segments a frame (a depth-1 reader once lost all nine on a slow CI machine).
 NAN_AT, NAN_FOR, BAD_IMAGE_AT, JUMP_AT, JUMP = 4.04, 0.42, 5.0, 6.0, 100.0
 
 
@@ -74,7 +74,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
         image_sent: dict[float, float] = {}
         messages = list(stream_bag(sim_bag))
         t0, wall0 = messages[0].log_time, time.perf_counter()
-        injected = set()
+        injected, poses_sent = set(), 0
         for msg in messages:
             rel = msg.stamp - messages[0].stamp
             while (delay := wall0 + (msg.log_time - t0) / RATE - time.perf_counter()) > 0:
@@ -84,6 +84,7 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
                 if NAN_AT <= rel < NAN_AT + NAN_FOR:
                     p = np.array([np.nan, p[1], p[2]])
                 player.publish(msg, position=p)
+                poses_sent += 1
                 if np.isfinite(p).all():
                     sent_pose[round(msg.stamp, 6)] = p[:2]
             elif msg.kind == "image" and rel >= BAD_IMAGE_AT and "image" not in injected:
@@ -126,7 +127,10 @@ def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
         after += stamp >= jump_t
     assert after, "no estimate after the relocalisation"
     last = got["status"][-1][1]["problems"]
-    print("received", got["status"][-1][1]["received"], "problems", last)
+    received = got["status"][-1][1]["received"]
+    print("sent", poses_sent, "poses; received", received, "problems", last)
+    # The last status is sent when the last frame is taken; only poses after it may be missing.
+    assert received["add_pose"] >= poses_sent - 40
     assert last.get("pose_jump") == 1 and last.get("bad_pose", 0) >= 1 and last.get("bad_image", 0) >= 1
     assert any("history" in s["reason"] or "waiting" in s["reason"] for _, s in got["status"] if not s["ready"])
     assert "pose jumped" in text and "image dropped" in text  # one log line each, and the node went on

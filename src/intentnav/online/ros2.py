@@ -1,12 +1,13 @@
 """``intentnav ros2``: the streaming estimator as a ROS 2 node (extra ``[ros2]``: rclpy and
 the standard message packages from PyPI).
 
-Inputs (best effort, depth 1, as sensors publish): nav_msgs/Odometry (the vehicle in the
-world frame), sensor_msgs/Image and sensor_msgs/CompressedImage (``<image_topic>`` and
-``<image_topic>/compressed``; whichever arrives), sensor_msgs/CameraInfo. There is no /tf:
-the camera's mounting on the vehicle is the ``mount`` parameter (x y z roll pitch yaw of
-the camera body, metres and radians, REP 103; or 16 numbers, the row-major 4 x 4 pose of
-the optical frame in the vehicle frame).
+Inputs (best effort, as sensors publish): nav_msgs/Odometry (the vehicle in the world
+frame; depth 100, so that no pose is lost while a frame is segmented), sensor_msgs/Image and
+sensor_msgs/CompressedImage (``<image_topic>`` and ``<image_topic>/compressed``; whichever
+arrives), sensor_msgs/CameraInfo (depth 1: only the newest frame is worth segmenting). There
+is no /tf: the camera's mounting on the vehicle is the ``mount`` parameter (x y z roll pitch
+yaw of the camera body, metres and radians, REP 103; or 16 numbers, the row-major 4 x 4 pose
+of the optical frame in the vehicle frame).
 
 Outputs (reliable, depth 10), stamped with the estimate's time (the newest odometry stamp)
 in the odometry's frame:
@@ -89,8 +90,11 @@ class IntentNode:
         stream.mount = mount
         self.stream, self.cfg = stream, cfg
         sensor = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+        # Callbacks run one at a time: while a frame is segmented, a depth-1 reader would keep
+        # only the newest pose, thinning the history (and hiding bad poses from the counts).
+        odometry = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=100)
         n = self.node
-        n.create_subscription(Odometry, cfg.odometry_topic, self._guard(self._odometry), sensor)
+        n.create_subscription(Odometry, cfg.odometry_topic, self._guard(self._odometry), odometry)
         n.create_subscription(Image, cfg.image_topic, self._guard(self._image), sensor)
         n.create_subscription(CompressedImage, cfg.image_topic + "/compressed", self._guard(self._compressed), sensor)
         n.create_subscription(CameraInfo, cfg.camera_info_topic, self._guard(self._camera_info), sensor)
