@@ -294,7 +294,7 @@ def write_report(
     oracle = summarise(results["models"]["gan"], "oracle")
     flow = summarise(results["models"]["flow"], "builtin")
     ncv = results["models"]["noisy_cv"]["fitted"]
-    truth = results.get("truth_violations")  # results from before session 26 have none
+    truth = results.get("truth_violations")  # older results files have none
     d = info["dataset"]
     s = info["segment"]
     paper = {"train": 5252, "val": 1308, "test": 1261}

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from intentnav.sim.recorder import RecordConfig
 
 MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
-# Single-thread seconds per training step at the default configs on the bags (session 7's
+# Single-thread seconds per training step at the default configs on the bags (an early
 # reproduce): only their ratio matters, it orders the pool longest first and weighs the ETA.
 STEP_SECONDS = {"gan": 0.041, "flow": 0.0094}
 MIOU_IMAGES = 300  # test images the segmenter's mIoU is measured on

@@ -107,7 +107,7 @@ FOOTPRINT = 0.35  # metres
 
 # Each option's constants were chosen on the validation bag (`benchmark scene-options --split
 # val`, flow seeds 0-2, benchmarks/results/scene_options_val.md). On the bags with walkers
-# (session 21) the rider follows people and the true future runs behind and through them:
+# the rider follows people and the true future runs behind and through them:
 # occlusion at 0.25 m is the best single option (min_20 ADE +6.7 % against no scene, the
 # paper's rule +12.9 %; 1 m +12.6 %), and every footprint reads the walker beside or ahead of a
 # waypoint (+38 to +60 % alone), so the combination leaves it out. A fully trusted memory lets
@@ -115,9 +115,9 @@ FOOTPRINT = 0.35  # metres
 # the path check inside the combination only looks at segments longer than 1 m. The validation
 # grid moves one constant at a time from GRID_CENTRE ("centre, ..." and "centre but ...") and
 # ALL is its best row by the rule "no selection (random, mean, min_k) worse than the paper's
-# rule, then the best min_k". Session 22's grid, centred on beta 1, picked beta 0.5; session
-# 23's, centred there, lets unseen ground score 1 (the track prior's fallback with floor 1 is
-# exactly that, so the combination has no prior); session 24's, centred on that, drops the ground
+# rule, then the best min_k". Three grids ran in turn: the first, centred on beta 1, picked
+# beta 0.5; the second, centred there, lets unseen ground score 1 (the track prior's fallback with
+# floor 1 is exactly that, so the combination has no prior); the third, centred on that, drops the ground
 # memory (with unseen ground at 1 a remembered value can only lower a waypoint's score; the lead
 # over beta 0.25 is 0.00003 m, a coin the rule tosses). The footprint of structures (a circle
 # that reads buildings, walls and fences, not the walkers and poles one passes) halves the
@@ -134,8 +134,8 @@ GRID_CENTRE = Option(
 ALL = replace(GRID_CENTRE, memory=False)
 # The paper's GAN proposes far more futures the scene rules out (12 % of its waypoints against the
 # flow's 4.5 % on the validation bag), many of them backwards and out of view, so scoring unseen
-# ground 1 lets them through (random ADE +17 % against the paper's rule). Its own grid (session
-# 25, GAN seeds 0-2) is centred on its two best single options there: occlusion at 0.1 m and the
+# ground 1 lets them through (random ADE +17 % against the paper's rule). Its own grid (GAN
+# seeds 0-2) is centred on its two best single options there: occlusion at 0.1 m and the
 # learned prior as a floor under every score (max, floor 0.2); with that floor, occlusion changes
 # no score (an occluded waypoint gets the prior's value, as a blocked one does), but the footprint
 # of structures needs it. The rule adds the path check at 1 m (0.001 m of min_20 ahead of the
@@ -145,7 +145,7 @@ ALL_GAN = replace(GAN_CENTRE, path_spacing=1.0)
 # Per proposal kind: the validation grid's centre and the combination its rule picks ("all").
 GRID_CENTRES = {"flow": GRID_CENTRE, "gan": GAN_CENTRE}
 COMBINATIONS = {"flow": ALL, "gan": ALL_GAN}
-# The learned prior's row on its own (as session 22's combination had it).
+# The learned prior's row on its own (as the first grid's combination had it).
 PRIOR = Option(prior="fallback", prior_floor=0.5)
 
 

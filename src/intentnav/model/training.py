@@ -260,7 +260,7 @@ class Trainer:
             ckpt["step"],
             ckpt["best_val_ade"],
             ckpt["history"],
-            float(ckpt.get("train_cpu_s", 0.0)),  # checkpoints before session 18 did not count
+            float(ckpt.get("train_cpu_s", 0.0)),  # older checkpoints did not count it
             float(ckpt.get("train_wall_s", 0.0)),
         )
 
