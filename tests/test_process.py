@@ -1,14 +1,33 @@
 import math
 import os
+import time
 
 import pytest
 
 from intentnav.errors import IntentNavError
-from intentnav.process import map_isolated
+from intentnav.process import map_isolated, report_fraction
 
 
 def _pid(_: int) -> int:
     return os.getpid()
+
+
+def _halfway(seconds: float) -> float:
+    report_fraction(0.5)
+    report_fraction(0.25)  # never backwards
+    time.sleep(seconds)
+    return seconds
+
+
+def test_map_isolated_reports_fractions_of_jobs_and_a_whole_one_when_it_ends():
+    seen: list[float] = []
+    done = []
+    for out in map_isolated(_halfway, [1.5, 1.5], 2, progress=seen.append):
+        done.append(out)
+        assert seen[-1] >= len(done)  # a job's result comes after its whole share
+    assert seen == sorted(seen) and seen[-1] == 2.0
+    assert any(0.5 <= v < 2.0 for v in seen)  # the halves, seen while the jobs slept
+    report_fraction(0.5)  # outside a worker: nothing
 
 
 def test_map_isolated_runs_every_job_in_its_own_process():

@@ -56,33 +56,47 @@ def worker_pool(
     )
 
 
-def _isolated(conn: Any, parent: int, worker: Callable[[Any], Any], job: Any) -> None:
+def _isolated(conn: Any, parent: int, worker: Callable[[Any], Any], job: Any, counter: Any) -> None:
     die_with_parent(parent)
+    _set_counter(counter)
     try:
         out: tuple[str, Any] = ("ok", worker(job))
+        report_fraction(1.0)
     except BaseException as err:  # noqa: BLE001 - handed to the parent, which raises it
         out = ("error", err)
     conn.send(out)
     conn.close()
 
 
-def map_isolated(worker: Callable[[Any], Any], jobs: list[Any], processes: int) -> Iterator[Any]:
+def map_isolated(
+    worker: Callable[[Any], Any],
+    jobs: list[Any],
+    processes: int,
+    progress: Callable[[float], None] | None = None,
+) -> Iterator[Any]:
     """``worker(job)`` for every job, each in a fresh spawned process (so its peak memory is its
     own) that dies with this one, ``processes`` at a time; yields the results in completion
     order and raises a worker's exception as its own. (A ``Pool`` with ``maxtasksperchild``
-    was seen to hang in ``join`` after its last task.)"""
+    was seen to hang in ``join`` after its last task.) ``progress``, if given, is called about
+    twice a second and after each result with the jobs done so far, fractions included: a
+    worker tells its share with ``report_fraction``, and a finished job counts 1."""
     ctx = mp.get_context("spawn")
+    counter = ctx.Value("d", 0.0) if progress is not None else None
     pending = list(reversed(jobs))
     running: dict[Connection, Any] = {}  # the receiving end of each worker's pipe -> its process
     try:
         while pending or running:
             while pending and len(running) < max(1, processes):
                 recv, send = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_isolated, args=(send, os.getpid(), worker, pending.pop()), daemon=True)
+                args = (send, os.getpid(), worker, pending.pop(), counter)
+                proc = ctx.Process(target=_isolated, args=args, daemon=True)
                 proc.start()
                 send.close()
                 running[recv] = proc
-            for ready in wait(list(running)):
+            ready_now = wait(list(running), timeout=0.5 if progress is not None else None)
+            if progress is not None and counter is not None:
+                progress(counter.value)
+            for ready in ready_now:
                 conn = cast(Connection, ready)
                 proc = running.pop(conn)
                 try:
@@ -115,6 +129,19 @@ def report_progress(n: float = 1) -> None:
     if _counter is not None:
         with _counter.get_lock():
             _counter.value += n
+
+
+_fraction = 0.0  # in a worker of map_isolated: the share of its one job reported so far
+
+
+def report_fraction(done: float) -> None:
+    """In a worker of ``map_isolated`` with progress: its job is ``done`` (0 to 1) finished
+    (elsewhere: nothing)."""
+    global _fraction  # noqa: PLW0603 - one job per process, so one share per process
+    if _counter is not None:
+        done = min(max(done, _fraction), 1.0)
+        report_progress(done - _fraction)
+        _fraction = done
 
 
 def map_with_progress(

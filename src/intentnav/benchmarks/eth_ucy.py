@@ -164,6 +164,17 @@ def model_config(job: Job, train_groups: int) -> Any:
     return GanConfig(**common, **({"steps": job["steps"]} if job["steps"] else {}))
 
 
+def _progress(steps: int) -> Callable[[int], Callable[[int, dict[str, float]], None]]:
+    """train_run's progress: training is about 95 % of a piece, scoring the rest."""
+    from intentnav.process import report_fraction
+
+    def start(first_step: int) -> Callable[[int, dict[str, float]], None]:
+        report_fraction(0.95 * first_step / steps)
+        return lambda step, _: report_fraction(0.95 * step / steps)
+
+    return start
+
+
 def run_one(job: Job) -> dict[str, Any]:
     """Train (unless rescoring a recorded piece) and evaluate one (model, scene, seed), with
     the baselines on the same test windows; runs in its own process."""
@@ -183,7 +194,7 @@ def run_one(job: Job) -> dict[str, Any]:
         record = json.loads(path.read_text())  # training as recorded; only the scores are redone
     else:
         # An interrupted piece resumes from its last.pt (same config), so a stopped run loses nothing.
-        run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="auto")
+        run = train_run(cfg, train, val, checkpoint_path(job).parent, mode="auto", progress=_progress(cfg.steps))
         record = {
             "model": job["model"],
             "scene": job["scene"],

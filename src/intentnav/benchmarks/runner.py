@@ -44,10 +44,17 @@ def run_pieces(
     if not jobs:
         return []
     done = []
-    with tqdm(total=len(jobs), desc=desc, unit="run") as bar:
-        for rec in map_isolated(worker, jobs, processes):
+    # Runs counted in fractions (workers call ``report_fraction``), and the ETA from the mean
+    # rate since the start: tqdm's default smoothing over the last few updates swings with
+    # every run that starts or ends.
+    fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total} runs [{elapsed}<{remaining}]"
+    with tqdm(total=len(jobs), desc=desc, smoothing=0, bar_format=fmt) as bar:
+
+        def show(n: float) -> None:
+            bar.update(n - bar.n)
+
+        for rec in map_isolated(worker, jobs, processes, progress=show):
             bar.write(f"{label(rec)} done")
-            bar.update(1)
             done.append(rec)
     return done
 
