@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from intentnav.errors import IntentNavError
+from intentnav.errors import IntentNavError, Interrupted
 from intentnav.process import map_isolated, report_fraction
 
 
@@ -41,3 +41,13 @@ def test_map_isolated_raises_a_workers_exception_and_reports_a_dead_worker():
         list(map_isolated(math.sqrt, [-1.0], 1))
     with pytest.raises(IntentNavError, match="exit code 3"):
         list(map_isolated(os._exit, [3], 1))
+
+
+def _stopped(_: int) -> None:
+    raise Interrupted(2, "stopped after step 3; saved last.pt")
+
+
+def test_map_isolated_hands_an_interrupted_worker_on_as_interrupted():
+    with pytest.raises(Interrupted, match="stopped after step 3") as err:
+        list(map_isolated(_stopped, [0], 1))
+    assert err.value.signum == 2

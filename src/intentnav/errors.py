@@ -33,3 +33,7 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum: int, message: str) -> None:
         super().__init__(message)
         self.signum = signum
+
+    def __reduce__(self) -> tuple[type, tuple[int, str]]:
+        # A worker process hands it to its parent pickled (Ctrl-C stops both).
+        return type(self), (self.signum, str(self))
