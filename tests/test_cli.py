@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 from intentnav.cli import main
+from intentnav.data.rosbag import BagDataset
+from intentnav.scene.segment import segment_chunks
+from intentnav.scene.segmenters import OracleSegmenter
 
 
 def test_train_evaluate_predict_smoke(tmp_path, eth_ucy_root, capsys):
@@ -110,6 +113,13 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     # An image index past the split is refused before any image is segmented.
     assert main(["segment", "--data", str(cache), "--figure", "1000000", "--out", str(tmp_path / "s")]) == 2
     assert "the test split has 36 images" in capsys.readouterr().err.splitlines()[-1] and not (tmp_path / "s").exists()
+    # Segmenting resumes from the chunks on disk (here an interrupted run's one chunk).
+    oracle = ["segment", "--data", str(cache), "--backend", "oracle", "--out"]
+    assert main([*oracle, str(tmp_path / "o1")]) == 0
+    segment_chunks(BagDataset(cache), "test", OracleSegmenter(), tmp_path / "o2", oracle=True)
+    assert main([*oracle, str(tmp_path / "o2")]) == 0
+    assert np.array_equal(np.load(tmp_path / "o1" / "trav_test.npy"), np.load(tmp_path / "o2" / "trav_test.npy"))
+    assert "36/36" in capsys.readouterr().err
     # A cache built for 8 + 8 refuses other lengths instead of silently mismatching.
     assert main(["train", *data, "--out", str(tmp_path / "r2"), "--pred-len", "12"]) == 2
     assert "the cache has pred_len = 8" in capsys.readouterr().err

@@ -1,3 +1,4 @@
+import io
 import math
 import os
 import time
@@ -5,7 +6,7 @@ import time
 import pytest
 
 from intentnav.errors import IntentNavError, Interrupted
-from intentnav.process import map_isolated, report_fraction
+from intentnav.process import map_isolated, report_fraction, show_progress
 
 
 def _pid(_: int) -> int:
@@ -13,6 +14,7 @@ def _pid(_: int) -> int:
 
 
 def _halfway(seconds: float) -> float:
+    report_fraction(0.25, resumed=True)  # a resumed job: a quarter was done before
     report_fraction(0.5)
     report_fraction(0.25)  # never backwards
     time.sleep(seconds)
@@ -20,14 +22,26 @@ def _halfway(seconds: float) -> float:
 
 
 def test_map_isolated_reports_fractions_of_jobs_and_a_whole_one_when_it_ends():
-    seen: list[float] = []
+    seen: list[tuple[float, float]] = []
     done = []
-    for out in map_isolated(_halfway, [1.5, 1.5], 2, progress=seen.append):
+    for out in map_isolated(_halfway, [1.5, 1.5], 2, progress=lambda n, r: seen.append((n, r))):
         done.append(out)
-        assert seen[-1] >= len(done)  # a job's result comes after its whole share
-    assert seen == sorted(seen) and seen[-1] == 2.0
-    assert any(0.5 <= v < 2.0 for v in seen)  # the halves, seen while the jobs slept
+        assert seen[-1][0] >= len(done)  # a job's result comes after its whole share
+    work = [n for n, _ in seen]
+    assert work == sorted(work) and work[-1] == 2.0
+    assert any(0.5 <= v < 2.0 for v in work)  # the halves, seen while the jobs slept
+    assert seen[-1][1] == 0.5  # the resumed quarters, kept apart for the ETA
     report_fraction(0.5)  # outside a worker: nothing
+
+
+def test_show_progress_leaves_resumed_work_out_of_the_rate():
+    from tqdm import tqdm
+
+    with tqdm(total=10, smoothing=0, disable=False, file=io.StringIO()) as bar:
+        show_progress(bar, 4.0, 4.0)  # all found done: the rate counts none of it
+        assert bar.n == 4.0 and bar.format_dict["n"] - bar.format_dict["initial"] == 0
+        show_progress(bar, 6.0, 4.0)
+        assert bar.n - bar.initial == 2.0
 
 
 def test_map_isolated_runs_every_job_in_its_own_process():

@@ -455,6 +455,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
 
     from intentnav.data.rosbag import BagDataset
     from intentnav.errors import ConfigError
+    from intentnav.process import show_progress
     from intentnav.scene.segment import make_segmenter, segment_split
 
     _threads(args)
@@ -464,8 +465,12 @@ def cmd_segment(args: argparse.Namespace) -> int:
     out = args.out or args.data / f"segment_{args.backend}"
     seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
     oracle = args.backend == "oracle"
-    with tqdm(total=ds.num_images(args.split), desc=f"segment {args.split}", unit="img") as bar:
-        path = segment_split(ds, args.split, seg, out, tuple(args.traversable), oracle=oracle, progress=bar.update)
+    with tqdm(total=ds.num_images(args.split), desc=f"segment {args.split}", unit="img", smoothing=0) as bar:
+
+        def progress(n: int, found: bool) -> None:
+            show_progress(bar, bar.n + n, bar.initial + (n if found else 0))
+
+        path = segment_split(ds, args.split, seg, out, tuple(args.traversable), oracle=oracle, progress=progress)
     print(f"wrote {path}")
     if args.figure is not None:
         from intentnav.scene.traversability import traversability_map, traversable_indices

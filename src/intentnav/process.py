@@ -72,16 +72,17 @@ def map_isolated(
     worker: Callable[[Any], Any],
     jobs: list[Any],
     processes: int,
-    progress: Callable[[float], None] | None = None,
+    progress: Callable[[float, float], None] | None = None,
 ) -> Iterator[Any]:
     """``worker(job)`` for every job, each in a fresh spawned process (so its peak memory is its
     own) that dies with this one, ``processes`` at a time; yields the results in completion
     order and raises a worker's exception as its own. (A ``Pool`` with ``maxtasksperchild``
     was seen to hang in ``join`` after its last task.) ``progress``, if given, is called about
-    twice a second and after each result with the jobs done so far, fractions included: a
-    worker tells its share with ``report_fraction``, and a finished job counts 1."""
+    twice a second and after each result with the jobs done so far, fractions included (a
+    worker tells its share with ``report_fraction``, and a finished job counts 1), and the part
+    of that which resumed jobs had done before this call."""
     ctx = mp.get_context("spawn")
-    counter = ctx.Value("d", 0.0) if progress is not None else None
+    counter = ctx.Array("d", 2) if progress is not None else None
     pending = list(reversed(jobs))
     running: dict[Connection, Any] = {}  # the receiving end of each worker's pipe -> its process
     try:
@@ -95,7 +96,7 @@ def map_isolated(
                 running[recv] = proc
             ready_now = wait(list(running), timeout=0.5 if progress is not None else None)
             if progress is not None and counter is not None:
-                progress(counter.value)
+                progress(counter[0], counter[1])
             for ready in ready_now:
                 conn = cast(Connection, ready)
                 proc = running.pop(conn)
@@ -116,7 +117,9 @@ def map_isolated(
             proc.join()
 
 
-_counter: Any = None  # in a worker of map_with_progress: the shared count of work done
+# In a worker of map_with_progress or map_isolated: the shared [work done, of which done before
+# this command] (a resumed run's share must not count in the rate the ETA is taken from).
+_counter: Any = None
 
 
 def _set_counter(counter: Any) -> None:
@@ -124,23 +127,33 @@ def _set_counter(counter: Any) -> None:
     _counter = counter
 
 
-def report_progress(n: float = 1) -> None:
-    """In a worker of ``map_with_progress``: ``n`` more units done (elsewhere: nothing)."""
+def report_progress(n: float = 1, resumed: bool = False) -> None:
+    """In a worker of ``map_with_progress``: ``n`` more units done, or found done already when
+    ``resumed`` (elsewhere: nothing)."""
     if _counter is not None:
         with _counter.get_lock():
-            _counter.value += n
+            _counter[0] += n
+            if resumed:
+                _counter[1] += n
+
+
+def show_progress(bar: Any, done: float, resumed: float) -> None:
+    """Move a tqdm ``bar`` (made with ``smoothing=0``) to ``done``; its rate, and so its ETA,
+    leaves out the ``resumed`` part, which took no time in this command."""
+    bar.initial = resumed
+    bar.update(done - bar.n)
 
 
 _fraction = 0.0  # in a worker of map_isolated: the share of its one job reported so far
 
 
-def report_fraction(done: float) -> None:
-    """In a worker of ``map_isolated`` with progress: its job is ``done`` (0 to 1) finished
-    (elsewhere: nothing)."""
+def report_fraction(done: float, resumed: bool = False) -> None:
+    """In a worker of ``map_isolated`` with progress: its job is ``done`` (0 to 1) finished,
+    found so already when ``resumed`` (elsewhere: nothing)."""
     global _fraction  # noqa: PLW0603 - one job per process, so one share per process
     if _counter is not None:
         done = min(max(done, _fraction), 1.0)
-        report_progress(done - _fraction)
+        report_progress(done - _fraction, resumed)
         _fraction = done
 
 
@@ -151,17 +164,17 @@ def map_with_progress(
     measured from the work done so far) fed by ``report_progress`` calls in the workers."""
     from tqdm import tqdm
 
-    counter = mp.get_context("spawn").Value("d", 0.0)
+    counter = mp.get_context("spawn").Array("d", 2)
     with (
         worker_pool(min(processes, len(jobs)), initializer=_set_counter, initargs=(counter,)) as pool,
-        tqdm(total=round(total), desc=desc, unit=unit) as bar,
+        tqdm(total=round(total), desc=desc, unit=unit, smoothing=0) as bar,
     ):
         result = pool.map_async(worker, jobs, chunksize=1)
         while not result.ready():
             result.wait(0.5)
-            bar.update(round(counter.value) - bar.n)  # whole units: the bar counts 12/30, not 12.0/30
+            show_progress(bar, round(counter[0]), counter[1])  # whole units: 12/30, not 12.0/30
         out = result.get()
-        bar.update(round(counter.value) - bar.n)
+        show_progress(bar, round(counter[0]), counter[1])
     return list(out)
 
 

@@ -509,7 +509,7 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     weight = STEP_SECONDS[kind]  # the progress bar counts estimated CPU seconds
 
     def progress(first_step: int) -> Callable[[int, dict[str, float]], None]:
-        report_progress(first_step * weight)  # a resumed run has done these already
+        report_progress(first_step * weight, resumed=True)
         return lambda step, values: report_progress(weight)
 
     run = train_run(CONFIGS[kind].from_dict(cfg_d), ds.load("train"), ds.load("val"), out, "auto", progress)

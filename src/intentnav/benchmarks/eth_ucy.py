@@ -169,7 +169,7 @@ def _progress(steps: int) -> Callable[[int], Callable[[int, dict[str, float]], N
     from intentnav.process import report_fraction
 
     def start(first_step: int) -> Callable[[int, dict[str, float]], None]:
-        report_fraction(0.95 * first_step / steps)
+        report_fraction(0.95 * first_step / steps, resumed=True)
         return lambda step, _: report_fraction(0.95 * step / steps)
 
     return start

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.io import write_json, write_text
-from intentnav.process import map_isolated
+from intentnav.process import map_isolated, show_progress
 
 Job = dict[str, Any]
 
@@ -49,11 +49,7 @@ def run_pieces(
     # every run that starts or ends.
     fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total} runs [{elapsed}<{remaining}]"
     with tqdm(total=len(jobs), desc=desc, smoothing=0, bar_format=fmt) as bar:
-
-        def show(n: float) -> None:
-            bar.update(n - bar.n)
-
-        for rec in map_isolated(worker, jobs, processes, progress=show):
+        for rec in map_isolated(worker, jobs, processes, progress=lambda n, r: show_progress(bar, n, r)):
             bar.write(f"{label(rec)} done")
             done.append(rec)
     return done

@@ -66,12 +66,13 @@ def segment_chunks(
     oracle: bool = False,
     ground: tuple[str, ...] = TraversabilityConfig.ground,
     structures: tuple[str, ...] = TraversabilityConfig.structures,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, bool], None] | None = None,
     part: tuple[int, int] = (0, 1),
 ) -> list[Path]:
     """The chunk files of ``segment_split`` (every chunk's path, in order); computes those
     numbered ``part[0]`` modulo ``part[1]`` that are not on disk yet, so ``part[1]`` processes
-    can share a split (then one ``segment_split`` call assembles it)."""
+    can share a split (then one ``segment_split`` call assembles it). ``progress(n, found)``
+    counts images, ``found`` when they were on disk already."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n = ds.num_images(split)
@@ -88,7 +89,7 @@ def segment_chunks(
             continue
         if path.exists():
             if progress is not None:
-                progress(stop - start)
+                progress(stop - start, True)  # images found done: no part of this run's rate
             continue
         block = np.empty((stop - start, h, w), dtype=np.uint8)
         free = np.empty((stop - start, w), dtype=np.float32)
@@ -98,7 +99,7 @@ def segment_chunks(
             block[k] = np.round(traversability_map(probs, idx) * 255).astype(np.uint8)
             free[k] = free_space_rows(traversability_map(probs, ground_idx), traversability_map(probs, structure_idx))
             if progress is not None:
-                progress(1)
+                progress(1, False)
         with atomic_path(path) as tmp:  # one chunk file holds both (np.savez)
             np.savez(tmp, trav=block, free=free)
     return chunks
@@ -113,7 +114,7 @@ def segment_split(
     oracle: bool = False,
     ground: tuple[str, ...] = TraversabilityConfig.ground,
     structures: tuple[str, ...] = TraversabilityConfig.structures,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, bool], None] | None = None,
 ) -> Path:
     """P(traversable) and the free-space rows of every image of ``split``; returns the
     traversability .npy path. ``oracle`` feeds the label images instead of the RGB ones.
