@@ -6,7 +6,7 @@ import time
 import pytest
 
 from intentnav.errors import IntentNavError, Interrupted
-from intentnav.process import map_isolated, report_fraction, show_progress
+from intentnav.process import map_isolated, progress_bar, report_fraction, show_progress
 
 
 def _pid(_: int) -> int:
@@ -35,13 +35,14 @@ def test_map_isolated_reports_fractions_of_jobs_and_a_whole_one_when_it_ends():
 
 
 def test_show_progress_leaves_resumed_work_out_of_the_rate():
-    from tqdm import tqdm
-
-    with tqdm(total=10, smoothing=0, disable=False, file=io.StringIO()) as bar:
+    out = io.StringIO()
+    with progress_bar(10, "work", file=out, mininterval=0) as bar:
         show_progress(bar, 4.0, 4.0)  # all found done: the rate counts none of it
-        assert bar.n == 4.0 and bar.format_dict["n"] - bar.format_dict["initial"] == 0
-        show_progress(bar, 6.0, 4.0)
-        assert bar.n - bar.initial == 2.0
+        assert bar.n == 4.0 and bar.n - bar.initial == 0
+        for done in (4.1, 4.2, 4.3):  # steps far below the first jump still redraw the bar
+            show_progress(bar, done, 4.0)
+            assert f"{done:.1f}/10" in out.getvalue()
+        assert bar.n - bar.initial == pytest.approx(0.3)
 
 
 def test_map_isolated_runs_every_job_in_its_own_process():

@@ -451,11 +451,10 @@ def cmd_prior(args: argparse.Namespace) -> int:
 
 
 def cmd_segment(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
 
     from intentnav.data.rosbag import BagDataset
     from intentnav.errors import ConfigError
-    from intentnav.process import show_progress
+    from intentnav.process import progress_bar, show_progress
     from intentnav.scene.segment import make_segmenter, segment_split
 
     _threads(args)
@@ -465,7 +464,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
     out = args.out or args.data / f"segment_{args.backend}"
     seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
     oracle = args.backend == "oracle"
-    with tqdm(total=ds.num_images(args.split), desc=f"segment {args.split}", unit="img", smoothing=0) as bar:
+    with progress_bar(ds.num_images(args.split), f"segment {args.split}", "img") as bar:
 
         def progress(n: int, found: bool) -> None:
             show_progress(bar, bar.n + n, bar.initial + (n if found else 0))

@@ -137,9 +137,19 @@ def report_progress(n: float = 1, resumed: bool = False) -> None:
                 _counter[1] += n
 
 
+def progress_bar(total: float, desc: str, unit: str = "it", **kwargs: Any) -> Any:
+    """A tqdm bar for ``show_progress``: its ETA is the mean rate since the start (tqdm's default
+    smoothing over the last few updates swings with every job that starts or ends), and it
+    redraws on every update (tqdm's default waits for a step as large as the largest so far,
+    which after a resumed job's jump can be hours)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, smoothing=0, miniters=0, **kwargs)
+
+
 def show_progress(bar: Any, done: float, resumed: float) -> None:
-    """Move a tqdm ``bar`` (made with ``smoothing=0``) to ``done``; its rate, and so its ETA,
-    leaves out the ``resumed`` part, which took no time in this command."""
+    """Move a ``progress_bar`` to ``done``; its rate, and so its ETA, leaves out the
+    ``resumed`` part, which took no time in this command."""
     bar.initial = resumed
     bar.update(done - bar.n)
 
@@ -162,12 +172,10 @@ def map_with_progress(
 ) -> list[Any]:
     """``worker`` over ``jobs`` in a ``worker_pool``, with one progress bar (and its ETA,
     measured from the work done so far) fed by ``report_progress`` calls in the workers."""
-    from tqdm import tqdm
-
     counter = mp.get_context("spawn").Array("d", 2)
     with (
         worker_pool(min(processes, len(jobs)), initializer=_set_counter, initargs=(counter,)) as pool,
-        tqdm(total=round(total), desc=desc, unit=unit, smoothing=0) as bar,
+        progress_bar(round(total), desc, unit) as bar,
     ):
         result = pool.map_async(worker, jobs, chunksize=1)
         while not result.ready():

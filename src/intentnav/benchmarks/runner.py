@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.io import write_json, write_text
-from intentnav.process import map_isolated, show_progress
+from intentnav.process import map_isolated, progress_bar, show_progress
 
 Job = dict[str, Any]
 
@@ -39,16 +39,13 @@ def run_pieces(
 ) -> list[dict[str, Any]]:
     """Run ``worker`` on every job, each in a fresh process (so its peak memory is its own),
     ``processes`` at a time; returns the records in completion order."""
-    from tqdm import tqdm
 
     if not jobs:
         return []
     done = []
-    # Runs counted in fractions (workers call ``report_fraction``), and the ETA from the mean
-    # rate since the start: tqdm's default smoothing over the last few updates swings with
-    # every run that starts or ends.
+    # Runs counted in fractions: workers call ``report_fraction``.
     fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total} runs [{elapsed}<{remaining}]"
-    with tqdm(total=len(jobs), desc=desc, smoothing=0, bar_format=fmt) as bar:
+    with progress_bar(len(jobs), desc, bar_format=fmt) as bar:
         for rec in map_isolated(worker, jobs, processes, progress=lambda n, r: show_progress(bar, n, r)):
             bar.write(f"{label(rec)} done")
             done.append(rec)
