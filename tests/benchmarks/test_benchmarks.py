@@ -134,7 +134,8 @@ def test_ablation_table_keeps_a_departure_only_if_better_on_every_validation_spl
     from intentnav.model.config import GanConfig
 
     def split(ade):
-        return {"metrics": {"min_k_joint_window": {"ade": ade, "fde": 2 * ade}}}
+        metrics = {"min_k_joint_window": {"ade": ade, "fde": 2 * ade}, "min_k_per_agent": {"ade": ade / 2}}
+        return {"metrics": metrics, "calibration": {"kde_nll": 10 * ade, "backwards_share": ade / 10}}
 
     def record(model, scene, seed, val_ade, test_ade):
         config = GanConfig().to_dict()
@@ -159,6 +160,9 @@ def test_ablation_table_keeps_a_departure_only_if_better_on_every_validation_spl
     assert table["rows"]["sgan-scale"]["better_on_every_val"] is None  # two scenes: no verdict yet
     md = eth_ucy.ablation_markdown(table)
     assert "| sgan-lr | g_lr 0.0005 | val | 0.400 / 0.800 (1) |" in md and "| no |" in md and "| – |" in md
+    # per agent on both splits, and the test scenes' calibration
+    assert "| sgan-lr | val | 0.200 | 0.200 | 0.275 |" in md
+    assert "|  | test | 0.150, NLL 3.00, 3.0 % |" in md
     # an improvement everywhere keeps it
     records += [record("sgan-batch", s, 0, 0.45, 0.6) for s in scenes]
     assert eth_ucy.merge_ablation(records)["rows"]["sgan-batch"]["better_on_every_val"] is True

@@ -325,7 +325,8 @@ SPLITS = ("val", "test")
 def merge_ablation(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The replica and each departure: joint min_20 ADE / FDE per scene and split (mean and
     spread over seeds), the five-scene averages, and whether a departure beats the replica on
-    every scene's validation split, the rule for keeping it."""
+    every scene's validation split, the rule for keeping it; beside them the per-agent min_20
+    ADE and, on the test scenes, the KDE NLL and the share of samples > 90° off heading."""
     rows: dict[str, Any] = {}
     for model in ("sgan", *ABLATION):
         mine = [r for r in records if r.get("model") == model and "val" in r]
@@ -338,6 +339,13 @@ def merge_ablation(records: list[dict[str, Any]]) -> dict[str, Any]:
                 scenes[scene][split] = {
                     m: stats([r[split]["metrics"]["min_k_joint_window"][m] for r in rs]) for m in ("ade", "fde")
                 }
+                scenes[scene][split]["per_agent_ade"] = stats(
+                    [r[split]["metrics"]["min_k_per_agent"]["ade"] for r in rs]
+                )
+            # Calibration is scored on the test scenes only (1000 samples per window).
+            scenes[scene]["test"].update(
+                {c: stats([r["test"]["calibration"][c] for r in rs]) for c in ("kde_nll", "backwards_share")}
+            )
         row: dict[str, Any] = {"scenes": scenes}
         if len(scenes) == len(SCENES):
             row["average"] = {
@@ -402,6 +410,28 @@ def ablation_markdown(table: dict[str, Any]) -> str:
                 + " | ".join(cells)
                 + f" | {average} | {change} | {verdict} |"
             )
+    lines += [
+        "",
+        "The same runs under the per-agent protocol (min_20 ADE, each agent's best sample on its own, "
+        "mean ± std over seeds) and, on the test scenes, their calibration: Trajectron++'s KDE negative "
+        "log-likelihood of the ground truth (nats, 1000 samples per window) and the share of samples "
+        "heading more than 90° away from the last observed heading.",
+        "",
+        "| row | split | " + " | ".join(SCENES) + " |",
+        "|---|---|" + "---|" * len(SCENES),
+    ]
+    for model, row in rows.items():
+        for split in SPLITS:
+            cells = []
+            for scene in SCENES:
+                e = row["scenes"].get(scene)
+                cell = fmt(e[split]["per_agent_ade"]) if e else ""
+                if e and split == "test":
+                    cell += (
+                        f", NLL {e[split]['kde_nll']['mean']:.2f}, {100 * e[split]['backwards_share']['mean']:.1f} %"
+                    )
+                cells.append(cell)
+            lines.append(f"| {model if split == SPLITS[0] else ''} | {split} | " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)
 
