@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from intentnav.benchmarks import eth_ucy, eth_ucy_scene
 from intentnav.data.windows import WindowSet
@@ -166,6 +167,31 @@ def test_ablation_table_keeps_a_departure_only_if_better_on_every_validation_spl
     # an improvement everywhere keeps it
     records += [record("sgan-batch", s, 0, 0.45, 0.6) for s in scenes]
     assert eth_ucy.merge_ablation(records)["rows"]["sgan-batch"]["better_on_every_val"] is True
+
+
+def test_ablation_figure_draws_each_departure_against_the_replica_where_it_has_runs(tmp_path):
+    from PIL import Image
+
+    from intentnav.viz.figures import ablation_changes, ablation_figure
+
+    def entry(ade, n):
+        split = {"ade": {"mean": ade, "std": 0.01, "n": n}}
+        return {"seeds": list(range(n)), "val": split, "test": {"ade": {"mean": 2 * ade, "std": 0.0, "n": n}}}
+
+    table = {
+        "rows": {
+            "sgan": {"scenes": {s: entry(0.5, 3) for s in ("eth", "hotel")}},
+            "sgan-lr": {"scenes": {"eth": entry(0.4, 3)}},  # a row still missing a scene
+            "sgan-steps": {"scenes": {"eth": entry(0.55, 1), "hotel": entry(0.6, 1)}},  # one seed: no bar
+        }
+    }
+    val = ablation_changes(table, "val")
+    assert val["sgan-lr"] == {"eth": pytest.approx((-20.0, 2.0))}
+    assert val["sgan-steps"]["hotel"][0] == pytest.approx(20.0) and np.isnan(val["sgan-steps"]["hotel"][1])
+    assert ablation_changes(table, "test")["sgan-lr"]["eth"] == pytest.approx((-20.0, 0.0))
+    path = ablation_figure(table, tmp_path / "ablation.png")
+    with Image.open(path) as im:
+        assert im.size[0] > 1000 and len(np.unique(np.asarray(im.convert("L")))) > 10  # drawn, not blank
 
 
 def test_the_options_ablation_fuses_whole_moments_evenly_spaced():

@@ -268,3 +268,43 @@ def beta_figure(curve: dict[str, list[float]], path: str | Path, title: str = ""
     if title:
         fig.suptitle(title, fontsize=10)
     return _save(fig, path, 110)
+
+
+def ablation_changes(table: dict[str, Any], split: str) -> dict[str, dict[str, tuple[float, float]]]:
+    """Per departure and scene of ``benchmarks.eth_ucy.merge_ablation``'s ``table``: its mean
+    joint min_20 ADE on ``split`` against the replica's, (change %, its seeds' std as % of the
+    replica's mean, NaN for one seed); scenes without the departure's runs are left out."""
+    rows = table["rows"]
+    base = rows["sgan"]["scenes"]
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    for model, row in rows.items():
+        if model == "sgan":
+            continue
+        out[model] = {}
+        for scene, e in row["scenes"].items():
+            ref, ade = base[scene][split]["ade"]["mean"], e[split]["ade"]
+            out[model][scene] = (100 * (ade["mean"] / ref - 1), 100 * ade["std"] / ref if ade["n"] > 1 else np.nan)
+    return out
+
+
+def ablation_figure(table: dict[str, Any], path: str | Path) -> Path:
+    """The SGAN replica's ablation as bars (``ablation_changes``): per scene, each departure's
+    joint min_20 ADE change against the replica, with its seeds' spread; (left) the validation
+    splits, where a departure is chosen (kept only if below 0 on all five), (right) the test
+    scenes, reported only."""
+    scenes = list(table["rows"]["sgan"]["scenes"])
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, constrained_layout=True)
+    for a, split in zip(ax, ("val", "test"), strict=True):
+        changes = ablation_changes(table, split)
+        width = 0.8 / max(1, len(changes))
+        for i, (model, per_scene) in enumerate(changes.items()):
+            x = [scenes.index(s) + (i - (len(changes) - 1) / 2) * width for s in per_scene]
+            y, err = zip(*per_scene.values(), strict=True) if per_scene else ((), ())
+            a.bar(x, y, width, yerr=err, capsize=2, label=model.removeprefix("sgan-"), color=f"C{i}")
+        a.axhline(0, color="k", lw=0.8)
+        a.set_xticks(range(len(scenes)), scenes)
+        a.set_title("validation (where a departure is chosen)" if split == "val" else "test (reported only)")
+        a.grid(axis="y", alpha=0.3)
+    ax[0].set_ylabel("joint min_20 ADE against the replica (%)")
+    ax[1].legend(fontsize=8, title="departure", title_fontsize=8)
+    return _save(fig, path, 110)
