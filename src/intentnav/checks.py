@@ -157,6 +157,6 @@ def describe(low: float, high: float) -> str:
     """``[low, high]`` as the CLI's help shows it (``>= low`` without an upper bound)."""
 
     def fmt(x: float) -> str:
-        return f"{x:g}"
+        return str(x) if isinstance(x, int) else f"{x:g}"  # a seed's bound 2**63 - 1 in full, not 9.2e+18
 
     return f">= {fmt(low)}" if high == np.inf else f"{fmt(low)} to {fmt(high)}"
