@@ -77,8 +77,9 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert "no such folder" in capsys.readouterr().err
     assert main(["benchmark", "scene-options", "--models", "sgan", "--reproduce-out", str(tmp_path)]) == 2
     assert "one of reproduce's models" in capsys.readouterr().err
-    assert main(["benchmark", "eth-ucy", "--seeds", "-1", "--merge-only"]) == 2
-    assert "-1 is outside 0 to 9223372036854775807" in capsys.readouterr().err  # whole bounds in full
+    with pytest.raises(SystemExit) as stop:  # argparse's own refusal
+        main(["benchmark", "eth-ucy", "--seeds", "-1", "--merge-only"])
+    assert stop.value.code == 2 and "-1 is outside 0 to 9223372036854775807" in capsys.readouterr().err  # whole bounds in full
 
 
 def test_module_entry_point():
