@@ -79,7 +79,8 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     assert "one of reproduce's models" in capsys.readouterr().err
     with pytest.raises(SystemExit) as stop:  # argparse's own refusal
         main(["benchmark", "eth-ucy", "--seeds", "-1", "--merge-only"])
-    assert stop.value.code == 2 and "-1 is outside 0 to 9223372036854775807" in capsys.readouterr().err  # whole bounds in full
+    # whole bounds in full
+    assert stop.value.code == 2 and "-1 is outside 0 to 9223372036854775807" in capsys.readouterr().err
 
 
 def test_module_entry_point():
