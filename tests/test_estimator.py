@@ -144,3 +144,53 @@ def test_segment_gives_free_space_rows_that_skip_structures():
     np.testing.assert_array_equal(free[:160], -1)
     np.testing.assert_array_equal(free[200:210], 149)
     np.testing.assert_array_equal(free[210:], -1)  # all ground: nothing in front occludes
+
+
+def test_scene_calibration_scores_the_accepted_samples_where_the_truth_goes():
+    """A fan of proposals (noisy CV, 40° heading noise) and a scene whose right half is
+    sidewalk: with the scene, a truth veering right is more likely (lower NLL), one veering
+    left into the building less, and fewer samples turn back."""
+    from intentnav.data.windows import SceneInputs, WindowSet
+    from intentnav.evaluation.experiments import calibration, scene_calibration, scene_estimator
+    from intentnav.model.baselines import NoisyConstantVelocity
+
+    _, cam, image, past = _setup()
+    trav = (np.asarray(image) == CITYSCAPES_PALETTE[1]).all(-1).astype(np.float32)[None]  # (1, H, W)
+    heading = np.cumsum(np.full(8, np.radians(12.0)))  # turning 12° a step
+    futures = {}
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        steps = 0.5 * np.stack([np.cos(sign * heading), np.sin(sign * heading)], -1)
+        futures[side] = np.cumsum(steps, 0)
+    pasts = np.repeat(past[None], 6, 0)
+    model = NoisyConstantVelocity(8, 8, angle_std_deg=40.0, log_speed_std=0.2)
+    scene = SceneInputs(trav, (cam,) * 6, np.zeros(6, dtype=np.int64), blind_zone=True)
+    est = scene_estimator(model, scene, k=20)
+    nll = {}
+    for side, fut in futures.items():
+        ws = WindowSet(pasts, np.repeat(fut[None], 6, 0), np.arange(6), 0.5)
+        plain, fused = calibration(model, ws, 0, 400), scene_calibration(est, ws, scene, 0, 400)
+        assert fused["windows"] == 6 and fused["samples"] == 400 and fused["capped_windows"] == 0
+        assert fused["backwards_share"] < plain["backwards_share"]
+        nll[side] = (plain["kde_nll"], fused["kde_nll"])
+        assert scene_calibration(est, ws, scene, 0, 400) == fused  # seeded
+    assert nll["right"][1] < nll["right"][0] - 0.1 and nll["left"][1] > nll["left"][0] + 0.1
+
+
+def test_estimate_batch_takes_neighbour_features_computed_elsewhere():
+    from intentnav.model.flow import FlowConfig, FlowNet
+    from intentnav.model.motion import neighbour_features
+
+    torch.manual_seed(0)
+    net = FlowNet(FlowConfig(obs_len=8, pred_len=8, hidden_dim=32, layers=2, neighbours=2))
+    est = IntentEstimator(net, None, TraversabilityConfig(foot_radius=0.3), FusionConfig(k=5, seed=0))
+    _, cam, image, past = _setup()
+    trav = (np.asarray(image) == CITYSCAPES_PALETTE[1]).all(-1).astype(np.float32)[None]
+    pasts = past[None] + np.array([[0.0, 0.0], [1.0, 0.5], [0.0, -0.5], [2.0, 0.0]])[:, None]
+    group = np.array([0, 0, 1, 1])
+
+    def fused(**kw):
+        return est.estimate_batch(pasts, trav, [cam] * 4, np.zeros(4, dtype=np.int64), seed=3, **kw).samples
+
+    together = fused(group=group)
+    assert np.array_equal(fused(neighbours=neighbour_features(pasts, group, 2)), together)
+    assert not np.array_equal(fused(group=np.arange(4)), together)  # alone, the flow sees no one

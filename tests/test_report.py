@@ -1,3 +1,5 @@
+import copy
+
 import numpy as np
 
 from intentnav.report import README_END, README_START, markdown_to_html, summarise, table1_markdown, update_readme
@@ -82,3 +84,21 @@ def test_a_resumed_stage_says_its_time_misses_the_interrupted_part(tmp_path):
     assert "resumed: the interrupted part not counted" in rows[2] and "reused" in rows[2]
     assert "resumed" not in rows[3] and "without the interrupted parts" in rows[4]
     assert "without" not in run_table([{"name": "x", "wall_s": 1.0, "cached": False}])[-1]
+
+
+def test_headline_gives_the_calibration_without_and_with_scene():
+    from intentnav.report import headline_markdown
+
+    results = _results()
+    results["models"]["flow"] = copy.deepcopy(results["models"]["flow"])  # its own seeds, not the GAN's
+    for i, seed in enumerate(results["models"]["flow"]["seeds"].values()):
+        seed["calibration"] = {"kde_nll": 1.0 + i, "backwards_share": 0.02}
+        seed["builtin"]["with_scene"]["calibration"] = {"kde_nll": 0.5, "backwards_share": 0.01}
+    s = summarise(results["models"]["flow"])["calibration"]
+    assert np.allclose(s["no_scene"]["kde_nll"][0], 1.5) and np.allclose(s["scene"]["kde_nll"], [0.5, 0.0])
+    md = headline_markdown(results)
+    flow = md.split("| intentnav's flow |", 1)[1].splitlines()
+    assert flow[0].endswith("| 1.500 ± 8.984 | 2.0 % |") and flow[1].endswith("| 0.500 ± 0.000 | 1.0 % |")
+    # the GAN's seeds have no calibration in these results: its cells stay empty, its rows intact
+    gan = md.split("| the paper's GAN |", 1)[1].splitlines()
+    assert gan[0].endswith("| – |  |") and gan[1].endswith("|  |  |")

@@ -30,6 +30,11 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
         for entry in results["models"][name]["seeds"].values():
             v = [entry[src][key]["violations"] for src in ("builtin", "oracle") for key in ("no_scene", "with_scene")]
             assert all(0 <= x["waypoints"] <= x["segments"] <= 1 for x in v)
+            # samplers: their accepted samples' calibration too, on the same windows as the proposals'
+            scene_calib = entry["builtin"]["with_scene"].get("calibration")
+            assert (scene_calib is None) == (name == "cv")
+            if scene_calib is not None:
+                assert scene_calib["windows"] == entry["calibration"]["windows"] and scene_calib["kde_nll"] is not None
     assert text.count("of the accepted ones (the true futures: ") == 2  # both Table 1s
     trained = json.loads((out / "train" / "stage.json").read_text())["outputs"]  # one pool, both models
     assert {kind: set(trained[kind]) for kind in ("gan", "flow")} == {"gan": {"0", "1", "2"}, "flow": {"0", "1", "2"}}

@@ -199,6 +199,7 @@ class IntentEstimator:
         prior: TrackPrior | None = None,
         group: np.ndarray | None = None,
         kinematics: np.ndarray | None = None,
+        neighbours: np.ndarray | None = None,
     ) -> FusionResult:
         """Rejection sampling for B windows at once (for evaluation).
 
@@ -210,8 +211,10 @@ class IntentEstimator:
         ``free_space`` (T, W): the maps' free-space rows, needed with occlusion awareness;
         ``prior``: a TrackPrior (see scene.traversability for how each is used); ``group``
         (B,): windows observed together, the neighbours of a model that takes them (each
-        window's proposals are still its own draws); ``kinematics`` (B, 3): the vehicle's
-        odometry (``WindowSet.kinematics``), for a model trained with them.
+        window's proposals are still its own draws); ``neighbours`` (B, J, 5): those
+        features precomputed (``model.motion.neighbour_features``, e.g. from a larger set than
+        these windows) instead; ``kinematics`` (B, 3): the vehicle's odometry
+        (``WindowSet.kinematics``), for a model trained with them.
         """
         cfg = self.fusion if seed is None else dataclasses.replace(self.fusion, seed=seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -227,7 +230,9 @@ class IntentEstimator:
         if self.trav_cfg.occlusion and free_space is None:
             raise DataError("occlusion awareness needs the maps' free-space rows (re-run `intentnav segment`)")
 
-        feats = neighbour_features(past, group, self.motion.neighbours) if self.motion.neighbours else None
+        feats = neighbours
+        if feats is None and self.motion.neighbours:
+            feats = neighbour_features(past, group, self.motion.neighbours)
         kin = require_kinematics(self.motion, kinematics, past.shape[0])
 
         def propose(active: np.ndarray, n: int) -> np.ndarray:

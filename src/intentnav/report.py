@@ -75,13 +75,19 @@ def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
     props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
     capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
     calib = [s["calibration"] for s in seeds if "calibration" in s]
+    # the scene-compliant samples' calibration (the built-in source; results from before it have none)
+    calib_scene = [s[source]["with_scene"]["calibration"] for s in seeds if "calibration" in s[source]["with_scene"]]
     # results from before the violations were measured have none
     violations = {
         key: float(np.mean([s[source][key]["violations"]["waypoints"] for s in seeds]))
         for key in ("no_scene", "with_scene")
         if all("violations" in s[source][key] for s in seeds)
     }
-    nll = [c["kde_nll"] for c in calib if c["kde_nll"] is not None]
+
+    def spread(values: list[float | None]) -> list[float] | None:
+        kept = [v for v in values if v is not None]
+        return interval(np.array(kept)) if kept else None
+
     return {
         "table": table,
         "acceptance_rate": float(np.mean(acc)),
@@ -89,8 +95,13 @@ def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
         "capped_windows": float(np.mean(capped)),
         "violations": violations,
         "seeds": len(seeds),
-        "kde_nll": interval(np.array(nll)) if nll else None,
-        "backwards_share": interval(np.array([c["backwards_share"] for c in calib])) if calib else None,
+        "calibration": {
+            part: {
+                "kde_nll": spread([c["kde_nll"] for c in cs]),
+                "backwards_share": spread([c["backwards_share"] for c in cs]),
+            }
+            for part, cs in (("no_scene", calib), ("scene", calib_scene))
+        },
     }
 
 
@@ -150,12 +161,14 @@ def headline_markdown(results: dict[str, Any]) -> str:
             cells = " | ".join(
                 f"{_pm(s['table'][sel]['ade'][part])} / {_pm(s['table'][sel]['fde'][part])}" for sel, _ in SELECTIONS
             )
-            nll = "–" if s["kde_nll"] is None else _pm(s["kde_nll"])
-            back = "" if s["backwards_share"] is None else f"{100 * s['backwards_share'][0]:.1f} %"
+            c = s["calibration"][part]
             first = part == "no_scene"
+            # a deterministic model has no density; with scene, results from before it was measured
+            nll = _pm(c["kde_nll"]) if c["kde_nll"] is not None else ("–" if first else "")
+            back = "" if c["backwards_share"] is None else f"{100 * c['backwards_share'][0]:.1f} %"
             lines.append(
                 f"| {NAMES[name] if first else ''} | {s['seeds'] if first else ''} | {label} | {cells} "
-                f"| {nll if first else ''} | {back if first else ''} |"
+                f"| {nll} | {back} |"
             )
     return "\n".join(lines)
 
@@ -313,7 +326,9 @@ def write_report(
         "machine only, and elsewhere training drifts like a fresh draw of seeds. Noisy constant velocity: "
         f"heading noise {ncv['angle_std_deg']:g}°, log-speed noise {ncv['log_speed_std']:g}, fitted on "
         f"{ncv['on']} (per-agent min_{k}); its spread is its sampling noise. KDE NLL: Trajectron++'s, from "
-        "1000 scene-free samples on up to 300 test windows.",
+        "1000 samples per window on up to 300 test windows: the proposals without scene, and with it 1000 "
+        "accepted by rejection sampling (the same rule, its proposal cap scaled alike), so it shows whether "
+        "the scene sharpens P(X̃|X) where the truth goes or only narrows it.",
         "",
         headline_markdown(results),
         "",

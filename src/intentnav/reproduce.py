@@ -234,6 +234,7 @@ class Pipeline:
                 "segment": _fingerprint(segd.inputs),
                 "k": cfg.k,
                 "calibration_windows": cfg.calibration_windows,
+                "calibration": ("no_scene", "scene"),  # what it calibrates: older outputs lack the scene part
             },
             self._evaluate(ds, cfg.seeds),
             valid=lambda p: (p / "results.json").exists(),
@@ -555,7 +556,8 @@ def evaluate_seeds(
     """Table 1 and min_k curves, without scene, with the built-in segmenter and with the
     oracle labels: per model and seed, and for the two baselines (noisy constant velocity
     fitted on the validation bag, its noise drawn with each seed; constant velocity once).
-    Each also gets the calibration measures of its scene-free proposals, and both its sample
+    Each also gets the calibration measures of its scene-free proposals and (a sampler) of its
+    scene-compliant samples with the built-in segmentation, and both its sample
     sets the shares of waypoints and segments on ground the simulated world calls not
     traversable (``metrics.scene_violations``). Runs go to ``jobs``
     processes; every run draws from its own seed, so the numbers do not depend on ``jobs``."""
@@ -569,7 +571,7 @@ def evaluate_seeds(
     runs: list[tuple[str, int, int]] = [(kind, seed, k) for kind in (*MODELS, "noisy_cv") for seed in seeds]
     runs.append(("cv", seeds[0], 1))
     jobs_ = [(str(ds.cache), str(out), name, seed, kk, calibration_windows, ncv.to_dict()) for name, seed, kk in runs]
-    entries = map_with_progress(_evaluate_run, jobs_, jobs, 3 * len(runs), "fuse and evaluate", "part")
+    entries = map_with_progress(_evaluate_run, jobs_, jobs, 4 * len(runs), "fuse and evaluate", "part")
     models: dict[str, Any] = {}
     for (name, seed, _), entry in zip(runs, entries, strict=True):
         models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
@@ -589,7 +591,13 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
 
     from intentnav.data.rosbag import BagDataset
     from intentnav.evaluation.ablation import reproduce_world
-    from intentnav.evaluation.experiments import calibration, evaluate_with_scene, reproduce_checkpoint, scene_estimator
+    from intentnav.evaluation.experiments import (
+        calibration,
+        evaluate_with_scene,
+        reproduce_checkpoint,
+        scene_calibration,
+        scene_estimator,
+    )
     from intentnav.metrics import scene_violations
     from intentnav.model.baselines import ConstantVelocity, NoisyConstantVelocity
     from intentnav.model.motion import MotionModel
@@ -620,6 +628,11 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
             entry[source][key]["violations"] = scene_violations(samples, test.past[:, -1], blocked)
         report_progress()
     entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
+    report_progress()
+    if not model.deterministic:  # the shipped segmentation's, Table 1's headline source
+        est = scene_estimator(model, scenes["builtin"], k=k, seed=seed)
+        calib = scene_calibration(est, test, scenes["builtin"], seed, max_windows=calibration_windows)
+        entry["builtin"]["with_scene"]["calibration"] = calib
     report_progress()
     return entry
 

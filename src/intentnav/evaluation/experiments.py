@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -87,16 +89,61 @@ def calibration(
     draws on at most ``max_windows`` windows (chosen with ``seed``); defaults
     CALIBRATION_SAMPLES and CALIBRATION_WINDOWS."""
     samples = CALIBRATION_SAMPLES if samples is None else samples
+    pick, near = _calibration_windows(model, windows, seed, max_windows)
+    sub = windows.subset(pick)
+    n = 1 if model.deterministic else samples
+    draws = sample_offsets(model, sub.past, n, seed=seed + 1, neighbours=near, kinematics=sub.kinematics)
+    return _calibration_scores(model, draws + sub.past[:, -1][:, None, None], sub)
+
+
+def scene_calibration(
+    estimator: IntentEstimator,
+    windows: WindowSet,
+    scene: SceneInputs,
+    seed: int = 0,
+    samples: int | None = None,
+    max_windows: int | None = None,
+) -> dict[str, Any]:
+    """``calibration`` of the scene-compliant samples P(X~ | X, I), on the same windows:
+    ``samples`` draws per window from the estimator's rejection sampling (``fuse``'s inputs),
+    its k and proposal cap scaled alike (so a window capped at k is capped here too, and its
+    fallback fill counts, as in what the estimator returns). Adds ``capped_windows``."""
+    samples = CALIBRATION_SAMPLES if samples is None else samples
+    model = estimator.motion
+    pick, near = _calibration_windows(model, windows, seed, max_windows)
+    sub = windows.subset(pick)
+    f = estimator.fusion
+    scale = samples / f.k
+    fusion = dataclasses.replace(
+        f, k=samples, batch=math.ceil(f.batch * scale), max_proposals=math.ceil(f.max_proposals * scale), seed=seed + 1
+    )
+    est = IntentEstimator(model, estimator.segmenter, estimator.trav_cfg, fusion)
+    res = est.estimate_batch(
+        sub.past,
+        scene.maps,
+        [scene.cameras[i] for i in pick],
+        scene.map_index[pick],
+        group=sub.group,
+        kinematics=sub.kinematics,
+        neighbours=near,
+    )
+    return {**_calibration_scores(model, res.samples, sub), "capped_windows": int(res.capped.sum())}
+
+
+def _calibration_windows(
+    model: MotionModel, windows: WindowSet, seed: int, max_windows: int | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The calibration's fixed random subset of at most ``max_windows`` windows (chosen with
+    ``seed``), and their neighbours taken from the whole set (the subset would drop most)."""
     max_windows = CALIBRATION_WINDOWS if max_windows is None else max_windows
     pick = np.arange(len(windows))
     if len(windows) > max_windows:
         pick = np.sort(np.random.default_rng(seed).choice(len(windows), max_windows, replace=False))
-    sub = windows.subset(pick)
-    # neighbours from the whole set: the subset would drop most of them
     near = neighbour_features(windows.past, windows.group, model.neighbours)[pick] if model.neighbours else None
-    n = 1 if model.deterministic else samples
-    draws = sample_offsets(model, sub.past, n, seed=seed + 1, neighbours=near, kinematics=sub.kinematics)
-    draws = draws + sub.past[:, -1][:, None, None]
+    return pick, near
+
+
+def _calibration_scores(model: MotionModel, draws: np.ndarray, sub: WindowSet) -> dict[str, Any]:
     return {
         "kde_nll": None if model.deterministic else kde_nll(draws, sub.future),
         "backwards_share": share_backwards(draws, sub.past),
