@@ -84,6 +84,14 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     stable = eth_ucy_scene.merge(tmp_path / "res")
     assert stable["scenes"]["eth"]["gan"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
     assert "| eth | GAN (paper) | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    # the spread without and with the mask, on the same windows
+    calib = stable["scenes"]["eth"]["gan"]["calibration"]
+    assert scene["with_scene"]["calibration"]["windows"] == scene["no_scene"]["calibration"]["windows"] > 0
+    assert calib["with_scene"]["kde_nll"]["n"] == 1 and 0 <= calib["with_scene"]["backwards_share"]["mean"] <= 1
+    assert (
+        "| eth | GAN (paper) | " + f"{calib['no_scene']['kde_nll']['mean']:.3f}"
+        in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    )
     # the options ablation: every option on the same windows, paired, with the mask's violations
     opts = scene["options"]
     assert list(opts["rows"]) == list(eth_ucy_scene.options())

@@ -165,7 +165,13 @@ def scene_one(job: runner.Job) -> dict[str, Any]:
     from intentnav.data.eth_ucy import EthUcy
     from intentnav.estimator import IntentEstimator
     from intentnav.evaluation import ablation
-    from intentnav.evaluation.experiments import evaluate, evaluate_with_scene, scene_estimator
+    from intentnav.evaluation.experiments import (
+        calibration,
+        evaluate,
+        evaluate_with_scene,
+        scene_calibration,
+        scene_estimator,
+    )
     from intentnav.io import write_json
     from intentnav.model.training import load_model
     from intentnav.scene.prior import PriorConfig
@@ -180,6 +186,9 @@ def scene_one(job: runner.Job) -> dict[str, Any]:
     est = scene_estimator(load_model(ckpt), scene, k=eth_ucy.PROTOCOL["k"], foot_radius=SCENE_FOOT_RADIUS)
     w0 = time.perf_counter()
     report, _, _ = evaluate_with_scene(est, test, scene, seed=0)
+    # The spread without and with the mask, on the same windows (1000 draws, 1000 accepted)
+    report["no_scene"]["calibration"] = calibration(est.motion, test, 0)
+    report["with_scene"]["calibration"] = scene_calibration(est, test, scene, 0)
     # The mask with the causal prior (its seeds per moment, so not paired draw for draw with
     # with_scene; both are paired with no_scene only through the model and the windows).
     floor = PriorConfig().floor
@@ -271,6 +280,13 @@ def merge(results: Path) -> dict[str, Any]:
             for key in ("acceptance_rate_mean", "proposals_mean", "capped_windows"):
                 entry[key] = runner.stats([r["fusion"][key] for r in rs])
             entry["windows"] = rs[0]["with_scene"]["windows"]
+            if all("calibration" in r["with_scene"] for r in rs):  # pieces from before it have none
+                entry["calibration"] = {
+                    part: {
+                        c: runner.stats([r[part]["calibration"][c] for r in rs]) for c in ("kde_nll", "backwards_share")
+                    }
+                    for part in ("no_scene", "with_scene")
+                }
             if all("options" in r for r in rs):
                 names = list(rs[0]["options"]["rows"])
                 entry["options"] = {n: ablation.summary([r["options"]["rows"][n] for r in rs]) for n in names}
@@ -332,6 +348,25 @@ def merge(results: Path) -> dict[str, Any]:
             lines.append(
                 f"| {sc} | {pr['place_tracks']} | {pr['walkable_rated_walked']:.1%} | {pr['blocked_rated_walked']:.1%} "
                 f"| {pr['truth_on_blocked']:.1%} | {pr['truth_on_blocked_rated_walked']:.1%} |"
+            )
+    calibrated = [
+        (sc, m, e["calibration"]) for sc, ms in per_scene.items() for m, e in ms.items() if "calibration" in e
+    ]
+    if calibrated:
+        lines += [
+            "",
+            "Calibration without and with the mask: Trajectron++'s KDE negative log-likelihood of the truth "
+            "(nats; from 1000 proposals, and from 1000 accepted samples, on the same 300 test windows) and the "
+            "share of samples heading more than 90° away from the last observed heading.",
+            "",
+            "| scene | model | KDE NLL no scene | KDE NLL mask | > 90° no scene | > 90° mask |",
+            "|---|---|---|---|---|---|",
+        ]
+        for sc, model, c in calibrated:
+            a, b = c["no_scene"], c["with_scene"]
+            lines.append(
+                f"| {sc} | {eth_ucy.LABELS[model]} | {runner.fmt(a['kde_nll'])} | {runner.fmt(b['kde_nll'])} "
+                f"| {100 * a['backwards_share']['mean']:.1f} % | {100 * b['backwards_share']['mean']:.1f} % |"
             )
     if any(e.get("carried") for models in per_scene.values() for e in models.values()):
         lines += [
