@@ -152,7 +152,7 @@ def test_config_flags_are_generated_with_help():
     assert "{jpeg,png}" in simulate and "--no-compressed" in simulate
     train = sub["train"].format_help()
     assert "generator Adam learning rate (default 0.0005; 1e-09 to 1)" in " ".join(train.split())
-    assert "training steps (default 4000; 1 to 1e+07); flow: default 30000" in " ".join(train.split())
+    assert "training steps (default 4000; 1 to 10000000); flow: default 30000" in " ".join(train.split())
     assert "--ode-steps" in train and "--model {gan,flow}" in train
     seg = next(a for a in sub["segmenter"]._actions if a.dest == "segmenter_command").choices["train"]
     assert "--traversable-weight" in seg.format_help() and "--crop" in seg.format_help()
