@@ -75,7 +75,7 @@ def summarise(model: dict[str, Any], source: str = "builtin") -> dict[str, Any]:
     props = [s[source]["fusion"]["proposals_mean"] for s in seeds]
     capped = [s[source]["fusion"]["capped_windows"] for s in seeds]
     calib = [s["calibration"] for s in seeds if "calibration" in s]
-    # the scene-compliant samples' calibration (the built-in source; results from before it have none)
+    # the scene-compliant samples' calibration (reproduce scores the built-in source's; older results have none)
     calib_scene = [s[source]["with_scene"]["calibration"] for s in seeds if "calibration" in s[source]["with_scene"]]
     # results from before the violations were measured have none
     violations = {

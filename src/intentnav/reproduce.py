@@ -620,9 +620,9 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
     else:
         model = ConstantVelocity(test.obs_len, test.pred_len)
     entry: dict[str, Any] = {}
+    ests = {source: scene_estimator(model, scene, k=k, seed=seed) for source, scene in scenes.items()}
     for source, scene in scenes.items():
-        est = scene_estimator(model, scene, k=k, seed=seed)
-        entry[source], plain, fused = evaluate_with_scene(est, test, scene, seed=seed)
+        entry[source], plain, fused = evaluate_with_scene(ests[source], test, scene, seed=seed)
         # Where the samples go against the simulated world (the ground truth of traversability)
         for key, samples in (("no_scene", plain), ("with_scene", fused.samples)):
             entry[source][key]["violations"] = scene_violations(samples, test.past[:, -1], blocked)
@@ -630,8 +630,7 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
     entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
     report_progress()
     if not model.deterministic:  # the shipped segmentation's, Table 1's headline source
-        est = scene_estimator(model, scenes["builtin"], k=k, seed=seed)
-        calib = scene_calibration(est, test, scenes["builtin"], seed, max_windows=calibration_windows)
+        calib = scene_calibration(ests["builtin"], test, scenes["builtin"], seed, max_windows=calibration_windows)
         entry["builtin"]["with_scene"]["calibration"] = calib
     report_progress()
     return entry

@@ -193,6 +193,14 @@ def test_ablation_figure_draws_each_departure_against_the_replica_where_it_has_r
             "sgan-steps": {"scenes": {"eth": entry(0.55, 1), "hotel": entry(0.6, 1)}},  # one seed: no bar
         }
     }
+    for row in list(table["rows"].values())[1:]:  # as merge_ablation computes it
+        row["change_pct"] = {
+            s: {
+                sp: 100 * (e[sp]["ade"]["mean"] / table["rows"]["sgan"]["scenes"][s][sp]["ade"]["mean"] - 1)
+                for sp in ("val", "test")
+            }
+            for s, e in row["scenes"].items()
+        }
     val = ablation_changes(table, "val")
     assert val["sgan-lr"] == {"eth": pytest.approx((-20.0, 2.0))}
     assert val["sgan-steps"]["hotel"][0] == pytest.approx(20.0) and np.isnan(val["sgan-steps"]["hotel"][1])

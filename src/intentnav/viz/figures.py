@@ -272,8 +272,9 @@ def beta_figure(curve: dict[str, list[float]], path: str | Path, title: str = ""
 
 def ablation_changes(table: dict[str, Any], split: str) -> dict[str, dict[str, tuple[float, float]]]:
     """Per departure and scene of ``benchmarks.eth_ucy.merge_ablation``'s ``table``: its mean
-    joint min_20 ADE on ``split`` against the replica's, (change %, its seeds' std as % of the
-    replica's mean, NaN for one seed); scenes without the departure's runs are left out."""
+    joint min_20 ADE on ``split`` against the replica's, (change %, the table's ``change_pct``;
+    its seeds' std as % of the replica's mean, NaN for one seed); scenes without the
+    departure's runs are left out."""
     rows = table["rows"]
     base = rows["sgan"]["scenes"]
     out: dict[str, dict[str, tuple[float, float]]] = {}
@@ -281,9 +282,9 @@ def ablation_changes(table: dict[str, Any], split: str) -> dict[str, dict[str, t
         if model == "sgan":
             continue
         out[model] = {}
-        for scene, e in row["scenes"].items():
-            ref, ade = base[scene][split]["ade"]["mean"], e[split]["ade"]
-            out[model][scene] = (100 * (ade["mean"] / ref - 1), 100 * ade["std"] / ref if ade["n"] > 1 else np.nan)
+        for scene, change in row["change_pct"].items():
+            ref, ade = base[scene][split]["ade"]["mean"], row["scenes"][scene][split]["ade"]
+            out[model][scene] = (change[split], 100 * ade["std"] / ref if ade["n"] > 1 else np.nan)
     return out
 
 
