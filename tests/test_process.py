@@ -45,6 +45,23 @@ def test_show_progress_leaves_resumed_work_out_of_the_rate():
         assert bar.n - bar.initial == pytest.approx(0.3)
 
 
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_redraws_a_log_file_rarely_and_a_terminal_often():
+    log, terminal = io.StringIO(), _Terminal()
+    for file in (log, terminal):
+        with progress_bar(50, "work", file=file) as bar:
+            for _ in range(50):
+                bar.update(1)
+                time.sleep(0.005)
+    assert log.getvalue().count("/50") == 2  # drawn at the start and closed at the end only
+    assert terminal.getvalue().count("/50") > 2
+    assert "50/50" in log.getvalue()
+
+
 def test_map_isolated_runs_every_job_in_its_own_process():
     assert sorted(map_isolated(math.sqrt, [4.0, 9.0, 16.0], 2)) == [2.0, 3.0, 4.0]
     pids = list(map_isolated(_pid, [0, 1, 2], 1))

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from intentnav.checks import describe
 from intentnav.errors import IntentNavError, Interrupted, one_line
-from intentnav.process import training_bar
+from intentnav.process import progress_bar, training_bar
 
 if TYPE_CHECKING:
     from intentnav.data.windows import TrajectoryAdapter, WindowSet
@@ -384,8 +384,6 @@ def cmd_carla_record(args: argparse.Namespace) -> int:
 
 
 def cmd_segmenter_train(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from intentnav.data.rosbag import BagDataset
     from intentnav.scene.export import export_onnx
     from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
@@ -394,7 +392,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
     cfg = config_from(args, SegTrainConfig)
     ds = BagDataset(args.data)
     n_train = len(range(0, ds.num_images("train"), cfg.every))
-    with tqdm(total=n_train + cfg.val_images, desc="decode images", unit="img") as bar:
+    with progress_bar(n_train + cfg.val_images, "decode images", "img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
         val = load_split(ds, "val", limit=cfg.val_images, progress=bar.update)
     bar, progress = training_bar(cfg.steps, "train segmenter")
@@ -557,15 +555,13 @@ def _topic_flag(field: str) -> str:
 
 
 def cmd_dataset_build(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from intentnav.data.rosbag import BuildConfig, build_dataset, check_output, find_bags
     from intentnav.data.rosmsgs import Topics
 
     bags = find_bags(args.bags)
     cfg = config_from(args, BuildConfig, topics=config_from(args, Topics))
     check_output(bags, args.out, cfg)  # before the progress bar
-    with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
+    with progress_bar(len(bags), "read bags", "bag") as bar:
         meta = build_dataset(bags, args.out, cfg, progress=bar.update)
     for split, info in meta["splits"].items():
         dropped = sum(b["no_image"] for b in info["bags"])

@@ -18,6 +18,7 @@ from typing import Any, cast
 from intentnav.errors import IntentNavError
 
 _PR_SET_PDEATHSIG = 1
+LOG_INTERVAL = 30.0  # seconds between a progress bar's redraws in a file
 
 
 def rss_mb() -> float:
@@ -138,13 +139,20 @@ def report_progress(n: float = 1, resumed: bool = False) -> None:
 
 
 def progress_bar(total: float, desc: str, unit: str = "it", **kwargs: Any) -> Any:
-    """A tqdm bar for ``show_progress``: its ETA is the mean rate since the start (tqdm's default
+    """The one tqdm bar of intentnav: its ETA is the mean rate since the start (tqdm's default
     smoothing over the last few updates swings with every job that starts or ends), and it
     redraws on every update (tqdm's default waits for a step as large as the largest so far,
-    which after a resumed job's jump can be hours)."""
+    which after a resumed job's jump can be hours). Written to a file rather than a terminal
+    (a nohup log, CI), it redraws every LOG_INTERVAL seconds: a ten-hour run at tqdm's 0.1 s
+    would leave megabytes of bars."""
+    import sys
+
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, smoothing=0, miniters=0, **kwargs)
+    file = kwargs.pop("file", sys.stderr)
+    if not (hasattr(file, "isatty") and file.isatty()):
+        kwargs.setdefault("mininterval", LOG_INTERVAL)
+    return tqdm(total=total, desc=desc, unit=unit, smoothing=0, miniters=0, file=file, **kwargs)
 
 
 def show_progress(bar: Any, done: float, resumed: float) -> None:
@@ -189,9 +197,7 @@ def map_with_progress(
 def training_bar(total: int, desc: str, initial: int = 0) -> tuple[Any, Callable[[int, dict[str, float]], None]]:
     """A step progress bar and the ``progress(step, values)`` callback that shows the
     latest running values (losses, validation metrics) beside it."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, initial=initial, desc=desc, unit="step")
+    bar = progress_bar(total, desc, "step", initial=initial)
     shown: dict[str, float] = {}
 
     def progress(step: int, values: dict[str, float]) -> None:

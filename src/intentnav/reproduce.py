@@ -274,12 +274,11 @@ class Pipeline:
 
     def _dataset(self, sim: Stage, build: BuildConfig) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            from tqdm import tqdm
-
             from intentnav.data.rosbag import build_dataset
+            from intentnav.process import progress_bar
 
             bags = [Path(b) for b in sim.outputs["bags"]]
-            with tqdm(total=len(bags), desc="read bags", unit="bag") as bar:
+            with progress_bar(len(bags), "read bags", "bag") as bar:
                 meta = build_dataset(bags, folder / "cache", build, progress=bar.update)
             return {s: {"windows": v["windows"], "difficulty": v["difficulty"]} for s, v in meta["splits"].items()}
 
