@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 
@@ -7,6 +8,7 @@ import pytest
 
 from intentnav.cli import main
 from intentnav.data.rosbag import BagDataset
+from intentnav.model.config import GanConfig
 from intentnav.scene.segment import segment_chunks
 from intentnav.scene.segmenters import OracleSegmenter
 
@@ -103,6 +105,12 @@ def test_simulate_build_train_on_bags(tmp_path, capsys):
     assert main(["train", *data, "--out", str(run), *small]) == 0
     assert main(["evaluate", *data, "--checkpoint", str(run / "best.pt"), "--k", "3"]) == 0
     assert "8 -> 8 steps of 0.5 s" in capsys.readouterr().out
+    # reproduce's GAN: the replica with the adopted departures, 200 epochs of the training windows
+    gan, paper = tmp_path / "gan", ["--model", "gan", "--gan-preset", "paper", "--k", "3", "--batch-size", "16"]
+    assert main(["train", *data, *paper, "--out", str(gan)]) == 0
+    windows = int(re.search(r"(\d+) train windows", capsys.readouterr().out).group(1))  # type: ignore[union-attr]
+    expected = GanConfig.paper(k=3, batch_size=16, steps=round(200 * windows / 16))
+    assert json.loads((gan / "config.json").read_text()) == expected.to_dict()
     seg = tmp_path / "seg"
     assert main(["segmenter", "train", "--data", str(cache), "--out", str(seg), "--steps", "2", "--every", "1"]) == 0
     assert (seg / "best.pt").is_file() and (seg / "best.onnx").is_file()
@@ -193,6 +201,9 @@ def test_train_and_evaluate_the_flow(tmp_path, eth_ucy_root, capsys):
     # An option of the other model is refused before any work.
     assert main(["train", "--model", "flow", *common, "--out", str(tmp_path / "x"), "--g-lr", "1e-3"]) == 2
     assert "--g-lr is an option of --model gan" in capsys.readouterr().err
+    assert main(["train", "--model", "flow", *common, "--out", str(tmp_path / "x"), "--gan-preset", "paper"]) == 2
+    assert "--gan-preset is an option of --model gan" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
     # The flow's schedule spans its steps: resuming with others is a one-line error.
     assert (
         main(

@@ -5,6 +5,7 @@ import pytest
 
 from intentnav.cli import main
 from intentnav.evaluation import ablation
+from intentnav.model.config import GanConfig
 
 
 @pytest.mark.slow
@@ -38,6 +39,8 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     assert text.count("of the accepted ones (the true futures: ") == 2  # both Table 1s
     trained = json.loads((out / "train" / "stage.json").read_text())["outputs"]  # one pool, both models
     assert {kind: set(trained[kind]) for kind in ("gan", "flow")} == {"gan": {"0", "1", "2"}, "flow": {"0", "1", "2"}}
+    configs = json.loads((out / "train" / "stage.json").read_text())["inputs"]["configs"]
+    assert configs["gan"]["1"] == GanConfig.paper(k=20, steps=150, seed=1).to_dict()  # the paper's GAN
     for part in ("intentnav's flow", "noisy constant velocity", "constant velocity (k = 1)", "KDE NLL"):
         assert part in text
     # The README's control-loop snippet runs as written on this run's outputs.

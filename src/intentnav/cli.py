@@ -100,15 +100,16 @@ def add_fields(
         parser.add_argument(_flag(f.name, rename), **kw)
 
 
-def config_from(args: argparse.Namespace, cls: type, **fixed: Any) -> Any:
-    """``cls`` built from the options that were given (the rest keep their defaults)."""
+def config_from(args: argparse.Namespace, cls: type, base: Any = None, **fixed: Any) -> Any:
+    """``cls`` built from the options that were given; the rest keep their defaults, or
+    ``base``'s values when given (a preset)."""
     given = {
         f.name: getattr(args, f.name)
         for f in dataclasses.fields(cls)
         if f.name not in fixed and getattr(args, f.name, None) is not None
     }
     given = {k: tuple(v) if isinstance(v, list) else v for k, v in given.items()}
-    return cls(**given, **fixed)
+    return base.replace(**given, **fixed) if base is not None else cls(**given, **fixed)
 
 
 def ranged(kind: type, low: float, high: float = math.inf) -> Callable[[str], Any]:
@@ -179,6 +180,8 @@ def _train(args: argparse.Namespace, out: Path, mode: str, steps: int | None = N
     if steps is not None and args.steps is None:
         cfg = cfg.replace(steps=steps)
     train, val = adapter.load("train"), adapter.load("val")
+    if args.model == "gan" and args.gan_preset == "paper" and args.steps is None and steps is None:
+        cfg = cfg.replace(steps=cfg.epoch_steps(train.num_groups))
     print(f"{adapter.name}: {len(train)} train windows, {len(val)} validation windows")
     bars: list[Any] = []
 
@@ -606,7 +609,14 @@ def _model_options(p: argparse.ArgumentParser, steps: int | None = None) -> None
         default="flow",
         help="flow: intentnav's flow-matching model; gan: the paper's conditional GAN (default flow)",
     )
-    gan = p.add_argument_group("GAN (--model gan; defaults: Social-GAN's, changed where measured: DEVELOPERS.md)")
+    gan = p.add_argument_group("GAN (--model gan; defaults: intentnav's GAN, DEVELOPERS.md)")
+    gan.add_argument(
+        "--gan-preset",
+        choices=["intentnav", "paper"],
+        default="intentnav",
+        help="paper: reproduce's GAN, the SGAN-20V-20 replica with the adopted departures, 200 epochs "
+        "unless --steps; the options below override either (default intentnav)",
+    )
     add_fields(gan, GanConfig, skip=("obs_len", "pred_len"), defaults={"steps": steps} if steps else None)
     shared = tuple(
         f.name for f in dataclasses.fields(FlowConfig) if f.name in {g.name for g in dataclasses.fields(GanConfig)}
@@ -632,7 +642,10 @@ def model_config(args: argparse.Namespace, **fixed: Any) -> Any:
             raise ConfigError(
                 f"{_flag(f.name, None)} is an option of --model {'flow' if other is FlowConfig else 'gan'}"
             )
-    return config_from(args, cls, **fixed)
+    paper = getattr(args, "gan_preset", "intentnav") == "paper"
+    if paper and cls is FlowConfig:
+        raise ConfigError("--gan-preset is an option of --model gan")
+    return config_from(args, cls, GanConfig.paper() if paper else None, **fixed)
 
 
 def _online_options(p: argparse.ArgumentParser) -> None:

@@ -39,9 +39,9 @@ if TYPE_CHECKING:
     from intentnav.sim.recorder import RecordConfig
 
 MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
-# Single-thread seconds per training step at the default configs on the bags (an early
-# reproduce): only their ratio matters, it orders the pool longest first and weighs the ETA.
-STEP_SECONDS = {"gan": 0.041, "flow": 0.0094}
+# Single-thread seconds per training step of reproduce's configs on the bags (measured:
+# DEVELOPERS.md): only their ratio matters, it orders the pool longest first and weighs the ETA.
+STEP_SECONDS = {"gan": 0.022, "flow": 0.0094}
 MIOU_IMAGES = 300  # test images the segmenter's mIoU is measured on
 
 
@@ -51,7 +51,7 @@ class ReproduceConfig:
     bags: int = 6
     minutes: float = 10.0
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    gan_steps: int = 4000
+    gan_steps: int | None = None  # None: Social-GAN's 200 epochs of the training windows
     flow_steps: int | None = None  # None: FlowConfig's default
     k: int = 20
     calibration_windows: int = 300  # test windows with 1000 samples each for the KDE NLL
@@ -188,11 +188,12 @@ class Pipeline:
             valid=lambda p: _cache_ok(p / "cache"),
         )
         ds = BagDataset(self.out / "dataset" / "cache")
+        paper = GanConfig.paper(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k)
+        gan_steps = cfg.gan_steps or paper.epoch_steps(data.outputs["train"]["windows"])
         cfgs: dict[str, dict[int, ModelConfig]] = {
-            "gan": {
-                s: GanConfig(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, steps=cfg.gan_steps, seed=s)
-                for s in cfg.seeds
-            },
+            # The paper's proposal: the SGAN-20V-20 replica with the departures the ETH/UCY
+            # ablation adopted (DEVELOPERS.md), on sgan's schedule
+            "gan": {s: paper.replace(steps=gan_steps, seed=s) for s in cfg.seeds},
             "flow": {
                 # The chair's odometry kinematics (DEVELOPERS.md: chosen on the validation bag)
                 s: FlowConfig(

@@ -51,6 +51,16 @@ def test_config_validation_and_mismatch_report():
         GanConfig.from_dict({**a.to_dict(), "bogus": 1})
 
 
+def test_the_papers_gan_is_the_replica_with_the_adopted_departures_on_sgans_schedule():
+    paper, replica = GanConfig.paper(seed=3), GanConfig.sgan_20v_20(seed=3)
+    changed = {f for f, v in paper.to_dict().items() if v != getattr(replica, f)}
+    assert changed == set(GanConfig.ADOPTED) == {"g_lr"} and paper.g_lr == GanConfig().g_lr
+    assert paper.epoch_steps(4740) == 14812  # the default bags' training windows, 200 epochs of 64
+    assert GanConfig.paper(g_lr=1e-4, seed=3) == replica  # overrides win
+    with pytest.raises(ConfigError, match="batches of windows"):
+        GanConfig().epoch_steps(4740)
+
+
 def test_folded_rollout_equals_step_by_step_decoder():
     """The fused rollout is the sgan decoder: feed embed(displacement) back at every step."""
     torch.manual_seed(0)

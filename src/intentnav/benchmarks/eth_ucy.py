@@ -152,7 +152,7 @@ def model_config(job: Job, train_groups: int) -> Any:
     common = {"obs_len": PROTOCOL["obs_len"], "pred_len": PROTOCOL["pred_len"], "k": PROTOCOL["k"], "seed": job["seed"]}
     if job["model"].startswith("sgan"):
         sgan = GanConfig.sgan_20v_20(**common)
-        steps = round(200 * train_groups / sgan.batch_size / sgan.d_steps)
+        steps = sgan.epoch_steps(train_groups)
         if job["model"] != "sgan":
             departure = {f: getattr(GanConfig(), f) for f in DEPARTURES[job["model"].removeprefix("sgan-")]}
             sgan = sgan.replace(**departure)

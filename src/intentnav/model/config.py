@@ -135,6 +135,24 @@ class GanConfig(ModelConfigMethods):
         }
         return cls(**{**base, **kw})
 
+    # The departures from SGAN-20V-20 that beat it on all five ETH/UCY validation splits in
+    # ``benchmark eth-ucy``'s ablation (DEVELOPERS.md), at GanConfig's defaults in ``paper``.
+    ADOPTED: ClassVar[tuple[str, ...]] = ("g_lr",)
+
+    @classmethod
+    def paper(cls, **kw: Any) -> GanConfig:
+        """The paper's proposal as ``reproduce`` trains it: ``sgan_20v_20`` with the ``ADOPTED``
+        departures (generator lr 5e-4). ``kw`` overrides; ``epoch_steps`` gives sgan's schedule."""
+        return cls.sgan_20v_20(**{**{f: getattr(cls, f) for f in cls.ADOPTED}, **kw})
+
+    def epoch_steps(self, windows: int, epochs: int = 200) -> int:
+        """Training steps of ``epochs`` passes over ``windows`` training windows at this batch
+        size: sgan's schedule (200 epochs of ``windows / batch_size / d_steps`` iterations),
+        for ``batch_unit`` windows."""
+        if self.batch_unit != "windows":
+            raise ConfigError("epoch_steps counts batches of windows (batch_unit 'windows')")
+        return max(1, round(epochs * windows / self.batch_size / self.d_steps))
+
     ARCHITECTURE = (
         "obs_len",
         "pred_len",
