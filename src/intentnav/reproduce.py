@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
 # Single-thread seconds per training step of reproduce's configs on the bags (measured:
 # DEVELOPERS.md): only their ratio matters, it orders the pool longest first and weighs the ETA.
-STEP_SECONDS = {"gan": 0.022, "flow": 0.0094}
+STEP_SECONDS = {"gan": 0.024, "flow": 0.018}
 MIOU_IMAGES = 300  # test images the segmenter's mIoU is measured on
 
 

@@ -53,13 +53,27 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     assert eth["gan"]["seeds"] == [0, 1] and eth["flow"]["seeds"] == [0] and eth["cv"]["seeds"] == [0, 1]
     assert table["average"] == {}  # average needs every scene
     md = (tmp_path / "res" / "eth_ucy.md").read_text()
-    for row in ("| eth | GAN (paper) | 2 |", "| flow (intentnav) | 1 |", "| noisy CV | 2 |", "| CV (k = 1) | 2 |"):
+    for row in (
+        "| eth | flow (intentnav) | 1 |",
+        "| GAN, intentnav's settings | 2 |",
+        "| noisy CV | 2 |",
+        "| CV (k = 1) | 2 |",
+    ):
         assert row in md
     assert "0.71 / 1.29" in md and "†" not in md
     assert not (tmp_path / "res" / "eth_ucy_ablation.md").exists()  # no ablation piece yet
     eth_ucy.run_one({**job, "model": "sgan-rotation"})
     eth_ucy.merge(tmp_path / "res")
     assert "| sgan-rotation | augment_rotation True | val |" in (tmp_path / "res" / "eth_ucy_ablation.md").read_text()
+    # the paper's GAN (reproduce's) is read from the pieces of the ablation row it adopted
+    assert eth_ucy.paper_pieces() == "sgan-lr"
+    lr = eth_ucy.run_one({**job, "model": "sgan-lr"})
+    paper = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]["paper"]
+    assert (
+        paper["seeds"] == [0]
+        and paper["min_k_joint_window"]["ade"]["mean"] == lr["test"]["metrics"]["min_k_joint_window"]["ade"]
+    )
+    assert "| eth | the paper's GAN (the replica, g_lr 0.0005) | 1 |" in (tmp_path / "res" / "eth_ucy.md").read_text()
     # a row whose records are gone keeps the replaced table's numbers, marked as carried
     (tmp_path / "res/eth_ucy/runs/flow_eth_s0.json").unlink()
     carried = eth_ucy.merge(tmp_path / "res")["scenes"]["eth"]
@@ -83,13 +97,13 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     assert 0 < scene["fusion"]["acceptance_rate_mean"] <= 1
     stable = eth_ucy_scene.merge(tmp_path / "res")
     assert stable["scenes"]["eth"]["gan"]["min_k_per_agent"]["change_pct"]["ade"]["n"] == 1
-    assert "| eth | GAN (paper) | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    assert "| eth | GAN, intentnav's settings | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
     # the spread without and with the mask, on the same windows
     calib = stable["scenes"]["eth"]["gan"]["calibration"]
     assert scene["with_scene"]["calibration"]["windows"] == scene["no_scene"]["calibration"]["windows"] > 0
     assert calib["with_scene"]["kde_nll"]["n"] == 1 and 0 <= calib["with_scene"]["backwards_share"]["mean"] <= 1
     assert (
-        "| eth | GAN (paper) | " + f"{calib['no_scene']['kde_nll']['mean']:.3f}"
+        "| eth | GAN, intentnav's settings | " + f"{calib['no_scene']['kde_nll']['mean']:.3f}"
         in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
     )
     # the options ablation: every option on the same windows, paired, with the mask's violations
@@ -106,7 +120,7 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     kept = eth_ucy_scene.merge(tmp_path / "res")["scenes"]["eth"]["gan"]
     same = json.dumps({**stable["scenes"]["eth"]["gan"], "carried": True}, sort_keys=True)  # NaN-safe
     assert json.dumps(kept, sort_keys=True) == same
-    assert "| eth | GAN (paper) † | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
+    assert "| eth | GAN, intentnav's settings † | random |" in (tmp_path / "res" / "eth_ucy_scene.md").read_text()
 
 
 def test_piece_configs():

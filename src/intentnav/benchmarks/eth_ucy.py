@@ -35,6 +35,7 @@ from intentnav.benchmarks.runner import (
 from intentnav.data.eth_ucy import SCENES
 from intentnav.io import replace_block
 from intentnav.metrics import PROTOCOLS
+from intentnav.model.config import GanConfig
 
 SUITE = "eth_ucy"
 # Social-GAN's released SGAN-20V-20 models (agrimgupta92/sgan@691231e MODEL_ZOO.md, joint
@@ -63,7 +64,7 @@ FLOW_STEPS = 50_000
 FLOW_NEIGHBOURS = 4
 MODELS = ("gan", "flow", "sgan")  # sgan: GanConfig.sgan_20v_20, 200 epochs as sgan's train.py
 BASELINES = ("noisy_cv", "cv")
-ROWS = (*MODELS, *BASELINES)  # a scene's rows, in the table's order
+ROWS = ("paper", "flow", "sgan", "gan", *BASELINES)  # a scene's rows, in the table's order
 # The ablation of the replica (issue 12): each row is sgan_20v_20 with the GanConfig fields of one
 # of intentnav's GAN's departures from it set to GanConfig's defaults (its values live there only).
 DEPARTURES = {
@@ -75,6 +76,18 @@ DEPARTURES = {
 }
 ABLATION = tuple(f"sgan-{name}" for name in DEPARTURES)
 CHOICES = (*MODELS, *ABLATION)  # what --models takes
+
+
+def paper_pieces() -> str | None:
+    """The ablation row whose pieces are the paper's GAN as ``reproduce`` trains it
+    (``GanConfig.paper``: the replica with the ``GanConfig.ADOPTED`` departures), or None when
+    no single row is (more than one departure adopted: that model has no pieces yet)."""
+    rows = [f"sgan-{n}" for n, f in DEPARTURES.items() if set(f) == set(GanConfig.ADOPTED)]
+    return rows[0] if rows else None
+
+
+# The table's rows in order, each read from the pieces of one --models value
+SOURCES = {"paper": paper_pieces(), "flow": "flow", "sgan": "sgan", "gan": "gan"}
 
 
 @dataclass(frozen=True)
@@ -146,7 +159,6 @@ def model_config(job: Job, train_groups: int) -> Any:
     """The config of a piece: the model's defaults at the ETH/UCY protocol; for ``sgan``
     Social-GAN's configuration trained for its 200 epochs of ``train_groups`` sequences, and for
     ``sgan-<departure>`` the same with that departure's fields at GanConfig's defaults."""
-    from intentnav.model.config import GanConfig
     from intentnav.model.flow import FlowConfig
 
     common = {"obs_len": PROTOCOL["obs_len"], "pred_len": PROTOCOL["pred_len"], "k": PROTOCOL["k"], "seed": job["seed"]}
@@ -256,8 +268,8 @@ def merge(results: Path) -> dict[str, Any]:
         if not rs and scene not in previous:
             continue
         entry: dict[str, Any] = {}
-        for model in MODELS:
-            mine = [r for r in rs if r.get("model", "gan") == model]
+        for model, source in SOURCES.items():
+            mine = [r for r in rs if r.get("model", "gan") == source]
             if not mine:
                 continue
             entry[model] = {"seeds": sorted(r["seed"] for r in mine), **_scores([r["test"] for r in mine])}
@@ -467,7 +479,10 @@ def readme_summary(table: dict[str, Any]) -> str:
 
 
 LABELS = {
-    "gan": "GAN (paper)",
+    "paper": "the paper's GAN (the replica, "
+    + ", ".join(f"{f} {getattr(GanConfig, f)}" for f in GanConfig.ADOPTED)
+    + ")",
+    "gan": "GAN, intentnav's settings",
     "flow": "flow (intentnav)",
     "sgan": "SGAN-20V-20 replica",
     "noisy_cv": "noisy CV",
@@ -534,6 +549,10 @@ def markdown(table: dict[str, Any]) -> str:
             + ".",
         ]  # fmt: skip
     lines += [
+        "",
+        "The paper's GAN is `reproduce`'s (`GanConfig.paper`): the SGAN-20V-20 replica with the "
+        "departures its ablation adopted (`eth_ucy_ablation.md`), so its pieces are that ablation "
+        "row's. intentnav's settings are `GanConfig`'s defaults, the GAN before the replica.",
         "",
         "Joint min_20 is Social-GAN's protocol (errors summed over a window's agents per sample, best "
         "sample per window); per-agent min_20 picks the best sample per agent. CV predicts one "

@@ -44,9 +44,11 @@ class ModelConfigMethods:
 class GanConfig(ModelConfigMethods):
     """Every hyperparameter of the conditional GAN.
 
-    Defaults are Social-GAN's published ones except where a measurement showed better (ETH/UCY
-    leave-one-out, joint min_20, see DEVELOPERS.md): generator learning rate 5e-4 (sgan 1e-4),
-    128 agents per batch, random rotation and speed-scale augmentation, 4000 steps.
+    Defaults are intentnav's settings (``train --gan-preset intentnav``): Social-GAN's published
+    ones with departures each chosen on one ETH/UCY scene (generator lr 5e-4, 128
+    agents per batch, rotation and speed-scale augmentation, 4000 steps, intentnav's loss). The
+    paper's proposal in ``reproduce`` is ``paper()``: ``sgan_20v_20`` with only the departures
+    that beat it on all five validation splits (DEVELOPERS.md, the ablation).
     Lengths are in steps, learning rates per Adam step, ``clip`` is a gradient-norm bound.
     """
 
