@@ -138,10 +138,12 @@ ALL = replace(GRID_CENTRE, memory=False)
 # seeds 0-2) is centred on its two best single options there: occlusion at 0.1 m and the
 # learned prior as a floor under every score (max, floor 0.2); with that floor, occlusion changes
 # no score (an occluded waypoint gets the prior's value, as a blocked one does), but the footprint
-# of structures needs it. The rule adds the path check at 1 m (0.001 m of min_20 ahead of the
-# centre, within the seeds' noise).
+# of structures needs it. On the GAN it then was (intentnav's settings) the rule added the path
+# check at 1 m; on the paper's GAN as reproduce now trains it (the SGAN-20V-20 replica, session
+# 29, the same grid) it picks the prior's floor at 0.5: min_20 0.297 against the centre's 0.311,
+# random 1.085 against the paper's rule's 1.087 (DEVELOPERS.md).
 GAN_CENTRE = Option(occlusion=True, occlusion_margin=0.1, prior="max", prior_floor=0.2)
-ALL_GAN = replace(GAN_CENTRE, path_spacing=1.0)
+ALL_GAN = replace(GAN_CENTRE, prior_floor=0.5)
 # Per proposal kind: the validation grid's centre and the combination its rule picks ("all").
 GRID_CENTRES = {"flow": GRID_CENTRE, "gan": GAN_CENTRE}
 COMBINATIONS = {"flow": ALL, "gan": ALL_GAN}
