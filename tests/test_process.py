@@ -2,6 +2,7 @@ import io
 import math
 import os
 import time
+import warnings
 
 import pytest
 
@@ -43,6 +44,10 @@ def test_show_progress_leaves_resumed_work_out_of_the_rate():
             show_progress(bar, done, 4.0)
             assert f"{done:.1f}/10" in out.getvalue()
         assert bar.n - bar.initial == pytest.approx(0.3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # tqdm's "clamping frac" would fail here
+            show_progress(bar, 0.1 + 0.2 + 9.7 + 1e-12, 4.0)  # fractions summed past the total
+        assert bar.n == 10
 
 
 class _Terminal(io.StringIO):

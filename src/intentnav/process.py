@@ -157,9 +157,10 @@ def progress_bar(total: float, desc: str, unit: str = "it", **kwargs: Any) -> An
 
 def show_progress(bar: Any, done: float, resumed: float) -> None:
     """Move a ``progress_bar`` to ``done``; its rate, and so its ETA, leaves out the
-    ``resumed`` part, which took no time in this command."""
+    ``resumed`` part, which took no time in this command. Sums of fractions may overshoot the
+    total by a rounding error, which tqdm would warn about: ``done`` stops at the total."""
     bar.initial = resumed
-    bar.update(done - bar.n)
+    bar.update(min(done, bar.total) - bar.n)
 
 
 _fraction = 0.0  # in a worker of map_isolated: the share of its one job reported so far
