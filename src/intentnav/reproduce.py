@@ -43,6 +43,9 @@ MODELS = ("gan", "flow")  # the paper's proposal and intentnav's
 # DEVELOPERS.md): only their ratio matters, it orders the pool longest first and weighs the ETA.
 STEP_SECONDS = {"gan": 0.024, "flow": 0.018}
 MIOU_IMAGES = 300  # test images the segmenter's mIoU is measured on
+# The flow's steps and peak lr on the bags, chosen on the validation bag (DEVELOPERS.md): a third
+# of FlowConfig's 30 000 steps at 5x its lr, as good on every score, for a third of the cost.
+FLOW_STEPS, FLOW_LR = 10_000, 5e-3
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ class ReproduceConfig:
     minutes: float = 10.0
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     gan_steps: int | None = None  # None: Social-GAN's 200 epochs of the training windows
-    flow_steps: int | None = None  # None: FlowConfig's default
+    flow_steps: int | None = None  # None: FLOW_STEPS
     k: int = 20
     calibration_windows: int = 300  # test windows with 1000 samples each for the KDE NLL
     train_segmenter: bool = False
@@ -197,8 +200,15 @@ class Pipeline:
             "flow": {
                 # The chair's odometry kinematics (DEVELOPERS.md: chosen on the validation bag)
                 s: FlowConfig(
-                    obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k, seed=s, kinematics=True, reverse=False
-                ).replace(**({"steps": cfg.flow_steps} if cfg.flow_steps else {}))
+                    obs_len=build.obs_len,
+                    pred_len=build.pred_len,
+                    k=cfg.k,
+                    seed=s,
+                    kinematics=True,
+                    reverse=False,
+                    steps=cfg.flow_steps or FLOW_STEPS,
+                    lr=FLOW_LR,
+                )
                 for s in cfg.seeds
             },
         }
