@@ -55,7 +55,7 @@ class ReproduceConfig:
     minutes: float = 10.0
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     gan_steps: int | None = None  # None: Social-GAN's 200 epochs of the training windows
-    flow_steps: int | None = None  # None: FLOW_STEPS
+    flow_steps: int = FLOW_STEPS  # the flow's training steps
     k: int = 20
     calibration_windows: int = 300  # test windows with 1000 samples each for the KDE NLL
     train_segmenter: bool = False
@@ -206,7 +206,7 @@ class Pipeline:
                     seed=s,
                     kinematics=True,
                     reverse=False,
-                    steps=cfg.flow_steps or FLOW_STEPS,
+                    steps=cfg.flow_steps,
                     lr=FLOW_LR,
                 )
                 for s in cfg.seeds
