@@ -295,18 +295,21 @@ def _along(p: np.ndarray, normal: np.ndarray) -> np.ndarray:
 
 
 def _pattern(p: np.ndarray, label: np.ndarray, box: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """(H, W) brightness factors of the surface details a real street shows and a segmenter
-    uses: windows on buildings, masonry courses on walls, slats with dark gaps on fences."""
+    """Brightness factors (shape of ``label``) of the surface details a real street shows and
+    a segmenter uses: windows on buildings, masonry courses on walls, slats with dark gaps on
+    fences. ``p`` is (..., 3), the others the same (...) shape."""
     f = np.ones(label.shape)
     vertical = box & (normal >= 0) & (normal < 4)
-    a, z = _along(p, normal), p[..., 2]
-    win = vertical & (label == ID["building"]) & (z > 1.0)
-    win &= (np.mod(z, 3.0) > 1.0) & (np.mod(z, 3.0) < 2.4) & (np.mod(a, 2.5) < 1.3)
-    f[win] = 0.45
+    pv, lv = p[vertical], label[vertical]  # the details are only on vertical box faces
+    a, z = _along(pv, normal[vertical]), pv[:, 2]
+    fv = np.ones(lv.shape)
+    z3 = np.mod(z, 3.0)
+    fv[(lv == ID["building"]) & (z > 1.0) & (z3 > 1.0) & (z3 < 2.4) & (np.mod(a, 2.5) < 1.3)] = 0.45
     course = np.floor(z / 0.3)
     mortar = (np.mod(z, 0.3) < 0.035) | (np.mod(a + 0.3 * np.mod(course, 2.0), 0.6) < 0.035)
-    f[vertical & (label == ID["wall"]) & mortar] = 1.35
-    f[vertical & (label == ID["fence"]) & (np.mod(a, 0.15) < 0.06)] = 0.3
+    fv[(lv == ID["wall"]) & mortar] = 1.35
+    fv[(lv == ID["fence"]) & (np.mod(a, 0.15) < 0.06)] = 0.3
+    f[vertical] = fv
     return f
 
 
@@ -371,10 +374,15 @@ def _shade(
 ) -> Frame:
     h, w = kind.shape
     label = np.full((h, w), ID["sky"], dtype=np.uint8)
-    base = np.zeros((h, w, 3))
     hit = kind != SKY
-    p = o + np.where(hit, t_best, 0.0)[..., None] * dirs
-    g = kind == GROUND
+    # Surfaces are shaded on the hit pixels only, sky on the rest: every value is the same
+    # elementwise arithmetic as on the whole image, at a fraction of the cost.
+    dk, th, nh, ph = kind[hit], t_best[hit], normal[hit], prim[hit]
+    dh = dirs[hit]
+    p = o + th[:, None] * dh
+    base = np.zeros((dk.size, 3))
+    lh = np.zeros(dk.size, dtype=np.uint8)
+    g = dk == GROUND
     gi, gj = world.cell(p[g][:, :2])
     gy, gx = world.ground_label.shape
     inside = (gi >= 0) & (gi < gy) & (gj >= 0) & (gj < gx)
@@ -382,34 +390,35 @@ def _shade(
     gc = np.tile(np.array([96.0, 128.0, 62.0]), (gi.size, 1))
     gl[inside] = world.ground_label[gi[inside], gj[inside]]
     gc[inside] = world.ground_color[gi[inside], gj[inside]]
-    label[g], base[g] = gl, gc
-    b = kind == BOX
-    label[b] = world.box_label[prim[b]]
-    base[b] = world.box_color[prim[b]]
-    c = kind == CYL
-    label[c] = world.cyl_label[prim[c] - nb]
-    base[c] = world.cyl_color[prim[c] - nb]
+    lh[g], base[g] = gl, gc
+    b = dk == BOX
+    lh[b] = world.box_label[ph[b]]
+    base[b] = world.box_color[ph[b]]
+    c = dk == CYL
+    lh[c] = world.cyl_label[ph[c] - nb]
+    base[c] = world.cyl_color[ph[c] - nb]
     # Lighting: ground and caps face up; box faces by their normal; cylinder sides by radius.
-    n = np.zeros((h, w, 3))
+    n = np.zeros((dk.size, 3))
     n[g] = (0.0, 0.0, 1.0)
-    face = (b | c) & (normal >= 0) & (normal < 6)
-    n[face] = _FACE_NORMALS[normal[face]]
-    side = c & (normal == 6)
-    centre = world.cylinders[prim[side] - nb]
+    face = (b | c) & (nh >= 0) & (nh < 6)
+    n[face] = _FACE_NORMALS[nh[face]]
+    side = c & (nh == 6)
+    centre = world.cylinders[ph[side] - nb]
     radial = np.c_[p[side][:, 0] - centre[:, 0], p[side][:, 1] - centre[:, 1], np.zeros(side.sum())]
     n[side] = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
     light = 0.55 + 0.45 * np.clip(n @ SUN, 0.0, 1.0)
     texture = 1.0 + 0.18 * _hash_noise(p, 0.25) + 0.08 * _hash_noise(p, 1.0)
-    col = base * (light * texture * _pattern(p, label, b, normal))[..., None]
-    lamp = _lamps(world, p, label, b, prim, normal)
+    col = base * (light * texture * _pattern(p, lh, b, nh))[..., None]
+    lamp = _lamps(world, p, lh, b, ph, nh)
     col[lamp > 0] = _LAMP_COLOURS[lamp[lamp > 0] - 1]
     # Distance haze towards the horizon colour; sky gradient by elevation.
-    dist = np.where(hit, t_best, 0.0) * np.linalg.norm(dirs, axis=-1)
-    haze = (dist / (dist + 140.0))[..., None]
-    col = col * (1.0 - haze) + HORIZON * haze
-    elev = np.clip(dirs[..., 2] / np.linalg.norm(dirs, axis=-1) * 2.5, 0.0, 1.0)[..., None]
-    sky = HORIZON * (1.0 - elev) + ZENITH * elev
-    col = np.where(hit[..., None], col, sky)
-    rgb = np.floor(np.clip(col, 0.0, 255.0) + 0.5).astype(np.uint8)
+    norm = np.linalg.norm(dirs, axis=-1)
+    haze = (th * norm[hit] / (th * norm[hit] + 140.0))[:, None]
+    out = np.empty((h, w, 3))
+    out[hit] = col * (1.0 - haze) + HORIZON * haze
+    elev = np.clip(dirs[~hit][:, 2] / norm[~hit] * 2.5, 0.0, 1.0)[:, None]
+    out[~hit] = HORIZON * (1.0 - elev) + ZENITH * elev
+    label[hit] = lh
+    rgb = np.floor(np.clip(out, 0.0, 255.0) + 0.5).astype(np.uint8)
     depth = np.where(hit, t_best, np.inf).astype(np.float32)
     return Frame(rgb, label, depth)
