@@ -104,6 +104,15 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     assert list(t2["options"]) == list(t["options"])
     for name, o in t["options"].items():
         assert t2["options"][name]["runs"][0]["metrics"] == o["runs"][0]["metrics"], name
+    # evaluate's parts draw from their own seeds: one seed alone, in one process, gives what the
+    # stage's three seeds on two processes gave
+    from intentnav.data.rosbag import BagDataset
+    from intentnav.reproduce import evaluate_seeds
+
+    one = evaluate_seeds(BagDataset(out / "dataset" / "cache"), out, (1,), 20, calibration_windows=20, jobs=1)
+    one = json.loads(json.dumps(one))
+    for name in ("gan", "flow", "noisy_cv"):
+        assert one["models"][name]["seeds"]["1"] == results["models"][name]["seeds"]["1"], name
     g = scene_options.run(tmp_path / "res", out, seeds=(0,), model="gan")
     assert g["model"] == "gan" and (tmp_path / "res" / "scene_options_gan.md").is_file()
     # the report's ablation and its stage outputs

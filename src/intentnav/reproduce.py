@@ -560,6 +560,17 @@ def _segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, 
     return {**result, "seconds": time.perf_counter() - t0}
 
 
+# Single-thread seconds of ``evaluate_seeds``' parts per model (measured on the bags:
+# DEVELOPERS.md): only their ratios matter, they order the pool longest first and weigh the ETA.
+EVAL_SECONDS = {
+    "flow": {"scene_calibration": 44.0, "calibration": 13.4, "builtin": 4.6, "oracle": 6.0},
+    "gan": {"scene_calibration": 5.0, "calibration": 2.0, "builtin": 0.8, "oracle": 0.8},
+    "noisy_cv": {"scene_calibration": 0.9, "calibration": 0.4, "builtin": 0.6, "oracle": 0.5},
+    "cv": {"calibration": 0.05, "builtin": 0.4, "oracle": 0.5},
+}
+SCENE_SOURCES = ("builtin", "oracle")
+
+
 def evaluate_seeds(
     ds: BagDataset, out: Path, seeds: tuple[int, ...], k: int, calibration_windows: int = 300, jobs: int = 1
 ) -> dict[str, Any]:
@@ -569,8 +580,9 @@ def evaluate_seeds(
     Each also gets the calibration measures of its scene-free proposals and (a sampler) of its
     scene-compliant samples with the built-in segmentation, and both its sample
     sets the shares of waypoints and segments on ground the simulated world calls not
-    traversable (``metrics.scene_violations``). Runs go to ``jobs``
-    processes; every run draws from its own seed, so the numbers do not depend on ``jobs``."""
+    traversable (``metrics.scene_violations``). The parts of every run go to ``jobs``
+    processes, longest first; each draws from its own seed, so the numbers do not depend on
+    ``jobs`` or the order."""
     from intentnav.evaluation.ablation import reproduce_world
     from intentnav.metrics import scene_violations
     from intentnav.model.baselines import fit_noisy_cv
@@ -580,10 +592,23 @@ def evaluate_seeds(
     ncv = fit_noisy_cv(val, k)
     runs: list[tuple[str, int, int]] = [(kind, seed, k) for kind in (*MODELS, "noisy_cv") for seed in seeds]
     runs.append(("cv", seeds[0], 1))
-    jobs_ = [(str(ds.cache), str(out), name, seed, kk, calibration_windows, ncv.to_dict()) for name, seed, kk in runs]
-    entries = map_with_progress(_evaluate_run, jobs_, jobs, 4 * len(runs), "fuse and evaluate", "part")
+    parts = sorted(
+        ((name, seed, kk, part) for name, seed, kk in runs for part in EVAL_SECONDS[name]),
+        key=lambda r: -EVAL_SECONDS[r[0]][r[3]],
+    )
+    jobs_ = [
+        (str(ds.cache), str(out), name, seed, kk, part, calibration_windows, ncv.to_dict())
+        for name, seed, kk, part in parts
+    ]
+    total = sum(EVAL_SECONDS[name][part] for name, _, _, part in parts)
+    results = map_with_progress(_evaluate_part, jobs_, jobs, total, "fuse and evaluate (estimated CPU s)", "cpu-s")
+    done = {(name, seed, part): r for (name, seed, _, part), r in zip(parts, results, strict=True)}
     models: dict[str, Any] = {}
-    for (name, seed, _), entry in zip(runs, entries, strict=True):
+    for name, seed, _ in runs:
+        entry = {source: done[name, seed, source] for source in SCENE_SOURCES}
+        entry["calibration"] = done[name, seed, "calibration"]
+        if (name, seed, "scene_calibration") in done:
+            entry["builtin"]["with_scene"]["calibration"] = done[name, seed, "scene_calibration"]
         models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
     models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
     test = ds.load("test")
@@ -594,9 +619,10 @@ def evaluate_seeds(
 _EVAL_INPUTS: dict[tuple[str, str], Any] = {}  # per worker: the test windows and scenes, loaded once
 
 
-def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> dict[str, Any]:
-    """One model (or baseline) and seed of ``evaluate_seeds``, in a worker process: its
-    reports with each scene source and its calibration."""
+def _evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]]) -> dict[str, Any]:
+    """One part of one model's (or baseline's) seed in ``evaluate_seeds``, in a worker
+    process: its report with one scene source (``builtin``, ``oracle``), the calibration of
+    its proposals, or (a sampler) that of its samples with the built-in segmentation."""
     import torch
 
     from intentnav.data.rosbag import BagDataset
@@ -615,11 +641,11 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
     from intentnav.process import report_progress
 
     torch.set_num_threads(1)
-    cache, out, name, seed, k, calibration_windows, ncv = job
+    cache, out, name, seed, k, part, calibration_windows, ncv = job
     if (cache, out) not in _EVAL_INPUTS:
         ds = BagDataset(Path(cache))
         test = ds.load("test")
-        scenes = {src: ds.scene_inputs("test", test, Path(out) / "segment" / src) for src in ("builtin", "oracle")}
+        scenes = {src: ds.scene_inputs("test", test, Path(out) / "segment" / src) for src in SCENE_SOURCES}
         _EVAL_INPUTS[cache, out] = (test, scenes, reproduce_world(Path(out)).blocked)
     test, scenes, blocked = _EVAL_INPUTS[cache, out]
     model: MotionModel
@@ -629,21 +655,20 @@ def _evaluate_run(job: tuple[str, str, str, int, int, int, dict[str, Any]]) -> d
         model = NoisyConstantVelocity(test.obs_len, test.pred_len, **ncv)
     else:
         model = ConstantVelocity(test.obs_len, test.pred_len)
-    entry: dict[str, Any] = {}
-    ests = {source: scene_estimator(model, scene, k=k, seed=seed) for source, scene in scenes.items()}
-    for source, scene in scenes.items():
-        entry[source], plain, fused = evaluate_with_scene(ests[source], test, scene, seed=seed)
+    result: dict[str, Any]
+    if part == "calibration":
+        result = calibration(model, test, seed, max_windows=calibration_windows)
+    elif part == "scene_calibration":  # the shipped segmentation's, Table 1's headline source
+        est = scene_estimator(model, scenes["builtin"], k=k, seed=seed)
+        result = scene_calibration(est, test, scenes["builtin"], seed, max_windows=calibration_windows)
+    else:
+        est = scene_estimator(model, scenes[part], k=k, seed=seed)
+        result, plain, fused = evaluate_with_scene(est, test, scenes[part], seed=seed)
         # Where the samples go against the simulated world (the ground truth of traversability)
         for key, samples in (("no_scene", plain), ("with_scene", fused.samples)):
-            entry[source][key]["violations"] = scene_violations(samples, test.past[:, -1], blocked)
-        report_progress()
-    entry["calibration"] = calibration(model, test, seed, max_windows=calibration_windows)
-    report_progress()
-    if not model.deterministic:  # the shipped segmentation's, Table 1's headline source
-        calib = scene_calibration(ests["builtin"], test, scenes["builtin"], seed, max_windows=calibration_windows)
-        entry["builtin"]["with_scene"]["calibration"] = calib
-    report_progress()
-    return entry
+            result[key]["violations"] = scene_violations(samples, test.past[:, -1], blocked)
+    report_progress(EVAL_SECONDS[name][part])
+    return result
 
 
 def _versions() -> dict[str, str]:
