@@ -560,15 +560,16 @@ def _segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, 
     return {**result, "seconds": time.perf_counter() - t0}
 
 
-# Single-thread seconds of ``evaluate_seeds``' parts per model (measured on the bags:
-# DEVELOPERS.md): only their ratios matter, they order the pool longest first and weigh the ETA.
+SCENE_SOURCES = ("builtin", "oracle")
+EVAL_PARTS = (*SCENE_SOURCES, "calibration", "scene_calibration")  # of every run of ``evaluate_seeds``
+# Single-thread seconds of those parts per model (measured on the bags: DEVELOPERS.md): only
+# their ratios matter, they order the pool longest first and weigh the ETA.
 EVAL_SECONDS = {
     "flow": {"scene_calibration": 44.0, "calibration": 13.4, "builtin": 4.6, "oracle": 6.0},
     "gan": {"scene_calibration": 5.0, "calibration": 2.0, "builtin": 0.8, "oracle": 0.8},
     "noisy_cv": {"scene_calibration": 0.9, "calibration": 0.4, "builtin": 0.6, "oracle": 0.5},
-    "cv": {"calibration": 0.05, "builtin": 0.4, "oracle": 0.5},
+    "cv": {"scene_calibration": 0.0, "calibration": 0.05, "builtin": 0.4, "oracle": 0.5},
 }
-SCENE_SOURCES = ("builtin", "oracle")
 
 
 def evaluate_seeds(
@@ -593,7 +594,7 @@ def evaluate_seeds(
     runs: list[tuple[str, int, int]] = [(kind, seed, k) for kind in (*MODELS, "noisy_cv") for seed in seeds]
     runs.append(("cv", seeds[0], 1))
     parts = sorted(
-        ((name, seed, kk, part) for name, seed, kk in runs for part in EVAL_SECONDS[name]),
+        ((name, seed, kk, part) for name, seed, kk in runs for part in EVAL_PARTS),
         key=lambda r: -EVAL_SECONDS[r[0]][r[3]],
     )
     jobs_ = [
@@ -607,7 +608,7 @@ def evaluate_seeds(
     for name, seed, _ in runs:
         entry = {source: done[name, seed, source] for source in SCENE_SOURCES}
         entry["calibration"] = done[name, seed, "calibration"]
-        if (name, seed, "scene_calibration") in done:
+        if done[name, seed, "scene_calibration"] is not None:
             entry["builtin"]["with_scene"]["calibration"] = done[name, seed, "scene_calibration"]
         models.setdefault(name, {"seeds": {}})["seeds"][str(seed)] = entry
     models["noisy_cv"]["fitted"] = {**ncv.to_dict(), "on": val.name}
@@ -619,10 +620,11 @@ def evaluate_seeds(
 _EVAL_INPUTS: dict[tuple[str, str], Any] = {}  # per worker: the test windows and scenes, loaded once
 
 
-def _evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]]) -> dict[str, Any]:
-    """One part of one model's (or baseline's) seed in ``evaluate_seeds``, in a worker
-    process: its report with one scene source (``builtin``, ``oracle``), the calibration of
-    its proposals, or (a sampler) that of its samples with the built-in segmentation."""
+def _evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]]) -> dict[str, Any] | None:
+    """One part (``EVAL_PARTS``) of one model's (or baseline's) seed in ``evaluate_seeds``, in
+    a worker process: its report with one scene source (``builtin``, ``oracle``), the
+    calibration of its proposals, or that of its samples with the built-in segmentation
+    (None for a deterministic model, which has no spread to calibrate)."""
     import torch
 
     from intentnav.data.rosbag import BagDataset
@@ -655,12 +657,13 @@ def _evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]]
         model = NoisyConstantVelocity(test.obs_len, test.pred_len, **ncv)
     else:
         model = ConstantVelocity(test.obs_len, test.pred_len)
-    result: dict[str, Any]
+    result: dict[str, Any] | None = None
     if part == "calibration":
         result = calibration(model, test, seed, max_windows=calibration_windows)
-    elif part == "scene_calibration":  # the shipped segmentation's, Table 1's headline source
-        est = scene_estimator(model, scenes["builtin"], k=k, seed=seed)
-        result = scene_calibration(est, test, scenes["builtin"], seed, max_windows=calibration_windows)
+    elif part == "scene_calibration":
+        if not model.deterministic:  # the shipped segmentation's, Table 1's headline source
+            est = scene_estimator(model, scenes["builtin"], k=k, seed=seed)
+            result = scene_calibration(est, test, scenes["builtin"], seed, max_windows=calibration_windows)
     else:
         est = scene_estimator(model, scenes[part], k=k, seed=seed)
         result, plain, fused = evaluate_with_scene(est, test, scenes[part], seed=seed)

@@ -378,8 +378,7 @@ def _shade(
     # Surfaces are shaded on the hit pixels only, sky on the rest: every value is the same
     # elementwise arithmetic as on the whole image, at a fraction of the cost.
     dk, th, nh, ph = kind[hit], t_best[hit], normal[hit], prim[hit]
-    dh = dirs[hit]
-    p = o + th[:, None] * dh
+    p = o + th[:, None] * dirs[hit]
     base = np.zeros((dk.size, 3))
     lh = np.zeros(dk.size, dtype=np.uint8)
     g = dk == GROUND
@@ -413,7 +412,8 @@ def _shade(
     col[lamp > 0] = _LAMP_COLOURS[lamp[lamp > 0] - 1]
     # Distance haze towards the horizon colour; sky gradient by elevation.
     norm = np.linalg.norm(dirs, axis=-1)
-    haze = (th * norm[hit] / (th * norm[hit] + 140.0))[:, None]
+    dist = th * norm[hit]
+    haze = (dist / (dist + 140.0))[:, None]
     out = np.empty((h, w, 3))
     out[hit] = col * (1.0 - haze) + HORIZON * haze
     elev = np.clip(dirs[~hit][:, 2] / norm[~hit] * 2.5, 0.0, 1.0)[:, None]
