@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-import torch
 
 from intentnav.cli import main
+from intentnav.io.checkpoint import load_checkpoint_file, save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -67,12 +67,12 @@ def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_roo
     for content in (blob[: len(blob) // 2], b"", np.random.default_rng(0).bytes(1000)):
         bad.write_bytes(content)
         assert "checkpoint" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
-    ckpt = torch.load(checkpoint, weights_only=False)
-    ckpt.pop("sha256")  # as a checkpoint from before the digest: the content checks still apply
-    torch.save({k: v for k, v in ckpt.items() if k != "generator"}, bad)
+    ckpt = load_checkpoint_file(checkpoint)  # intact files whose content is wrong: checked after the digest
+    bad.unlink()  # the test's own file: intentnav does not overwrite it
+    save_checkpoint({k: v for k, v in ckpt.items() if k != "generator"}, bad)
     assert "holds no model weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
     ckpt["config"] = {**ckpt["config"], "hidden_dim": 64}
-    torch.save(ckpt, bad)
+    save_checkpoint(ckpt, bad)
     assert "weights" in _one_line_error(capsys, ["evaluate", *data, "--checkpoint", str(bad)])
     # Outputs under a file, a folder, or where nothing can be written: refused before the work
     # (nothing is evaluated, so nothing but the error is printed).

@@ -52,7 +52,6 @@ def test_non_finite_data_and_losses_stop_with_a_clear_error(tmp_path, monkeypatc
 
 def test_a_flipped_byte_in_a_checkpoint_or_cache_is_refused(tmp_path):
     import numpy as np
-    import torch
 
     from intentnav.data.windows import WindowSet
     from intentnav.errors import CheckpointError, DataError
@@ -65,9 +64,9 @@ def test_a_flipped_byte_in_a_checkpoint_or_cache_is_refused(tmp_path):
     train_run(GanConfig(batch_size=16, k=2, steps=2, val_every=1), ws, ws, tmp_path / "run")
     last = tmp_path / "run" / "last.pt"
     assert load_checkpoint(last)["step"] == 2
-    ckpt = torch.load(last, weights_only=False)
-    ckpt["generator"]["context.0.weight"][0, 0] += 1e-6  # one value changed, file still loads
-    torch.save(ckpt, last)
+    data = bytearray(last.read_bytes())
+    data[len(data) // 2] ^= 0x01  # one bit of the weights' bytes: refused before it is unpickled
+    last.write_bytes(bytes(data))
     with pytest.raises(CheckpointError, match="corrupt"):
         load_checkpoint(last)
 

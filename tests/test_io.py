@@ -16,7 +16,7 @@ def test_atomic_path_renames_on_success_and_keeps_the_old_file_on_failure(tmp_pa
         np.save(tmp, np.arange(5))
         raise RuntimeError("interrupted mid-write")
     np.testing.assert_array_equal(np.load(target), np.arange(3))  # the old file is intact
-    assert sorted(p.name for p in target.parent.iterdir()) == ["a.npy"]  # no temporary left
+    assert sorted(p.name for p in target.parent.iterdir()) == [".intentnav", "a.npy"]  # no temporary left
 
 
 def test_write_json_and_text(tmp_path):

@@ -388,12 +388,14 @@ def cmd_carla_record(args: argparse.Namespace) -> int:
 
 def cmd_segmenter_train(args: argparse.Namespace) -> int:
     from intentnav.data.rosbag import BagDataset
+    from intentnav.io import claim_folder
     from intentnav.scene.export import export_onnx
     from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
     _threads(args)
     cfg = config_from(args, SegTrainConfig)
     ds = BagDataset(args.data)
+    claim_folder(args.out, "segmenter run")  # before the images are decoded
     n_train = len(range(0, ds.num_images("train"), cfg.every))
     with progress_bar(n_train + cfg.val_images, "decode images", "img") as bar:
         train = load_split(ds, "train", cfg.every, progress=bar.update)
@@ -433,14 +435,8 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_prior(args: argparse.Namespace) -> int:
     from intentnav.data.rosbag import BagDataset
-    from intentnav.errors import ConfigError, DataError
     from intentnav.scene.prior import PriorConfig, TrackPrior
 
-    if args.out.exists():
-        try:
-            TrackPrior.load(args.out)
-        except DataError:
-            raise ConfigError(f"{args.out}: exists and is not an intentnav prior; refusing to overwrite it") from None
     windows = BagDataset(args.data).load(args.split)
     prior = TrackPrior.from_tracks(windows.tracks("bag"), config_from(args, PriorConfig))
     prior.save(args.out)
@@ -580,9 +576,23 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_checkpoint_upgrade(args: argparse.Namespace) -> int:
+    from intentnav.io.checkpoint import upgrade_checkpoint
+
+    for path in args.path:
+        info = upgrade_checkpoint(path)
+        check = "its content digest verified" if info["digest"] == "verified" else "it carried no digest to verify"
+        print(f"{path}: converted ({info['kind']}; read as plain data only, {check})")
+    return 0
+
+
 # -- parser ------------------------------------------------------------------------------
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=ranged(int, 1, 256), default=1, help="torch threads (default 1; 1 to 256)")
+
+
+def _force_output(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true", help="replace an existing output file that intentnav did not write")
 
 
 def _data_options(p: argparse.ArgumentParser) -> None:
@@ -755,6 +765,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--json", type=Path, default=None, help="also write the result here")
         else:
             p.add_argument("--out", type=Path, required=True, help=".npz file to write")
+        _force_output(p)
         p.set_defaults(func=func, with_scene=False)
 
     p = sub.add_parser("quickstart", help=f"train {QUICKSTART_STEPS} steps on one ETH/UCY scene, then evaluate")
@@ -780,6 +791,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("carla-record", help="record the same bags from a running CARLA server")
     p.add_argument("--out", type=Path, required=True, help=".bag file to write")
+    _force_output(p)
     p.add_argument("--seed", type=SEED, default=0, help="rider seed (>= 0)")
     add_fields(p.add_argument_group("CARLA"), CarlaConfig)
     _record_options(p, skip=("compressed", "rgb_format", "storage"), walkers=False)
@@ -815,8 +827,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["train", "val", "test"], default="test", help="images to use")
     p.add_argument("--limit", type=ranged(int, 1), default=None, help="at most this many images (>= 1)")
     p.add_argument("--json", type=Path, default=None, help="also write the result here")
+    _force_output(p)
     _common(p)
     p.set_defaults(func=cmd_segmenter_evaluate)
+
+    p = sub.add_parser("checkpoint", help="checkpoint files")
+    csub = p.add_subparsers(dest="checkpoint_command", required=True)
+    p = csub.add_parser(
+        "upgrade", help="convert checkpoints or segmenter weights of an older intentnav, in place (no code is run)"
+    )
+    p.add_argument("path", type=Path, nargs="+", help="the files to convert")
+    p.set_defaults(func=cmd_checkpoint_upgrade)
 
     p = sub.add_parser("segment", help="store P(traversable) of a cache split's images")
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
@@ -833,6 +854,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, required=True, help="dataset cache folder")
     p.add_argument("--split", choices=["train", "val", "test"], default="train", help="tracks to learn from")
     p.add_argument("--out", type=Path, required=True, help="the .npz to write")
+    _force_output(p)
     add_fields(p.add_argument_group("prior"), PriorConfig)
     _common(p)
     p.set_defaults(func=cmd_prior)
@@ -851,6 +873,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="a bag through the streaming estimator at real time, optionally as a video")
     p.add_argument("bag", type=Path, help="a ROS 1 bag or ROS 2 bag folder")
     p.add_argument("--video", type=Path, default=None, help="also write the overlay video here (.mp4)")
+    _force_output(p)
     p.add_argument(
         "--rate",
         type=ranged(float, 0.0, 1000.0),
@@ -954,20 +977,24 @@ FILE_OUT = ("predict", "prior", "carla-record")
 
 
 def _check_file_outputs(args: argparse.Namespace) -> None:
-    """Refuse an output file that could not be written, before the work that would fill it."""
-    from intentnav.io import require_writable
+    """Refuse an output file that could not be written, or that exists and was not written by
+    intentnav (unless --force), before the work that would fill it."""
+    from intentnav.io import require_output_file
 
     files = [getattr(args, name, None) for name in ("json", "video")]
     if args.command in FILE_OUT:
         files.append(args.out)
     for path in files:
         if path is not None:
-            require_writable(path)
+            require_output_file(path, force=bool(getattr(args, "force", False)))
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from intentnav.io import release_locks, start_command
+
+    start_command()
     try:
+        args = build_parser().parse_args(argv)
         _check_file_outputs(args)
         return int(args.func(args))
     except IntentNavError as exc:
@@ -983,3 +1010,5 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("intentnav: interrupted", file=sys.stderr)
         return 130
+    finally:
+        release_locks()

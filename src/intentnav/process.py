@@ -27,9 +27,15 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
+# The command a worker works for (its folder locks are the worker's too); read by intentnav.io.
+COMMAND_ENV = "INTENTNAV_COMMAND_PID"
+
+
 def die_with_parent(parent: int) -> None:
     """Ask the kernel to SIGKILL this process when its parent dies (Linux prctl), and exit at
-    once if the parent is already gone; elsewhere nothing."""
+    once if the parent is already gone; elsewhere nothing. Records the command this worker
+    works for (``COMMAND_ENV``: the parent, or the parent's own command)."""
+    os.environ[COMMAND_ENV] = os.environ.get(COMMAND_ENV) or str(parent)
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)

@@ -5,13 +5,12 @@ from __future__ import annotations
 import html
 import json
 import re
-import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from intentnav.io import MARKER, remove_owned, replace_block, write_text
+from intentnav.io import claim_folder, copy_file, remove_file, replace_block, write_text
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset
@@ -525,8 +524,17 @@ def update_readme(readme: Path, results: dict[str, Any], report_link: str) -> No
 def publish(report: Path, results: Path, dest: Path, readme: Path = Path("README.md")) -> None:
     """Copy a reproduce report folder and its results.json to ``dest`` (replacing an earlier
     copy) and regenerate the README's results block from them."""
-    remove_owned(dest, legacy=("report.md", "results.json"))
-    shutil.copytree(report, dest, ignore=shutil.ignore_patterns("stage.json"))
-    shutil.copy(results, dest / "results.json")
-    (dest / MARKER).touch()
+    claim_folder(dest, "published report")  # refuses, before anything, a folder holding files of someone else's
+    report, dest = Path(report), Path(dest)
+    keep = {"results.json"}
+    for src in sorted(report.rglob("*")):
+        rel = src.relative_to(report)
+        ours = src.is_file() and not src.is_symlink() and not rel.name.startswith(".intentnav")
+        if ours and src.name != "stage.json":
+            copy_file(src, dest / rel)
+            keep.add(rel.as_posix())
+    copy_file(results, dest / "results.json")
+    for old in sorted(dest.rglob("*")):  # an earlier publication's files this one no longer has
+        if old.is_file() and old.relative_to(dest).as_posix() not in keep and not old.name.startswith(".intentnav"):
+            remove_file(old)
     update_readme(readme, json.loads(Path(results).read_text()), f"{dest}/report.md")

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 from intentnav import __version__
 from intentnav.errors import ConfigError, IntentNavError
-from intentnav.io import claim_folder, write_json
+from intentnav.io import claim_folder, remove_owned, write_json
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset, BuildConfig
@@ -108,7 +108,7 @@ class Pipeline:
 
     # -- bookkeeping ---------------------------------------------------------------------
     def _preflight(self) -> None:
-        claim_folder(self.out, "reproduce output", legacy=("simulate/stage.json",))
+        claim_folder(self.out, "reproduce output")
         need = 0.2e9 if self.cfg.quick else 1.5e9
         free = shutil.disk_usage(self.out).free
         if free < need:
@@ -143,7 +143,7 @@ class Pipeline:
             # Forced, or finished with other inputs: start clean (a stage folder of the owned
             # output folder). Without a marker the stage was interrupted, and what it left
             # (e.g. the GAN's last.pt) lets it resume.
-            shutil.rmtree(folder, ignore_errors=True)
+            remove_owned(folder, "reproduce stage")
         stage.resumed = folder.is_dir() and any(folder.iterdir())
         folder.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()

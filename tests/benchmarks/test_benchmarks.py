@@ -6,6 +6,7 @@ import pytest
 from intentnav.benchmarks import eth_ucy, eth_ucy_scene
 from intentnav.data.windows import WindowSet
 from intentnav.evaluation import experiments
+from intentnav.io import write_json
 
 
 def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
@@ -82,7 +83,7 @@ def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     # a carried flow row merged before the table recorded neighbours does not claim single-agent
     saved = json.loads((tmp_path / "res" / "eth_ucy.json").read_text())
     del saved["scenes"]["eth"]["flow"]["neighbours"]
-    (tmp_path / "res" / "eth_ucy.json").write_text(json.dumps(saved))
+    write_json(saved, tmp_path / "res" / "eth_ucy.json")  # as an earlier intentnav wrote it
     eth_ucy.merge(tmp_path / "res")
     md = (tmp_path / "res" / "eth_ucy.md").read_text()
     assert "neighbours in its context not recorded" in md and "single-agent" not in md

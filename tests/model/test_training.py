@@ -70,7 +70,7 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(CheckpointError, match="cannot resume with a different config: k: 4 != 8"):
         make_trainer(CFG.replace(k=8), train, val, tmp_path).resume(tmp_path / "last.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match="not an intentnav checkpoint"):
         load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")

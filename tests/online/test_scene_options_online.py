@@ -53,4 +53,4 @@ def test_prior_command_builds_from_a_cache_and_never_overwrites_other_files(tmp_
     mine.write_text("mine")
     capsys.readouterr()
     assert main(["prior", "--data", str(tmp_path / "cache"), "--out", str(mine)]) == 2
-    assert "refusing to overwrite" in capsys.readouterr().err and mine.read_text() == "mine"
+    assert "was not written by intentnav" in capsys.readouterr().err and mine.read_text() == "mine"

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from intentnav.errors import ConfigError, DataError
+from intentnav.io.checkpoint import load_checkpoint_file, save_checkpoint
 from intentnav.scene.export import export_onnx
 from intentnav.scene.network import (
     NetworkSegmenter,
@@ -57,9 +58,12 @@ def test_bad_images_and_weights(weights, tmp_path):
     with pytest.raises(ConfigError, match="missing or empty"):
         load_weights(str(tmp_path / "empty.pt"))
     (tmp_path / "junk.pt").write_bytes(b"junk" * 100)
-    with pytest.raises(ConfigError, match="corrupt"):
+    with pytest.raises(ConfigError, match="not an intentnav segmenter weights"):
         load_weights(str(tmp_path / "junk.pt"))
-    torch.save({"format": "intentnav-segnet-1", "config": {}, "state": {}}, tmp_path / "old.pt")
+    torch.save({"format": "intentnav-segnet-2", "config": {}, "state": {}}, tmp_path / "bare.pt")
+    with pytest.raises(ConfigError, match="older format.*intentnav checkpoint upgrade"):
+        load_weights(str(tmp_path / "bare.pt"))
+    save_checkpoint({"format": "intentnav-segnet-1", "config": {}, "state": {}}, tmp_path / "old.pt")
     with pytest.raises(ConfigError, match="format 'intentnav-segnet-1'.*retrain"):
         load_weights(str(tmp_path / "old.pt"))
     other = SegNet(SegNetConfig(labels=("a", "b")))
@@ -223,8 +227,8 @@ def test_segmenter_training_resumes_bit_identically_after_a_signal(tmp_path):
         train_segmenter(cfg, *data, tmp_path / "cut")
     train_segmenter(cfg, *data, tmp_path / "cut", resume=True)
     for name in ("last.pt", "best.pt"):
-        a = torch.load(tmp_path / "ref" / name, weights_only=True)["state"]
-        b = torch.load(tmp_path / "cut" / name, weights_only=True)["state"]
+        a = load_checkpoint_file(tmp_path / "ref" / name)["state"]
+        b = load_checkpoint_file(tmp_path / "cut" / name)["state"]
         assert all(torch.equal(a[k], b[k]) for k in a), name
     with pytest.raises(CheckpointError, match="different config"):
         train_segmenter(

@@ -22,6 +22,7 @@ import numpy as np
 
 from intentnav.benchmarks.runner import write_table
 from intentnav.io import MARKER
+from intentnav.io.checkpoint import load_checkpoint_file
 
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
 
@@ -94,8 +95,8 @@ def compare(a: Path, b: Path) -> list[str]:
     the wall and CPU time a run spent are not compared, nor the digest that covers them."""
     import torch
 
-    x = torch.load(a, map_location="cpu", weights_only=False)
-    y = torch.load(b, map_location="cpu", weights_only=False)
+    x = load_checkpoint_file(a)
+    y = load_checkpoint_file(b)
 
     def same(u: Any, v: Any) -> bool:
         if isinstance(u, torch.Tensor):
@@ -107,13 +108,12 @@ def compare(a: Path, b: Path) -> list[str]:
             return isinstance(v, list | tuple) and len(u) == len(v) and all(map(same, u, v))
         return bool(u == v)
 
-    return sorted(k for k in x if k not in TIMES | {"sha256"} and not same(x[k], y.get(k)))
+    return sorted(k for k in x if k not in TIMES and not same(x[k], y.get(k)))
 
 
 def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, model: str = "gan") -> dict[str, Any]:
     """``points`` runs of: start, ``signal_name`` after a random delay, resume to the end;
     each compared with one uninterrupted reference run (the final checkpoint and state)."""
-    import torch
 
     rng = np.random.default_rng(seed)
     state = MODELS[model]
@@ -127,7 +127,7 @@ def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, mo
         code, sent = _run_child(folder, model, delay, SIGNALS[signal_name])
         resumed_from = None
         if (folder / state).exists():
-            resumed_from = int(torch.load(folder / state, weights_only=False)["step"])
+            resumed_from = int(load_checkpoint_file(folder / state)["step"])
         code2, _ = _run_child(folder, model, None, 0)
         diff = []
         for name in (state, "best.pt", "last.pt"):

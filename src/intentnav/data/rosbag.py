@@ -26,11 +26,8 @@ such a folder is ever replaced.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import shutil
-import zipfile
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -45,14 +42,24 @@ from intentnav.data.tracks import KINEMATICS_FEATURES, Track, odometry_kinematic
 from intentnav.data.windows import SPLITS, SceneInputs, WindowSet, require_nonempty
 from intentnav.errors import DataError, one_line
 from intentnav.geometry.camera import Camera
-from intentnav.io import MARKER, is_owned, refuse_inputs_inside, remove_owned, temporary_name, write_json
+from intentnav.io import (
+    atomic_path,
+    claim_folder,
+    commit,
+    discard,
+    file_digest,
+    is_owned,
+    refuse_inputs_inside,
+    temporary_for,
+    write_json,
+)
+from intentnav.io.arrays import load_npy, load_npz
 
 CACHE_VERSION = 2  # 2: the vehicle's odometry kinematics per window
 REQUIRED_ARRAYS = frozenset(
     ("past", "future", "time", "bag", "image", "kinematics", "K", "cam_R", "cam_t", "width", "height")
     + ("rgb_data", "rgb_offsets", "rgb_format")
 )
-LEGACY_CACHE = ("meta.json", "train.npz")  # what marks a cache built before the ownership marker
 
 
 @dataclass(frozen=True)
@@ -101,15 +108,6 @@ class BagContents:
     cam_R: np.ndarray
     cam_t: np.ndarray
     skipped: dict[str, int]
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def is_bag(path: Path) -> bool:
@@ -341,8 +339,11 @@ def check_output(bags: list[Path], cache: str | Path, cfg: BuildConfig = BuildCo
         raise DataError(f"split {cfg.split} needs {sum(cfg.split)} bags, got {len(bags)}")
     cache = Path(cache).resolve()
     refuse_inputs_inside(bags, cache)
-    if cache.exists() and not (cache.is_dir() and (is_owned(cache, legacy=LEGACY_CACHE) or not any(cache.iterdir()))):
-        raise DataError(f"{cache}: exists and is not a dataset cache of intentnav's; choose a new --out")
+    if cache.exists() and not (cache.is_dir() and (is_owned(cache) or not any(cache.iterdir()))):
+        raise DataError(
+            f"{cache}: exists and is not a dataset cache of intentnav's (it holds files intentnav did not write); "
+            "choose a new --out"
+        )
     return cache
 
 
@@ -357,9 +358,8 @@ def build_dataset(
     ``cache`` must be new, empty or a cache of intentnav's (it is then replaced); a bag inside
     it is refused, before any work (``check_output``)."""
     cache = check_output(bags, cache, cfg)
-    tmp = temporary_name(cache)
-    tmp.mkdir(parents=True)
-    (tmp / MARKER).touch()
+    tmp = temporary_for(cache)  # named in the parent's manifest: removed if this build dies
+    claim_folder(tmp, "dataset cache")
     meta: dict[str, Any] = {"version": CACHE_VERSION, "config": asdict(cfg), "splits": {}}
     start = 0
     try:
@@ -406,16 +406,16 @@ def build_dataset(
                 arrays["label_data"], arrays["label_offsets"] = _blob(lab)
                 arrays["label_format"] = np.asarray(lab_fmt)
             ((width, height),) = sizes
-            np.savez(tmp / f"{split}.npz", width=width, height=height, **arrays)
+            with atomic_path(tmp / f"{split}.npz") as t:
+                np.savez(t, width=width, height=height, **arrays)
             meta.setdefault("sha256", {})[split] = file_digest(tmp / f"{split}.npz")
             ws = WindowSet(arrays["past"], arrays["future"], np.arange(len(arrays["past"])), cfg.dt)
             meta["splits"][split] = {"bags": info, "windows": len(ws), "difficulty": difficulty(ws)}
             start += n
         write_json(meta, tmp / "meta.json")
-        remove_owned(cache, legacy=LEGACY_CACHE)
-        os.replace(tmp, cache)
+        commit(tmp, cache)  # replaces an earlier cache only if it holds nothing but its own files
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        discard(tmp)
         raise
     return meta
 
@@ -429,18 +429,27 @@ class BagDataset:
         if not meta_path.is_file():
             raise DataError(f"{self.cache}: not a dataset cache (no meta.json); run `intentnav dataset build`")
         try:
-            self.meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError:
-            raise DataError(f"{meta_path}: corrupt; rebuild the cache") from None
+            if meta_path.stat().st_size > 64 << 20:
+                raise ValueError("larger than any meta.json intentnav writes")
+            self.meta = json.loads(meta_path.read_bytes())
+            if not isinstance(self.meta, dict) or not isinstance(self.meta.get("config"), dict):
+                raise ValueError("not a JSON object with a config")
+        except (ValueError, RecursionError, OSError) as exc:
+            raise DataError(f"{meta_path}: corrupt ({one_line(str(exc), 80)}); rebuild the cache") from None
         if self.meta.get("version") != CACHE_VERSION:
             raise DataError(
                 f"{self.cache}: cache version {self.meta.get('version')}, expected {CACHE_VERSION}; rebuild it"
             )
         cfg = self.meta["config"]
         self.name = f"bags/{self.cache.name}"
-        self.dt = float(cfg["dt"])
-        self.obs_len = int(cfg["obs_len"])
-        self.pred_len = int(cfg["pred_len"])
+        try:
+            self.dt = float(cfg["dt"])
+            self.obs_len = int(cfg["obs_len"])
+            self.pred_len = int(cfg["pred_len"])
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise DataError(f"{meta_path}: corrupt config ({exc.__class__.__name__}); rebuild the cache") from None
+        if not (math.isfinite(self.dt) and self.dt > 0 and 1 <= self.obs_len <= 1000 and 1 <= self.pred_len <= 1000):
+            raise DataError(f"{meta_path}: corrupt config (dt {self.dt}, lengths {self.obs_len}+{self.pred_len})")
         self._arrays: dict[str, Any] = {}
 
     def arrays(self, split: str) -> Any:
@@ -448,13 +457,15 @@ class BagDataset:
             raise DataError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
         if split not in self._arrays:
             path = self.cache / f"{split}.npz"
-            want = self.meta.get("sha256", {}).get(split)  # caches before the digest have none
-            if want is not None and path.is_file() and file_digest(path) != want:
+            digests = self.meta.get("sha256")
+            want = digests.get(split) if isinstance(digests, dict) else None
+            if not path.is_file():
+                raise DataError(f"{path}: missing; rebuild the cache")
+            if want is None:
+                raise DataError(f"{path}: meta.json holds no digest for it (an older cache); rebuild the cache")
+            if file_digest(path) != want:
                 raise DataError(f"{path}: corrupt (its content does not match meta.json's digest); rebuild the cache")
-            try:
-                arrays = dict(np.load(path, allow_pickle=False))
-            except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-                raise DataError(f"{path}: unreadable ({exc.__class__.__name__}: {exc}); rebuild the cache") from exc
+            arrays = load_npz(path)
             missing = sorted(REQUIRED_ARRAYS - set(arrays))
             if missing:
                 raise DataError(f"{path}: lacks {', '.join(missing)}; rebuild the cache")
@@ -503,13 +514,13 @@ class BagDataset:
                 f"{path}: missing; run `intentnav segment --data {self.cache} --split {split}`, "
                 "or pass --segmentation <the folder it wrote>"
             )
-        maps = np.load(path)
+        maps = load_npy(path)
         w, h = self.image_size(split)
         if maps.shape != (self.num_images(split), h, w):
             raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
         cameras = tuple(self.camera(split, windows, i) for i in range(len(windows)))
         free_path = folder / f"free_{split}.npy"  # older segment outputs lack it: no occlusion awareness
-        free = np.load(free_path) if free_path.is_file() else None
+        free = load_npy(free_path) if free_path.is_file() else None
         if free is not None and free.shape != (len(maps), w):
             raise DataError(f"{free_path}: shape {free.shape} does not match the {len(maps)} maps of width {w}")
         return SceneInputs(maps, cameras, windows.extras["image"].astype(np.int64), blind_zone=True, free_space=free)

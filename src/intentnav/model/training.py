@@ -9,7 +9,6 @@ resumed run reproduces the uninterrupted one bit for bit on the same machine.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -22,8 +21,9 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.data.windows import WindowSet
-from intentnav.errors import CheckpointError, DataError, Interrupted
-from intentnav.io import atomic_path, claim_folder, require_free, write_json
+from intentnav.errors import CheckpointError, DataError, Interrupted, one_line
+from intentnav.io import claim_folder, remove_file, require_free, write_json
+from intentnav.io.checkpoint import check_weights, load_checkpoint_file, save_checkpoint
 from intentnav.metrics import joint_min, sample_errors
 from intentnav.model.config import GanConfig
 from intentnav.model.discriminator import Discriminator
@@ -42,34 +42,6 @@ from intentnav.process import deferred_interrupts
 CHECKPOINT_VERSION = 1
 
 
-def content_digest(obj: Any) -> str:
-    """SHA-256 of a checkpoint's content (tensors by value, in key order), stored inside it so
-    that a flipped byte anywhere is detected on loading."""
-    h = hashlib.sha256()
-
-    def feed(x: Any) -> None:
-        if isinstance(x, torch.Tensor):
-            h.update(f"T{x.dtype}{tuple(x.shape)}".encode())
-            if x.numel():
-                h.update(x.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes())
-        elif isinstance(x, dict):
-            h.update(b"{")
-            for k in sorted(x, key=repr):
-                h.update(repr(k).encode())
-                feed(x[k])
-            h.update(b"}")
-        elif isinstance(x, list | tuple):
-            h.update(b"[")
-            for v in x:
-                feed(v)
-            h.update(b"]")
-        else:
-            h.update(repr(x).encode())
-
-    feed(obj)
-    return h.hexdigest()
-
-
 ModelConfig = GanConfig | FlowConfig
 CONFIGS: dict[str, type[GanConfig] | type[FlowConfig]] = {"gan": GanConfig, "flow": FlowConfig}
 
@@ -83,17 +55,9 @@ def load_checkpoint(path: str | Path, expect: ModelConfig | None = None) -> dict
     """Read a checkpoint; with ``expect``, fail naming every architecture field that differs.
     ``kind`` says which model it holds (checkpoints before the flow have none: the GAN)."""
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from exc
-    if not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION:
+    ckpt = load_checkpoint_file(path)  # digest over the bytes, then plain data only
+    if ckpt.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an intentnav checkpoint (version {CHECKPOINT_VERSION})")
-    stored = ckpt.pop("sha256", None)  # checkpoints before the digest have none
-    if stored is not None and stored != content_digest(ckpt):
-        raise CheckpointError(f"{path}: corrupt (its content does not match the digest stored in it)")
     kind = ckpt.setdefault("kind", "gan")
     if kind not in CONFIGS:
         raise CheckpointError(f"{path}: holds an unknown model kind {kind!r} (known: {', '.join(CONFIGS)})")
@@ -126,6 +90,9 @@ def load_model(path: str | Path, expect: ModelConfig | None = None) -> Generator
     ckpt = load_checkpoint(path, expect)
     if "generator" not in ckpt:
         raise CheckpointError(f"{path}: holds no model weights")
+    if not isinstance(ckpt["generator"], dict):
+        raise CheckpointError(f"{path}: holds no model weights")
+    check_weights(ckpt["generator"], str(path))
     model = build_model(ckpt["config"])
     try:
         model.load_state_dict(ckpt["generator"])
@@ -237,10 +204,7 @@ class Trainer:
 
     def save(self, name: str) -> Path:
         path = self.out_dir / name
-        ckpt = self._checkpoint()
-        ckpt["sha256"] = content_digest(ckpt)
-        with atomic_path(path) as tmp:
-            torch.save(ckpt, tmp)
+        save_checkpoint(self._checkpoint(), path)
         return path
 
     def resume(self, path: str | Path) -> None:
@@ -254,8 +218,13 @@ class Trainer:
                 f"{k}: {v} != {getattr(self.cfg, k)}" for k, v in old.to_dict().items() if v != getattr(self.cfg, k)
             ]
             raise CheckpointError(f"{path}: cannot resume with a different config: {'; '.join(diff)}")
-        self.model.load_state_dict(ckpt["generator"])
-        self.load_extra_state(ckpt)
+        try:
+            check_weights(ckpt["generator"], str(path))
+            self.model.load_state_dict(ckpt["generator"])
+            self.load_extra_state(ckpt)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            why = f"{exc.__class__.__name__}: {one_line(str(exc), 120)}"
+            raise CheckpointError(f"{path}: cannot resume from it ({why})") from exc
         self.state = TrainState(
             ckpt["step"],
             ckpt["best_val_ade"],
@@ -619,12 +588,12 @@ def train_run(
     last = out / "last.pt"
     if mode not in ("new", "resume", "auto", "overwrite"):
         raise ValueError(f"unknown mode {mode!r}")
-    claim_folder(out, "run", legacy=("config.json",))
+    claim_folder(out, "run")
     if mode == "new" and last.exists():
         raise CheckpointError(f"{last} exists: pass --resume to continue it, or a new --out")
     if mode == "overwrite":
         for name in ("last.pt", "best.pt"):
-            (out / name).unlink(missing_ok=True)
+            remove_file(out / name)
     trainer = make_trainer(cfg, train, val, out, device=device)
     params = sum(p.numel() for p in trainer.parameters())
     # best.pt, last.pt and a temporary copy, each weights + two Adam moments in float32.

@@ -26,8 +26,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from intentnav.errors import ConfigError, DataError
-from intentnav.io import atomic_path
+from intentnav.errors import CheckpointError, ConfigError, DataError
+from intentnav.io.checkpoint import check_weights, load_checkpoint_file, save_checkpoint
 from intentnav.labels import CITYSCAPES
 from intentnav.scene.segmenters import check_image, check_probs
 
@@ -160,8 +160,7 @@ def save_weights(model: SegNet, path: str, metrics: dict[str, Any] | None = None
         "state": state,
         "metrics": metrics or {},
     }
-    with atomic_path(path) as tmp:
-        torch.save(blob, tmp)
+    save_checkpoint(blob, path)
 
 
 def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegNet, dict[str, Any]]:
@@ -172,8 +171,11 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
     if not p.is_file() or p.stat().st_size == 0:
         raise ConfigError(f"{p}: missing or empty segmenter weights")
     try:
-        blob = torch.load(p, map_location="cpu", weights_only=True)
-        fmt = blob.get("format")
+        blob = load_checkpoint_file(p, "segmenter weights")
+    except CheckpointError as exc:
+        raise ConfigError(str(exc)) from exc
+    fmt = blob.get("format")
+    try:
         cfg = SegNetConfig.from_dict(blob["config"]) if fmt == FORMAT else None
     except Exception as exc:  # noqa: BLE001 - any failure means an unusable file
         raise ConfigError(f"{p}: corrupt segmenter weights ({exc.__class__.__name__})") from exc
@@ -186,8 +188,11 @@ def load_weights(path: str, labels: tuple[str, ...] | None = None) -> tuple[SegN
         raise ConfigError(f"{p}: weights are for labels {cfg.labels[:4]}..., not {tuple(labels)[:4]}...")
     model = SegNet(cfg)
     try:
+        check_weights(blob["state"], str(p))
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state"].items()})
-    except (RuntimeError, KeyError, AttributeError) as exc:
+    except CheckpointError as exc:
+        raise ConfigError(str(exc)) from exc
+    except (RuntimeError, KeyError, AttributeError, TypeError) as exc:
         raise ConfigError(f"{p}: weights do not fit their own config ({exc.__class__.__name__})") from exc
     return model.eval(), blob.get("metrics", {})
 

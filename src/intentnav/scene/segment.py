@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from intentnav.data.rosbag import BagDataset
-from intentnav.io import atomic_path, write_json
+from intentnav.io import atomic_path, claim_folder, remove_file, write_json
+from intentnav.io.arrays import load_npz
 from intentnav.scene.segmenters import Segmenter, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
@@ -73,8 +74,7 @@ def segment_chunks(
     numbered ``part[0]`` modulo ``part[1]`` that are not on disk yet, so ``part[1]`` processes
     can share a split (then one ``segment_split`` call assembles it). ``progress(n, found)``
     counts images, ``found`` when they were on disk already."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_folder(out, "segment output")
     n = ds.num_images(split)
     w, h = ds.image_size(split)
     idx = traversable_indices(tuple(segmenter.labels), traversable)
@@ -120,12 +120,12 @@ def segment_split(
     traversability .npy path. ``oracle`` feeds the label images instead of the RGB ones.
     Chunks already on disk (an interrupted run's, or ``segment_chunks``' from other
     processes) are not computed again."""
-    out = Path(out)
+    out = claim_folder(out, "segment output")
     final, final_free = out / f"trav_{split}.npy", out / f"free_{split}.npy"
     n = ds.num_images(split)
     w, h = ds.image_size(split)
     chunks = segment_chunks(ds, split, segmenter, out, traversable, oracle, ground, structures, progress)
-    parts = [np.load(p) for p in chunks]
+    parts = [load_npz(p) for p in chunks]
     full = np.concatenate([q["trav"] for q in parts]) if parts else np.zeros((0, h, w), np.uint8)
     full_free = np.concatenate([q["free"] for q in parts]) if parts else np.zeros((0, w), np.float32)
     with atomic_path(final_free) as tmp:
@@ -133,9 +133,15 @@ def segment_split(
     with atomic_path(final) as tmp:  # last: its presence means the split is done
         np.save(tmp, full)
     for p in chunks:
-        p.unlink()
+        remove_file(p)
     meta_path = out / "segment.json"
-    meta: dict[str, Any] = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    meta: dict[str, Any] = {}
+    if meta_path.exists():  # the other splits' records (a file of intentnav's: claim_folder checked)
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (ValueError, RecursionError):
+            meta = {}
+        meta = meta if isinstance(meta, dict) else {}
     meta[split] = {
         "segmenter": type(segmenter).__name__,
         "traversable": list(traversable),

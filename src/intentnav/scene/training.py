@@ -25,7 +25,8 @@ from torch.nn import functional as F
 from intentnav.checks import in_ranges
 from intentnav.data.rosbag import BagDataset
 from intentnav.errors import CheckpointError, ConfigError, DataError, Interrupted
-from intentnav.io import atomic_path, claim_folder
+from intentnav.io import claim_folder
+from intentnav.io.checkpoint import check_weights, load_checkpoint_file, save_checkpoint
 from intentnav.labels import IGNORE
 from intentnav.process import deferred_interrupts
 from intentnav.scene.network import SegNet, SegNetConfig, normalise, save_weights, standardise
@@ -200,7 +201,7 @@ def train_segmenter(
     validation and, on SIGINT or SIGTERM, after the current step (then ``Interrupted`` is
     raised): a resumed run gives the weights of an uninterrupted one, bit for bit.
     """
-    out = claim_folder(out, "segmenter run", legacy=("last.pt",))
+    out = claim_folder(out, "segmenter run")
     if (out / STATE).exists() and not resume:
         raise CheckpointError(f"{out / STATE} exists: pass --resume to continue it, or a new --out")
     torch.manual_seed(cfg.seed)
@@ -212,11 +213,15 @@ def train_segmenter(
     first, wall0 = 1, 0.0
     if resume:
         state = _load_state(out / STATE, cfg)
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        gen.set_state(state["rng"])
-        best, first, wall0 = state["best"], state["step"] + 1, state["train_wall_s"]
+        try:
+            check_weights(state["model"], str(out / STATE))
+            model.load_state_dict(state["model"])
+            opt.load_state_dict(state["opt"])
+            sched.load_state_dict(state["sched"])
+            gen.set_state(state["rng"])
+            best, first, wall0 = dict(state["best"]), int(state["step"]) + 1, float(state["train_wall_s"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            raise CheckpointError(f"{out / STATE}: cannot resume from it ({exc.__class__.__name__})") from exc
     images, labels = train
     n, h, w = labels.shape
     ch, cw = min(cfg.crop[0], h), min(cfg.crop[1], w)
@@ -237,8 +242,7 @@ def train_segmenter(
             "best": best,
             "train_wall_s": time.perf_counter() - w0,
         }
-        with atomic_path(out / STATE) as tmp:
-            torch.save(blob, tmp)
+        save_checkpoint(blob, out / STATE)
 
     step = first - 1
     with deferred_interrupts() as stop:
@@ -289,9 +293,9 @@ def _load_state(path: Path, cfg: SegTrainConfig) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"{path}: nothing to resume (no training state)")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = load_checkpoint_file(path, "training state")
         saved = state["train_config"]
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
+    except (KeyError, TypeError) as exc:
         raise CheckpointError(f"{path}: not a readable training state ({exc.__class__.__name__})") from exc
     mine = json.loads(json.dumps(asdict(cfg)))
     theirs = json.loads(json.dumps(saved))

@@ -7,7 +7,6 @@ Bags are written under a temporary name and renamed when complete.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +25,7 @@ from intentnav.data.rosmsgs import (
 )
 from intentnav.errors import ConfigError
 from intentnav.geometry.camera import look_at
-from intentnav.io import temporary_name
+from intentnav.io import commit, discard, temporary_for
 from intentnav.labels import CITYSCAPES_PALETTE
 from intentnav.sim.renderer import CameraConfig, render
 from intentnav.sim.rider import DETOUR_FULL, Rider, RiderConfig, VehicleState
@@ -209,7 +208,14 @@ class BagRecorder:
     def __init__(self, path: str | Path, cfg: RecordConfig) -> None:
         self.path = Path(path)
         self.cfg = cfg
-        self.tmp = temporary_name(self.path)
+        # A temporary named in the folder's manifest; a ROS 2 bag (a folder whose data file
+        # rosbags names after it) is written as <temporary>/<its own name>.
+        self.holder = temporary_for(self.path)
+        if cfg.storage == "mcap":
+            self.holder.mkdir()
+            self.tmp = self.holder / self.path.name
+        else:
+            self.tmp = self.holder
         self.w = _BagWriter(self.tmp, cfg.storage)
         self.msgs = _Messages(self.w.store, cfg, self.w.ros2)
         top = cfg.topics
@@ -250,21 +256,13 @@ class BagRecorder:
 
     def finish(self) -> None:
         self.w.close()
-        _remove(self.path)
-        os.replace(self.tmp, self.path)
+        commit(self.tmp, self.path)  # replaces an earlier bag of intentnav's, never a user's
+        if self.holder != self.tmp:
+            discard(self.holder)
 
     def abort(self) -> None:
         self.w.close()
-        _remove(self.tmp)
-
-
-def _remove(path: Path) -> None:
-    import shutil
-
-    if path.is_dir():
-        shutil.rmtree(path)
-    else:
-        path.unlink(missing_ok=True)
+        discard(self.holder)
 
 
 def record_bag(

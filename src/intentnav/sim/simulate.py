@@ -37,7 +37,7 @@ def simulate(
     ``simulate`` output. Returns a summary of what is on disk.
     """
 
-    out = claim_folder(out, "bag", legacy=(bag_name(0, cfg),))
+    out = claim_folder(out, "bag")
     paths = [out / bag_name(i, cfg) for i in range(bags)]
     todo = [(str(p), cfg, seed * 100 + i) for i, p in enumerate(paths) if force or not p.exists()]
     per_bag = int(round(cfg.minutes * 60 * cfg.image_rate))
