@@ -1,10 +1,13 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import torch
+
+from intentnav.io import release_locks
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,8 +29,10 @@ def eth_ucy_root(request: pytest.FixtureRequest) -> Path:
 
 
 @pytest.fixture(autouse=True)
-def _one_thread() -> None:
+def _one_thread() -> Iterator[None]:
     torch.set_num_threads(1)
+    yield
+    release_locks()  # what a test claimed in this process, as the CLI does at a command's end
 
 
 @pytest.fixture(scope="session")

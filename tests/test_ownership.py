@@ -379,6 +379,7 @@ def small_disk(tmp_path):
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
     yield folder
+    release_locks()  # the run folder's lock, held open on the tmpfs
     subprocess.run(["umount", str(folder)], check=False)
 
 

@@ -123,8 +123,14 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
     # Unchanged inputs: every stage is reused.
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     assert capsys.readouterr().out.count("unchanged, reused") == 8
-    # A corrupt cache is detected and that stage (and what depends on it) is redone.
+    # A changed cache file is no longer intentnav's: the run stops, naming it, and leaves it be.
     (out / "dataset" / "cache" / "test.npz").write_bytes(b"corrupt")
+    assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "dataset/cache/test.npz" in err and "changed since intentnav wrote" in err
+    assert (out / "dataset" / "cache" / "test.npz").read_bytes() == b"corrupt"
+    # Once it is gone, the stage (and what depends on it) is redone.
+    (out / "dataset" / "cache" / "test.npz").unlink()
     assert main(["reproduce", "--quick", "--out", str(out), "--jobs", "2"]) == 0
     log = capsys.readouterr().out
     assert "[2/8] dataset: inputs changed or cache invalid, redoing" in log

@@ -83,8 +83,8 @@ def traversability(maps: object, name: str = "traversability map") -> np.ndarray
         a = np.asarray(maps)
     except (TypeError, ValueError) as exc:
         raise DataError(f"{name} must be an (H, W) array ({exc})") from exc
-    if a.ndim < 2 or a.shape[-1] < 1 or a.shape[-2] < 1:
-        raise DataError(f"{name} must be (H, W), got shape {a.shape}")
+    if a.ndim < 2 or a.size == 0:
+        raise DataError(f"{name} must be non-empty (..., H, W), got shape {a.shape}")
     if a.dtype == np.bool_:
         return a.astype(np.float32)
     if a.dtype == np.uint8:

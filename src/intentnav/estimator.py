@@ -222,11 +222,25 @@ class IntentEstimator:
         maps = checks.traversability(maps, "traversability maps")
         if maps.ndim != 3:
             raise DataError(f"traversability maps must be (T, H, W), got {maps.shape}")
+        if maps.shape[0] == 0:
+            raise DataError("traversability maps: none given (shape (0, H, W))")
         current = past[:, -1]
+        if not isinstance(cameras, list | tuple) or not all(isinstance(c, Camera) for c in cameras):
+            raise DataError("cameras must be a list or tuple of intentnav Cameras, one per window")
         if len(cameras) != past.shape[0]:
             raise DataError(f"{len(cameras)} cameras for {past.shape[0]} windows")
+        for cam in cameras:
+            cam.require_ground()
         g = np.stack([cam.relative_to(c) for cam, c in zip(cameras, current, strict=True)])
         idx_map = np.arange(past.shape[0]) if map_index is None else np.asarray(map_index)
+        if (
+            idx_map.shape != (past.shape[0],)
+            or not np.issubdtype(idx_map.dtype, np.integer)
+            or (idx_map.size and (idx_map.min() < 0 or idx_map.max() >= maps.shape[0]))
+        ):
+            raise DataError(f"map_index must be ({past.shape[0]},) whole numbers in [0, {maps.shape[0]})")
+        if any((cam.height, cam.width) != maps.shape[1:] for cam in cameras):
+            raise DataError(f"traversability maps {maps.shape[1:]} do not match the cameras' image size")
         if self.trav_cfg.occlusion and free_space is None:
             raise DataError("occlusion awareness needs the maps' free-space rows (re-run `intentnav segment`)")
 

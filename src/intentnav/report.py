@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from intentnav.io import claim_folder, copy_file, remove_file, replace_block, write_text
+from intentnav.io.arrays import load_npz
 
 if TYPE_CHECKING:
     from intentnav.data.rosbag import BagDataset
@@ -284,7 +285,7 @@ def write_report(
     scene_figure(image, probs, tuple(seg.labels), trav, folder / "fig3_scene.png")
 
     abl = json.loads((out / "ablation" / "ablation.json").read_text())
-    cases = np.load(out / "ablation" / "cases.npz")
+    cases = load_npz(out / "ablation" / "cases.npz")
     test = ds.load("test")
     recovered = [
         {

@@ -455,10 +455,16 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0, cli: CommandLin
     from hypothesis import HealthCheck, given, settings
     from hypothesis import seed as hseed
 
+    from intentnav.benchmarks import hostile
+
     if kind == "cli" and cli is None:
         raise ValueError("the cli kind needs the command line's main and parser")
-    target = Cases(cli[0] if cli else None)
     counts: Counter[str] = Counter()
+    if kind in hostile.KINDS:  # files: every loader of the kind on each generated file
+        files = hostile.HostileCases(folder)
+        file_strategy = hostile.strategies(files)[kind]
+        return _run(kind, cases, seed, file_strategy, lambda args: getattr(files, kind)(*args), counts)
+    target = Cases(cli[0] if cli else None)
     strategy = bag_bytes(small_bag(folder)) if kind == "bag" else strategies(cli[1]() if cli else None)[kind]
 
     @hseed(seed)
@@ -483,7 +489,41 @@ def run_kind(kind: str, cases: int, folder: Path, seed: int = 0, cli: CommandLin
     return {"kind": kind, "cases": sum(counts.values()), **counts, "wall_s": time.perf_counter() - t0}
 
 
+def _run(
+    kind: str, cases: int, seed: int, strategy: Any, check: Callable[[Any], list[str]], counts: Counter[str]
+) -> dict[str, Any]:
+    """``cases`` inputs of a file kind: each one's loaders' outcomes, and the loader calls."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import seed as hseed
+
+    calls: Counter[str] = Counter()
+
+    @hseed(seed)
+    @settings(max_examples=cases, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @given(strategy)
+    def prop(args: Any) -> None:
+        outs = check(args)
+        calls.update(outs)
+        counts["ok" if all(o == "ok" for o in outs) else "refused"] += 1
+
+    t0 = time.perf_counter()
+    prop()
+    return {
+        "kind": kind,
+        "cases": sum(counts.values()),
+        **counts,
+        "loader_calls": dict(calls),
+        "payloads_run": 0,  # any would have stopped the run
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 KINDS = (
+    "checkpoint",
+    "segmenter_weights",
+    "cache",
+    "json_record",
+    "onnx",
     "trajectory",
     "camera",
     "estimate",

@@ -120,14 +120,31 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
         )
     fuzz = results / "fuzz.json"
     if fuzz.is_file():
+        from intentnav.benchmarks.hostile import KINDS as FILE_KINDS
+
         z = json.loads(fuzz.read_text())
-        total = sum(r["cases"] for r in z.values())
-        kinds = ", ".join(f"{k} {r['cases']}" for k, r in z.items())
-        lines.append(
-            f"- **Bad input gets one clear line**: {total} generated inputs ({kinds}); every one either "
-            "worked with finite, in-range outputs or was refused with intentnav's own one-line error; "
-            "no other exception, hang or NaN."
-        )
+        inputs = {k: r for k, r in z.items() if k not in FILE_KINDS}
+        files = {k: r for k, r in z.items() if k in FILE_KINDS}
+        if inputs:
+            total = sum(r["cases"] for r in inputs.values())
+            kinds = ", ".join(f"{k} {r['cases']}" for k, r in inputs.items())
+            lines.append(
+                f"- **Bad input gets one clear line**: {total} generated inputs ({kinds}); every one either "
+                "worked with finite, in-range outputs or was refused with intentnav's own one-line error; "
+                "no other exception, hang or NaN."
+            )
+        if files:
+            total = sum(r["cases"] for r in files.values())
+            kinds = ", ".join(f"{k.replace('_', ' ')} {r['cases']}" for k, r in files.items())
+            calls = sum(sum(r.get("loader_calls", {}).values()) for r in files.values())
+            lines.append(
+                f"- **Files are data, never code**: {total} generated hostile files ({kinds}: pickles whose "
+                "loading would run code, in bare files, torch archives and real checkpoints with their digest "
+                "recomputed; truncated and flipped bytes, zip bombs, absurd header sizes, nested data, symlinks "
+                f"to devices and FIFOs) through every loader of their kind ({calls} loads): "
+                f"{sum(r.get('payloads_run', 0) for r in files.values())} payloads ran, and each load worked or "
+                "was refused with one line."
+            )
     soak = results / "soak.json"
     if soak.is_file():
         k = json.loads(soak.read_text())
@@ -142,9 +159,22 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
             f"{p99.min():.0f}-{p99.max():.0f} ms); resident memory {k['rss_growth_pct']:+.2f} % from the first minute "
             f"to the last; {k['repeated_inputs']} repeated inputs gave {k['repeated_mismatches']} different outputs."
         )
-    lines.append(
-        "- **Nothing of yours is deleted**: a command replaces only folders it wrote (they hold a "
-        "`.intentnav` marker) and refuses outputs that contain its inputs; every file is written under a "
-        "temporary name and renamed, so an interruption leaves the previous output intact."
-    )
+    lines += [
+        "- **What is trusted, and what is not**: every file a command reads is data. Checkpoints and segmenter "
+        "weights carry a SHA-256 of their bytes in a header, checked before anything is parsed, and are read "
+        "with `torch.load(weights_only=True)` (plain data and tensors only); weights that are non-finite or "
+        "beyond 1e6 are refused. Arrays are read without pickles, their headers checked against the file's "
+        "size. Older checkpoints are refused with one line naming `intentnav checkpoint upgrade`, which "
+        "converts them without running anything. Configs have memory and compute bounds (20 M parameters, "
+        "2e11 multiply-adds a step). The Python packages you install are trusted; nothing is downloaded.",
+        "- **Nothing of yours is touched**: every folder intentnav writes holds a manifest, `.intentnav`, "
+        "naming each file it wrote (path, size, time, SHA-256). A command replaces or empties only bags, "
+        "caches, run folders, segment outputs, segmenter runs, `reproduce` outputs and published reports, "
+        "and only the files their manifest names that are unchanged since; a folder holding anything else "
+        "(your notes, an edited file, a symlink) stops the command before any work with one line naming the "
+        "files. Nothing is recognised by its name, a marker that is not a manifest grants nothing, and "
+        "temporaries are removed only when a manifest names them and their writer has died. A single output "
+        "file (`--json`, `predict --out`, `--video`) that exists and was not written by intentnav is refused "
+        "unless you pass `--force`. A folder being written is locked: a second command gets one line.",
+    ]
     replace_block(readme, "reliability", "\n".join(lines))

@@ -33,6 +33,19 @@ from numpy.typing import ArrayLike
 from intentnav.checks import MAX_COORDINATE
 from intentnav.errors import DataError
 
+MAX_SIDE = 100_000  # pixels
+
+
+def _pixels(value: object, what: str) -> int:
+    """A whole number of pixels in [1, MAX_SIDE] (an integral float is taken)."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise DataError(f"camera: image {what} must be a whole number of pixels, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v != int(v) or not 1 <= v <= MAX_SIDE:
+        raise DataError(f"camera: image {what} must be whole pixels in [1, {MAX_SIDE}], got {value!r}")
+    return int(v)
+
+
 # Depth below which a point counts as at the horizon (metres for metric cameras).
 MIN_DEPTH = 1e-6
 
@@ -91,8 +104,9 @@ class Camera:
             raise DataError(f"camera: it must be above the ground plane (z > 0), got z = {t[2]:g} m")
         if np.abs(t).max() > MAX_COORDINATE:
             raise DataError(f"camera: position {t.tolist()} is more than {MAX_COORDINATE:g} m from the origin")
+        w, h = _pixels(width, "width"), _pixels(height, "height")
         K = K / K[2, 2]
-        return cls(_homographies(K[None], R[None], t[None])[0], int(width), int(height), K, R, t)
+        return cls(_homographies(K[None], R[None], t[None])[0], w, h, K, R, t)
 
     @classmethod
     def from_camera_info(cls, info: Mapping[str, Any] | Any, camera_in_world: np.ndarray) -> Camera:

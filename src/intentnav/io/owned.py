@@ -71,8 +71,9 @@ def read_manifest(folder: Path) -> Manifest | None:
             isinstance(e, list) and len(e) == 3 and all(isinstance(x, int) for x in e[:2]) and isinstance(e[2], str)
         ):
             return None
-    if not all(_safe_rel(rel) and isinstance(pid, int) for rel, pid in temps.items()):
-        return None
+    for rel, pid in temps.items():  # only names of intentnav's temporary form, with their writer's pid
+        if not (_safe_rel(rel) and isinstance(pid, int) and pid > 0 and f"{TMP_TAG}{pid}-" in rel.rsplit("/", 1)[-1]):
+            return None
     return man
 
 
@@ -219,9 +220,16 @@ def foreign_files(folder: str | Path) -> list[str]:
     return sorted(out)
 
 
-def _describe(names: list[str]) -> str:
+def _describe(names: list[str], root: Path | None = None) -> str:
+    """Up to three of ``names`` (relative to ``root``), saying which ones intentnav wrote but
+    that were changed since."""
     more = f" and {len(names) - 3} more" if len(names) > 3 else ""
-    return ", ".join(names[:3]) + more
+    text = ", ".join(names[:3]) + more
+    if root is not None:
+        index = _Index()
+        if any(index.owner(root / n) is not None for n in names):
+            text += "; some were written by intentnav but changed since intentnav wrote them"
+    return text
 
 
 # -- locks -----------------------------------------------------------------------------------
@@ -360,8 +368,8 @@ def claim_folder(folder: str | Path, what: str = "output") -> Path:
         foreign = foreign_files(real)
         if foreign:  # checked before anything is written, the lock included
             raise ConfigError(
-                f"{given}: {what} folder holds files intentnav did not write ({_describe(foreign)}); "
-                "they are left alone: choose another folder"
+                f"{given}: {what} folder holds files intentnav did not write ({_describe(foreign, real)}); "
+                "they are left alone: remove them or choose another folder"
             )
         real.mkdir(parents=True, exist_ok=True)
         _lock(real, what)
@@ -456,7 +464,7 @@ def remove_owned(folder: str | Path, what: str = "output") -> None:
     foreign = foreign_files(real)
     if foreign:
         raise ConfigError(
-            f"{given}: holds files intentnav did not write ({_describe(foreign)}); refusing to replace it"
+            f"{given}: holds files intentnav did not write ({_describe(foreign, real)}); refusing to replace it"
         )
     for dirpath, _, _names in os.walk(real):
         if read_manifest(Path(dirpath)) is not None and (Path(dirpath) / LOCK).exists():

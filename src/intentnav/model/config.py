@@ -10,6 +10,13 @@ from typing import Any, ClassVar, Literal, Self
 from intentnav.checks import in_ranges
 from intentnav.errors import CheckpointError, ConfigError
 
+# Memory and compute bounds of every model config, as ``k`` has its range: a network of more
+# parameters than this, or a training step or a window's k samples costing more multiply-adds,
+# is refused on construction (the defaults sit 50 to 5000 times below them).
+MAX_PARAMETERS = 20_000_000
+MAX_STEP_WORK = 2e11  # multiply-adds of one training step
+MAX_SAMPLE_WORK = 2e11  # multiply-adds of one window's k samples
+
 
 class ModelConfigMethods:
     """What every model's frozen config dataclass shares: a dict form for checkpoints, a
@@ -17,6 +24,29 @@ class ModelConfigMethods:
 
     # Fields that change the network's shape or the meaning of its inputs and outputs.
     ARCHITECTURE: ClassVar[tuple[str, ...]] = ()
+
+    def cost(self) -> tuple[float, float, float]:
+        """Estimated (parameters, multiply-adds of a training step, of one window's k samples)."""
+        raise NotImplementedError
+
+    def check_budget(self) -> None:
+        """Refuse (ConfigError) a config beyond ``MAX_PARAMETERS`` or the compute bounds."""
+        params, step, sample = self.cost()
+        if params > MAX_PARAMETERS:
+            raise ConfigError(
+                f"the network would have about {params / 1e6:.0f} M parameters, more than the "
+                f"{MAX_PARAMETERS / 1e6:.0f} M intentnav allows; use fewer or narrower layers"
+            )
+        if step > MAX_STEP_WORK:
+            raise ConfigError(
+                f"a training step would cost about {step:.1e} multiply-adds, more than the {MAX_STEP_WORK:.0e} "
+                "intentnav allows; use a smaller batch or network"
+            )
+        if sample > MAX_SAMPLE_WORK:
+            raise ConfigError(
+                f"one window's k samples would cost about {sample:.1e} multiply-adds, more than the "
+                f"{MAX_SAMPLE_WORK:.0e} intentnav allows; use a smaller k or network"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
@@ -111,6 +141,18 @@ class GanConfig(ModelConfigMethods):
         in_ranges(self)
         if self.noise_dim >= self.hidden_dim:
             raise ConfigError("noise_dim must be in [0, hidden_dim)")
+        self.check_budget()
+
+    def cost(self) -> tuple[float, float, float]:
+        e, h, m, dh = self.embedding_dim, self.hidden_dim, self.mlp_dim, self.d_hidden_dim
+        lstm = 4 * h * (e + h + 1) * 2 + 4 * dh * (e + dh + 1)  # encoder, decoder, discriminator
+        params = lstm + 2 * h * m + 2 * dh * m + (h + m) * 4
+        steps = self.obs_len + self.pred_len
+        # discriminator updates on real and fake; the generator's best-of-k search without gradients
+        d = self.d_steps * self.batch_size * steps * params * 6
+        g = self.g_steps * self.batch_size * (self.k * self.pred_len + 6 * steps) * params
+        step = d + g
+        return float(params), float(step), float(self.k * steps * params)
 
     @classmethod
     def sgan_20v_20(cls, **kw: Any) -> GanConfig:

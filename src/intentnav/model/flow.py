@@ -75,6 +75,15 @@ class FlowConfig(ModelConfigMethods):
             raise ConfigError(f"basis {self.basis} > 2 * pred_len = {2 * self.pred_len} coordinates")
         if self.kinematics and self.reverse:
             raise ConfigError("kinematics needs reverse off: a window played backwards has no odometry at its end")
+        self.check_budget()
+
+    def cost(self) -> tuple[float, float, float]:
+        h, d = self.hidden_dim, self.flow_dim
+        width = 2 * self.obs_len * (1 + 3 * self.neighbours) + 8
+        params = width * h + h * h * (self.layers + 1) + (d + 8) * h + h * d
+        step = self.batch_size * params * 3  # forward and backward
+        sample = self.k * self.ode_steps * 2 * params
+        return float(params), float(step), float(sample)
 
     @property
     def flow_dim(self) -> int:

@@ -24,7 +24,7 @@ from typing import ClassVar
 import numpy as np
 
 from intentnav.checks import in_ranges
-from intentnav.errors import DataError
+from intentnav.errors import DataError, one_line
 
 
 @dataclass(frozen=True)
@@ -101,13 +101,17 @@ class TrackPrior:
     @classmethod
     def load(cls, path: str | Path) -> TrackPrior:
         """A prior written by ``save``; DataError for a missing or foreign file."""
+        from intentnav.io.arrays import load_npz
+
         try:
-            with np.load(Path(path)) as z:
-                visits, origin, config = z["visits"], z["origin"], str(z["config"])
+            z = load_npz(Path(path), compressed=True, limit=1 << 30)  # no pickles, no zip bombs
+            visits, origin, config = z["visits"], z["origin"], str(z["config"])
             cfg = PriorConfig(**json.loads(config))
-        except (OSError, KeyError, ValueError, TypeError) as exc:
+        except DataError as exc:
+            raise DataError(f"{path}: not an intentnav prior ({one_line(str(exc), 120)})") from exc
+        except (OSError, KeyError, ValueError, TypeError, RecursionError) as exc:
             raise DataError(f"{path}: not an intentnav prior ({exc.__class__.__name__})") from exc
-        if visits.ndim != 2 or origin.shape != (2,) or not np.isfinite(visits).all():
+        if visits.ndim != 2 or origin.shape != (2,) or not np.isfinite(visits).all() or not np.isfinite(origin).all():
             raise DataError(f"{path}: not an intentnav prior (bad grid)")
         return cls._of(cfg, origin, visits)
 

@@ -17,6 +17,8 @@ Backends:
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 from typing import Protocol
 
@@ -38,8 +40,12 @@ class Segmenter(Protocol):
         ...
 
 
+MAX_IMAGE_PIXELS = 4096 * 4096  # a 16-megapixel frame; larger ones are refused, not allocated
+
+
 def check_image(image: np.ndarray) -> np.ndarray:
-    """An (H, W, 3) uint8 RGB image, or a DataError saying what is wrong with it."""
+    """An (H, W, 3) uint8 RGB image of at most ``MAX_IMAGE_PIXELS``, or a DataError saying what
+    is wrong with it."""
     a = np.asarray(image)
     if a.ndim == 2:
         raise DataError(f"image is grayscale {a.shape}; segmenters need (H, W, 3) RGB")
@@ -49,6 +55,11 @@ def check_image(image: np.ndarray) -> np.ndarray:
         raise DataError(f"image must be uint8, got {a.dtype}")
     if a.shape[0] < 1 or a.shape[1] < 1:
         raise DataError(f"image is empty ({a.shape[1]} x {a.shape[0]} pixels)")
+    if a.shape[0] * a.shape[1] > MAX_IMAGE_PIXELS:
+        raise DataError(
+            f"image is {a.shape[1]} x {a.shape[0]} pixels, more than the {MAX_IMAGE_PIXELS / 1e6:.1f} MP a "
+            "segmenter takes; downscale it first"
+        )
     return a
 
 
@@ -189,7 +200,8 @@ class OnnxSegmenter:
         opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
-            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+            with contextlib.redirect_stdout(io.StringIO()):  # its fallback banner on a broken file
+                self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own classes
             raise ConfigError(f"{path}: not a loadable ONNX model ({exc.__class__.__name__})") from exc
         self.input = self.session.get_inputs()[0].name

@@ -1,0 +1,490 @@
+"""Hostile files for every kind of file a command reads: checkpoints, segmenter weights and
+training states, dataset caches (``.npz`` and ``meta.json``), JSON records (manifests, a
+prior's config), and ONNX models. (Bags are ``fuzz.py``'s ``bag`` kind.)
+
+Each case writes one generated file (or folder) and hands it to every loader of its kind.
+The contract is ``fuzz.py``'s: each loader works, with finite outputs, or refuses with the
+project's one-line error. On top of it, no file may run code: the payloads are pickles whose
+unpickling would create a sentinel file (``builtins.open`` or ``os.system``), placed in bare
+pickles, in ``torch.save`` archives and in real checkpoints whose header digest the attacker
+recomputed; the sentinel's existence after any case is a failure. Also generated: truncated
+and flipped bytes (with the digest recomputed, so they reach the parser), zip bombs, absurd
+sizes in archive and array headers, deeply nested data, and symlinks to devices and FIFOs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import struct
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SENTINEL = "PAYLOAD_RAN"
+
+
+# -- payloads ------------------------------------------------------------------------------
+def open_payload(target: Path) -> bytes:
+    """A protocol-2 pickle whose loading calls ``builtins.open(target, "w")``."""
+    p = str(target).encode()
+    return b"\x80\x02cbuiltins\nopen\nX" + struct.pack("<I", len(p)) + p + b"X\x01\x00\x00\x00w\x86R."
+
+
+def system_payload(target: Path) -> bytes:
+    """A protocol-0 pickle whose loading runs ``touch target`` through ``os.system``."""
+    return b"cposix\nsystem\n(S'touch " + str(target).encode() + b"'\ntR."
+
+
+class Opens:
+    """An object whose unpickling creates ``target`` (to place inside real checkpoints)."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = str(target)
+
+    def __reduce__(self) -> tuple[Any, tuple[str, str]]:
+        return (open, (self.target, "w"))
+
+
+def framed(payload: bytes) -> bytes:
+    """``payload`` behind a checkpoint header with its digest computed right: what an attacker
+    who read ``intentnav.io.checkpoint`` would write."""
+    from intentnav.io.checkpoint import MAGIC
+
+    return MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+
+
+def torch_zip(entries: dict[str, bytes], compression: int = zipfile.ZIP_STORED) -> bytes:
+    """A zip archive laid out as ``torch.save``'s (``archive/data.pkl`` and friends)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression) as z:
+        for name, data in entries.items():
+            z.writestr(name, data)
+    return buf.getvalue()
+
+
+def _archive(pkl: bytes) -> bytes:
+    return torch_zip({"archive/data.pkl": pkl, "archive/byteorder": b"little", "archive/version": b"3\n"})
+
+
+def zip_bomb(expanded: int = 1 << 31) -> bytes:
+    """A torch-like archive whose one entry deflates to ``expanded`` zero bytes (declared)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("archive/data.pkl", b"\0" * (1 << 20))
+    data = bytearray(buf.getvalue())
+    # Declare the expanded size in the local and central headers (the bomb's claim).
+    for sig, off in ((b"PK\x03\x04", 22), (b"PK\x01\x02", 24)):
+        i = data.find(sig)
+        if i >= 0:
+            data[i + off : i + off + 4] = struct.pack("<I", min(expanded, 2**32 - 1))
+    return bytes(data)
+
+
+def absurd_sizes(valid_zip: bytes) -> bytes:
+    """A valid archive whose central directory claims 4 GB entries."""
+    data = bytearray(valid_zip)
+    i = data.find(b"PK\x01\x02")
+    while i >= 0:
+        data[i + 20 : i + 28] = struct.pack("<II", 2**32 - 1, 2**32 - 1)
+        i = data.find(b"PK\x01\x02", i + 4)
+    return bytes(data)
+
+
+def deep_pickle(depth: int) -> bytes:
+    """A pickle of lists nested ``depth`` deep."""
+    return b"\x80\x02" + b"]" * depth + b"a" * (depth - 1) + b"."
+
+
+def npy_header(shape: tuple[int, ...], dtype: str = "<f8", body: bytes = b"") -> bytes:
+    """An .npy file announcing ``shape`` with ``body`` (usually far too short) after it."""
+    header = repr({"descr": dtype, "fortran_order": False, "shape": shape}).encode()
+    header += b" " * (63 - (len(header) + 10) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header + body
+
+
+def object_npy(target: Path) -> bytes:
+    """An .npy of dtype object whose pickled body would create ``target``."""
+    return npy_header((1,), "|O", open_payload(target))
+
+
+def deep_json(depth: int) -> str:
+    return "[" * depth + "]" * depth
+
+
+# -- valid samples ---------------------------------------------------------------------------
+class Samples:
+    """Valid files of every kind, built once per run in ``folder`` (small, CPU-cheap)."""
+
+    def __init__(self, folder: Path) -> None:
+        import torch
+
+        from intentnav.data.windows import WindowSet
+        from intentnav.io.checkpoint import load_checkpoint_file
+        from intentnav.model.config import GanConfig
+        from intentnav.model.training import make_trainer
+        from intentnav.scene.network import SegNet, SegNetConfig, save_weights
+
+        self.folder = folder
+        folder.mkdir(parents=True, exist_ok=True)
+        rng = np.random.default_rng(0)
+        w = np.cumsum(rng.normal(0.3, 0.05, (32, 16, 2)), axis=1)
+        self.windows = WindowSet(w[:, :8], w[:, 8:], np.arange(32), 0.5, "walks")
+        self.gan_cfg = GanConfig(batch_size=8, k=2, steps=1, val_every=1, hidden_dim=16, mlp_dim=16)
+        trainer = make_trainer(self.gan_cfg, self.windows, self.windows, folder / "run")
+        trainer.train()
+        self.checkpoint = (folder / "run" / "last.pt").read_bytes()
+        self.checkpoint_content = load_checkpoint_file(folder / "run" / "last.pt")
+        torch.manual_seed(0)
+        seg = SegNet(SegNetConfig(labels=("road", "sidewalk", "building")))
+        save_weights(seg, str(folder / "seg.pt"))
+        self.weights = (folder / "seg.pt").read_bytes()
+        from intentnav.scene.export import export_onnx
+
+        export_onnx(folder / "seg.pt", folder / "seg.onnx")
+        self.onnx = (folder / "seg.onnx").read_bytes()
+        self.image = np.full((32, 48, 3), 128, np.uint8)
+        from intentnav.benchmarks.fuzz import small_bag
+        from intentnav.data.rosbag import BuildConfig, build_dataset
+
+        bag = folder / "valid.bag"
+        if not bag.exists():
+            bag.write_bytes(small_bag(folder / "bagwork"))
+        bags = [folder / f"b{i}.bag" for i in range(3)]
+        for b in bags:
+            if not b.exists():
+                b.write_bytes(bag.read_bytes())
+        build_dataset(bags, folder / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1)))
+        self.meta = (folder / "cache" / "meta.json").read_text()
+        from intentnav.data.rosbag import BagDataset
+
+        ds = BagDataset(folder / "cache")
+        width, height = ds.image_size("train")
+        self.trav = _npy(np.full((ds.num_images("train"), height, width), 200, np.uint8))
+        self.npz = (folder / "cache" / "train.npz").read_bytes()
+        self.torch_payload_ckpt = self._real_with_payload(torch)
+
+    def _real_with_payload(self, torch: Any) -> bytes:
+        """A real checkpoint's content with an object added whose unpickling runs code."""
+        content = dict(self.checkpoint_content)
+        content["history"] = [*content["history"], {"note": Opens(self.folder / "case" / SENTINEL)}]
+        buf = io.BytesIO()
+        torch.save(content, buf)
+        return buf.getvalue()
+
+
+def _mutate(data: bytes, edits: list[tuple[int, int]], cut: int | None) -> bytes:
+    b = bytearray(data if cut is None else data[: cut % (len(data) + 1)])
+    for i, v in edits:
+        if b:
+            b[i % len(b)] = v
+    return bytes(b)
+
+
+def checkpoint_files(valid: bytes, payloads: list[bytes]) -> Any:
+    """Strategy: bytes of a hostile or broken checkpoint-like file (``valid``: a real one)."""
+    from hypothesis import strategies as st
+
+    from intentnav.io.checkpoint import MAGIC
+
+    payload = valid[len(MAGIC) + 65 :] if valid.startswith(MAGIC) else valid
+    edits = st.lists(st.tuples(st.integers(0, 2**31), st.integers(0, 255)), max_size=8)
+    cuts = st.one_of(st.none(), st.integers(0, 2**31))
+    mutated = st.tuples(edits, cuts).map(lambda e: _mutate(payload, e[0], e[1]))
+    return st.one_of(
+        st.sampled_from(payloads),
+        st.sampled_from(payloads).map(framed),
+        mutated.map(framed),  # reaches the parser: the digest matches
+        st.tuples(edits, cuts).map(lambda e: _mutate(valid, e[0], e[1])),  # the digest catches it
+        st.just(framed(zip_bomb())),
+        st.just(framed(absurd_sizes(payload))),
+        st.integers(1, 200_000).map(lambda d: framed(_archive(deep_pickle(d)))),
+        st.binary(max_size=3000),
+        st.binary(max_size=3000).map(framed),
+    )
+
+
+# -- the cases ---------------------------------------------------------------------------------
+class HostileCases:
+    """One method per file kind: write the generated file, hand it to every loader of its kind,
+    and check that no payload ran."""
+
+    def __init__(self, folder: Path) -> None:
+        self.samples = Samples(folder / "samples")
+        self.case = folder / "samples" / "case"
+        self.case.mkdir(parents=True, exist_ok=True)
+        self.sentinel = self.case / SENTINEL
+        s = self.samples
+        self.payloads = [
+            open_payload(self.sentinel),
+            system_payload(self.sentinel),
+            _archive(open_payload(self.sentinel)),
+            _archive(system_payload(self.sentinel)),
+            s.torch_payload_ckpt,
+        ]
+        from intentnav.model.training import make_trainer
+
+        self.trainer = make_trainer(s.gan_cfg, s.windows, s.windows, folder / "samples" / "resume")
+
+    def _clean(self) -> None:
+        import shutil
+
+        if self.case.exists():
+            shutil.rmtree(self.case)
+        self.case.mkdir(parents=True)
+
+    def _after(self) -> None:
+        if self.sentinel.exists():
+            raise AssertionError("a payload ran: the sentinel file exists")
+
+    def checkpoint(self, data: bytes) -> list[str]:
+        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.io.checkpoint import upgrade_checkpoint
+        from intentnav.model.motion import sample_futures
+        from intentnav.model.training import load_checkpoint, load_model
+
+        self._clean()
+        path = self.case / "last.pt"
+        path.write_bytes(data)
+
+        def model() -> None:
+            m = load_model(path)
+            _finite(sample_futures(m, self.samples.windows.past[:2], 2, seed=0), "samples")
+
+        outs = [
+            _outcome(lambda: load_checkpoint(path)),
+            _outcome(model),
+            _outcome(lambda: self.trainer.resume(path)),
+            _outcome(lambda: upgrade_checkpoint(path, self.case / "upgraded.pt")),
+        ]
+        self._after()
+        return outs
+
+    def segmenter_weights(self, data: bytes) -> list[str]:
+        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.scene.network import NetworkSegmenter, load_weights
+        from intentnav.scene.training import SegTrainConfig, _load_state
+
+        self._clean()
+        path = self.case / "best.pt"
+        path.write_bytes(data)
+
+        def segment() -> None:
+            seg = NetworkSegmenter(path)
+            _finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
+
+        outs = [
+            _outcome(lambda: load_weights(str(path))),
+            _outcome(segment),
+            _outcome(lambda: _load_state(path, SegTrainConfig())),
+        ]
+        self._after()
+        return outs
+
+    def onnx(self, data: bytes) -> list[str]:
+        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.scene.segmenters import OnnxSegmenter
+
+        self._clean()
+        path = self.case / "seg.onnx"
+        path.write_bytes(data)
+
+        def segment() -> None:
+            seg = OnnxSegmenter(path, labels=("road", "sidewalk", "building"))
+            _finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
+
+        outs = [_outcome(segment)]
+        self._after()
+        return outs
+
+    def cache(self, meta: str | None, npz: bytes | None, link: str | None, trav: bytes | None) -> list[str]:
+        """A cache folder: meta.json (None: a symlink ``link`` instead), train.npz (likewise),
+        and a segment output's trav_train.npy."""
+        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.data.rosbag import BagDataset
+
+        self._clean()
+        folder = self.case / "cache"
+        folder.mkdir()
+        for name, content in (("meta.json", meta), ("train.npz", npz)):
+            target = folder / name
+            if content is None:
+                _link(target, link, self.case)
+            elif isinstance(content, str):
+                target.write_text(content)
+            else:
+                target.write_bytes(content)
+        seg = folder / "segment_builtin"
+        seg.mkdir()
+        if trav is not None:
+            (seg / "trav_train.npy").write_bytes(trav)
+        else:
+            _link(seg / "trav_train.npy", link, self.case)
+
+        def load() -> None:
+            ds = BagDataset(folder)
+            ws = ds.load("train")
+            _finite(ws.past, "past")
+            ds.image("train", 0)
+            ds.scene_inputs("train", ws)
+
+        outs = [_outcome(load)]
+        self._after()
+        return outs
+
+    def json_record(self, manifest: str, prior_config: str) -> list[str]:
+        """A folder's manifest (with a file of the user's beside it that must survive) and a
+        prior whose stored config is ``prior_config``."""
+        from intentnav.benchmarks.fuzz import _outcome
+        from intentnav.io import claim_folder, foreign_files, release_locks, remove_owned
+        from intentnav.io.owned import read_manifest
+        from intentnav.scene.prior import TrackPrior
+
+        self._clean()
+        folder = self.case / "owned"
+        folder.mkdir()
+        (folder / ".intentnav").write_text(manifest)
+        precious = folder / "precious.txt"
+        precious.write_text("the user's")
+        outs = [
+            _outcome(lambda: read_manifest(folder)),
+            _outcome(lambda: foreign_files(folder)),
+            _outcome(lambda: claim_folder(folder)),
+            _outcome(lambda: remove_owned(folder)),
+        ]
+        release_locks()
+        if not precious.is_file() or precious.read_text() != "the user's":
+            raise AssertionError("a forged manifest removed or changed a file of the user's")
+        prior = self.case / "prior.npz"
+        np.savez_compressed(prior, visits=np.ones((4, 4)), origin=np.zeros(2), config=prior_config)
+        outs.append(_outcome(lambda: TrackPrior.load(prior)))
+        self._after()
+        return outs
+
+
+def _link(target: Path, kind: str | None, case: Path) -> None:
+    """A symlink at ``target`` to a device, a FIFO, a missing file or a folder."""
+    if kind == "fifo":
+        fifo = case / "fifo"
+        if not fifo.exists():
+            os.mkfifo(fifo)
+        target.symlink_to(fifo)
+    elif kind == "folder":
+        target.symlink_to(case)
+    elif kind == "missing":
+        target.symlink_to(case / "nowhere")
+    else:
+        target.symlink_to("/dev/zero")
+
+
+def strategies(cases: HostileCases) -> dict[str, Any]:
+    """Hypothesis strategies of the hostile file kinds (arguments of ``HostileCases``' methods)."""
+    from hypothesis import strategies as st
+
+    s = cases.samples
+    sentinel = cases.sentinel
+    npz_payload = torch_zip({"past.npy": object_npy(sentinel)})
+    npz_absurd = torch_zip({"past.npy": npy_header((10**6, 10**6))})
+    npz_bomb = zip_bomb()
+    edits = st.lists(st.tuples(st.integers(0, 2**31), st.integers(0, 255)), max_size=8)
+    cuts = st.one_of(st.none(), st.integers(0, 2**31))
+    npz_files = st.one_of(
+        st.just(s.npz),
+        st.sampled_from([npz_payload, npz_absurd, npz_bomb, absurd_sizes(s.npz), object_npy(sentinel)]),
+        st.tuples(edits, cuts).map(lambda e: _mutate(s.npz, e[0], e[1])),
+        st.binary(max_size=2000),
+        st.none(),
+    )
+    meta_valid = json.loads(s.meta)
+    digest = hashlib.sha256
+    metas = st.one_of(
+        st.just(s.meta),
+        st.integers(1, 100_000).map(deep_json),
+        st.sampled_from(['{"version": 2}', '{"version": 2, "config": []}', "[]", "nan", '"x"' * 3, ""]),
+        st.dictionaries(
+            st.sampled_from(["dt", "obs_len", "pred_len"]),
+            st.one_of(st.integers(-(2**70), 2**70), st.floats(allow_nan=True), st.text(max_size=3), st.none()),
+        ).map(lambda c: json.dumps({**meta_valid, "config": {**meta_valid["config"], **c}})),
+        st.text(max_size=200),
+        st.none(),
+    )
+
+    def with_digest(npz: bytes | None, meta: str | None) -> str | None:
+        """Recompute meta.json's digest of train.npz, as an attacker would."""
+        if npz is None or meta is None:
+            return meta
+        try:
+            m = json.loads(meta)
+            m["sha256"]["train"] = digest(npz).hexdigest()
+            return json.dumps(m)
+        except (ValueError, TypeError, KeyError, RecursionError):
+            return meta
+
+    travs = st.one_of(
+        st.just(s.trav),
+        st.sampled_from([npy_header((10**9, 48, 64), "|u1"), object_npy(sentinel), b"", b"\x93NUMPY\x09\x09"]),
+        st.binary(max_size=500),
+        st.none(),
+    )
+    caches = st.tuples(npz_files, metas, st.booleans()).flatmap(
+        lambda t: st.tuples(
+            st.just(with_digest(t[0], t[1]) if t[2] else t[1]),
+            st.just(t[0]),
+            st.sampled_from(["dev", "fifo", "folder", "missing"]),
+            travs,
+        )
+    )
+    entries = st.one_of(
+        st.lists(st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=64)), max_size=4),
+        st.text(max_size=5),
+        st.none(),
+    )
+    names = st.one_of(
+        st.sampled_from(["precious.txt", "../precious.txt", "/etc/passwd", "./precious.txt", "a/../precious.txt", ""]),
+        st.text(max_size=12),
+    )
+    manifests = st.one_of(
+        st.dictionaries(names, entries, max_size=4).map(
+            lambda f: json.dumps({"format": "intentnav-manifest", "version": 1, "files": f, "temporaries": {}})
+        ),
+        st.dictionaries(names, st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=4)), max_size=3).map(
+            lambda t: json.dumps({"format": "intentnav-manifest", "version": 1, "files": {}, "temporaries": t})
+        ),
+        st.integers(1, 100_000).map(deep_json),
+        st.text(max_size=200),
+        st.just(""),
+    )
+    prior_configs = st.one_of(
+        st.just("{}"),
+        st.integers(1, 100_000).map(deep_json),
+        st.dictionaries(
+            st.text(max_size=8), st.one_of(st.integers(), st.floats(allow_nan=True), st.text()), max_size=3
+        ).map(json.dumps),
+        st.text(max_size=50),
+    )
+    return {
+        "checkpoint": st.tuples(checkpoint_files(s.checkpoint, cases.payloads)),
+        "segmenter_weights": st.tuples(checkpoint_files(s.weights, cases.payloads)),
+        "onnx": st.tuples(
+            st.one_of(
+                st.tuples(edits, cuts).map(lambda e: _mutate(s.onnx, e[0], e[1])),
+                st.binary(max_size=3000),
+                st.sampled_from(cases.payloads),
+            )
+        ),
+        "cache": caches.map(lambda t: (t[0], t[1], t[2], t[3])),
+        "json_record": st.tuples(manifests, prior_configs),
+    }
+
+
+def _npy(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, a)
+    return buf.getvalue()
+
+
+KINDS = ("checkpoint", "segmenter_weights", "cache", "json_record", "onnx")
