@@ -24,7 +24,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def eth_ucy_root(request: pytest.FixtureRequest) -> Path:
     root = Path(request.config.getoption("--eth-ucy"))
     if not (root / "eth").is_dir():
-        pytest.fail(f"ETH/UCY data not found at {root}; pass --eth-ucy")
+        why = f"ETH/UCY data not found at {root}; pass --eth-ucy"
+        if os.environ.get("INTENTNAV_REQUIRE_DATA") == "1":  # CI: missing data is a failure
+            pytest.fail(why)
+        pytest.skip(why)
     return root
 
 

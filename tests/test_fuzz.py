@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from intentnav.benchmarks.fuzz import KINDS, run_kind
+from intentnav.errors import IntentNavError
 
 CASES = {"bag": 60, "estimate": 150, "image": 150, "cli": 100, "checkpoint": 200, "segmenter_weights": 100}
 
@@ -47,3 +48,70 @@ def test_nothing_in_src_unpickles():
     assert not found, found
     assert "weights_only=True" in (SRC / "io" / "checkpoint.py").read_text()
     assert "allow_pickle=False" in (SRC / "io" / "arrays.py").read_text()
+
+
+def test_the_reported_hostile_checkpoints_run_nothing_in_any_command(tmp_path, capsys, eth_ucy_root):
+    """The issue's three files (a bare pickle whose loading calls os.system, a torch.save
+    archive whose history holds such an object, a real checkpoint with one added and its
+    digest recomputed) through every command that loads a checkpoint: one line each, and the
+    sentinel is never created."""
+    import io as _io
+
+    import torch
+
+    from intentnav.benchmarks import hostile
+    from intentnav.cli import main
+    from intentnav.io import write_bytes
+    from intentnav.io.checkpoint import load_checkpoint_file
+
+    data = ["--data", str(eth_ucy_root), "--scene", "eth"]
+    run = tmp_path / "run"
+    assert main(["train", *data, "--model", "flow", "--out", str(run), "--steps", "2", "--val-every", "1"]) == 0
+    sentinel = tmp_path / hostile.SENTINEL
+    real = load_checkpoint_file(run / "last.pt")
+    buf = _io.BytesIO()
+    torch.save({"version": 1, "history": [hostile.Opens(sentinel)]}, buf)
+    with_payload = {**real, "history": [*real["history"], {"x": hostile.Opens(sentinel)}]}
+    buf2 = _io.BytesIO()
+    torch.save(with_payload, buf2)
+    files = {
+        "bare": hostile.system_payload(sentinel),
+        "archive": buf.getvalue(),
+        "real, digest recomputed": hostile.framed(buf2.getvalue()),
+    }
+    bag = tmp_path / "drive.bag"
+    bag.write_bytes(_small_bag(tmp_path))
+    capsys.readouterr()
+    for name, content in files.items():
+        bad = run / "last.pt"
+        bad.unlink()
+        write_bytes(content, bad)  # inside a run folder of intentnav's, as a shared run would be
+        ck = ["--checkpoint", str(bad)]
+        for argv in (
+            ["evaluate", *data, *ck, "--k", "3"],
+            ["predict", *data, *ck, "--k", "3", "--out", str(tmp_path / "p.npz")],
+            ["replay", str(bag), *ck],
+            ["ros2", *ck],
+            ["benchmark", "inference", *ck, "--results", str(tmp_path / "res"), "--data", str(eth_ucy_root)],
+            ["train", *data, "--model", "flow", "--out", str(run), "--steps", "4", "--val-every", "1", "--resume"],
+            ["checkpoint", "upgrade", str(bad)],
+        ):
+            code = main(argv)
+            err = [x for x in capsys.readouterr().err.splitlines() if "%|" not in x and x.strip()]
+            assert code == 2 and len(err) == 1 and err[0].startswith("intentnav: error:"), (name, argv[0], err)
+            assert not sentinel.exists(), f"{name} through {argv[0]}: the payload ran"
+    from intentnav.model.training import load_model
+
+    for content in files.values():
+        p = tmp_path / "x.pt"
+        p.unlink(missing_ok=True)
+        p.write_bytes(content)
+        with pytest.raises(IntentNavError):
+            load_model(p)
+    assert not sentinel.exists()
+
+
+def _small_bag(folder: Path) -> bytes:
+    from intentnav.benchmarks.contract import small_bag
+
+    return small_bag(folder / "bagwork")

@@ -10,7 +10,6 @@ the benchmark runs ``cases`` (default 10 000) per input kind. Needs the ``[test]
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections import Counter
@@ -20,27 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.errors import IntentNavError
-
-Outcome = str  # "ok" or "refused" (a one-line IntentNavError); anything else raises
-
-
-def _outcome(fn: Callable[[], Any]) -> Outcome:
-    """Run ``fn``: "ok", or "refused" for a one-line IntentNavError; re-raise anything else."""
-    try:
-        fn()
-    except IntentNavError as exc:
-        text = str(exc)
-        if not text or "\n" in text:
-            raise AssertionError(f"error message is not one line: {text!r}") from exc
-        return "refused"
-    return "ok"
-
-
-def _finite(a: Any, what: str, low: float = -math.inf, high: float = math.inf) -> None:
-    a = np.asarray(a, dtype=np.float64)
-    if not np.isfinite(a).all() or (a.size and (a.min() < low or a.max() > high)):
-        raise AssertionError(f"{what}: non-finite or outside [{low}, {high}]")
+from intentnav.benchmarks.contract import Outcome, finite, outcome, small_bag
 
 
 # -- the properties ------------------------------------------------------------------------
@@ -74,9 +53,9 @@ class Cases:
 
         def run() -> None:
             out = sample_futures(self.generator, past, k, seed=seed)
-            _finite(out, "samples")
+            finite(out, "samples")
 
-        return _outcome(run)
+        return outcome(run)
 
     def camera(self, K: np.ndarray, yaw: float, pitch: float, t: np.ndarray, size: tuple[int, int]) -> Outcome:
         from intentnav.geometry.camera import Camera, look_at
@@ -86,22 +65,40 @@ class Cases:
             cam = Camera.from_matrices(K, R, t, *size)
             pts = cam.reference_point() + np.random.default_rng(0).uniform(-20, 20, (50, 2))
             pix, _, vis = cam.project(pts)
-            _finite(pix[vis], "visible pixels", -0.5, max(size) + 0.5)
+            finite(pix[vis], "visible pixels", -0.5, max(size) + 0.5)
 
-        return _outcome(run)
+        return outcome(run)
 
     def _estimate(self, past: Any, image: Any, trav: Any, seed: Any) -> None:
         e = self.estimator.estimate(past, image, self.cam, traversability=trav, seed=seed)
-        _finite(e.trajectories, "trajectories")
-        _finite(e.likelihood, "likelihood", 0.0, 1.0)
-        _finite(e.acceptance_rate, "acceptance rate", 0.0, 1.0)
+        finite(e.trajectories, "trajectories")
+        finite(e.likelihood, "likelihood", 0.0, 1.0)
+        finite(e.acceptance_rate, "acceptance rate", 0.0, 1.0)
+
+    def batch(self, past: Any, maps: Any, cameras: str, map_index: Any, seed: Any) -> Outcome:
+        """``estimate_batch`` with cameras given right or wrong (``cameras`` names how)."""
+        n = len(past) if isinstance(past, np.ndarray) and past.ndim == 3 else 1
+        cams: Any = {
+            "list": [self.cam] * n,
+            "tuple": (self.cam,) * n,
+            "short": [self.cam] * max(0, n - 1),
+            "none": [None] * n,
+            "array": np.zeros((n, 3, 3)),
+            "single": self.cam,
+        }[cameras]
+
+        def run() -> None:
+            r = self.estimator.estimate_batch(past, maps, cams, map_index=map_index, seed=seed)
+            finite(r.samples, "samples")
+
+        return outcome(run)
 
     def estimate(self, past: np.ndarray, trav: Any, seed: Any) -> Outcome:
-        return _outcome(lambda: self._estimate(past, None, trav, seed))
+        return outcome(lambda: self._estimate(past, None, trav, seed))
 
     def image(self, image: np.ndarray) -> Outcome:
         past = np.cumsum(np.full((8, 2), 0.3), axis=0)
-        return _outcome(lambda: self._estimate(past, image, None, 0))
+        return outcome(lambda: self._estimate(past, image, None, 0))
 
     def map(self, trav: Any) -> Outcome:
         from intentnav import checks
@@ -109,9 +106,9 @@ class Cases:
         def run() -> None:
             m = checks.traversability(trav)
             scale = 255.0 if m.dtype == np.uint8 else 1.0
-            _finite(m / scale, "map", 0.0, 1.0)
+            finite(m / scale, "map", 0.0, 1.0)
 
-        return _outcome(run)
+        return outcome(run)
 
     def segmenter_output(self, probs: np.ndarray, shape: tuple[int, int]) -> Outcome:
         from intentnav.labels import CITYSCAPES
@@ -120,9 +117,9 @@ class Cases:
 
         def run() -> None:
             p = check_probs(probs, CITYSCAPES, shape)
-            _finite(traversability_map(p, [0, 1]), "traversability", 0.0, 1.0)
+            finite(traversability_map(p, [0, 1]), "traversability", 0.0, 1.0)
 
-        return _outcome(run)
+        return outcome(run)
 
     def config(self, name: str, kwargs: dict[str, Any]) -> Outcome:
         cls = config_classes()[name]
@@ -133,7 +130,7 @@ class Cases:
             except TypeError as exc:  # an unknown keyword: not reachable from the CLI
                 raise AssertionError("generated an unknown field") from exc
 
-        return _outcome(run)
+        return outcome(run)
 
     def cli(self, argv: list[str], folder: Path) -> Outcome:
         """A command line whose inputs do not exist (so no long work can start): it must end
@@ -179,8 +176,8 @@ class Cases:
             else:
                 out = s.estimate()
                 if out.ready:
-                    _finite(out.trajectories, "stream trajectories")
-                    _finite(out.likelihood, "stream likelihood", 0.0, 1.0)
+                    finite(out.trajectories, "stream trajectories")
+                    finite(out.likelihood, "stream likelihood", 0.0, 1.0)
                 elif not out.reason or "\n" in out.reason:
                     raise AssertionError(f"not ready without a one-line reason: {out.reason!r}")
         return "ok"
@@ -190,19 +187,19 @@ class Cases:
 
         def run() -> None:
             cur = np.zeros(2)
-            _finite(probability_enters(traj, cur, [polygon], horizon), "P(enter)", 0.0, 1.0)
-            _finite(probability_near(traj, cur, points, 1.0, horizon), "P(near)", 0.0, 1.0)
+            finite(probability_enters(traj, cur, [polygon], horizon), "P(enter)", 0.0, 1.0)
+            finite(probability_near(traj, cur, points, 1.0, horizon), "P(near)", 0.0, 1.0)
             h = heading_distribution(traj, cur, float(np.ravel(horizon)[0]) if np.size(horizon) else 1.0)
-            _finite(h.probability, "heading probabilities", 0.0, 1.0)
+            finite(h.probability, "heading probabilities", 0.0, 1.0)
 
-        return _outcome(run)
+        return outcome(run)
 
     def bag(self, data: bytes, folder: Path) -> Outcome:
         from intentnav.data.rosbag import read_bag
 
         path = folder / "fuzz.bag"
         path.write_bytes(data)
-        return _outcome(lambda: read_bag(path))
+        return outcome(lambda: read_bag(path))
 
 
 # -- strategies ----------------------------------------------------------------------------
@@ -287,7 +284,10 @@ def strategies(parser: Any = None) -> dict[str, Any]:
             st.floats(-7, 7),
             st.floats(-2, 2),
             hnp.arrays(np.float64, 3, elements=floats),
-            st.tuples(st.integers(-2, 500), st.integers(-2, 500)),
+            st.one_of(
+                st.tuples(st.integers(-2, 500), st.integers(-2, 500)),
+                st.tuples(st.one_of(st.floats(allow_nan=True), st.integers(-2, 10**9)), st.just(240)),
+            ),
         ),
         "estimate": st.tuples(pasts.map(lambda a: a[0] if a.ndim == 3 and len(a) else a), maps, seeds),
         "image": st.tuples(
@@ -302,6 +302,22 @@ def strategies(parser: Any = None) -> dict[str, Any]:
             )
         ),
         "map": st.tuples(maps),
+        "batch": st.tuples(
+            st.one_of(pasts, base_walk.map(lambda a: np.concatenate([a, a + 0.1]))),
+            st.one_of(
+                maps,
+                map_dtypes.flatmap(lambda dt: hnp.arrays(dt, st.tuples(st.integers(0, 3), st.just(48), st.just(64)))),
+                st.just(np.full((2, 48, 64), 0.8, np.float32)),
+            ),
+            st.sampled_from(["list", "tuple", "short", "none", "array", "single"]),
+            st.one_of(
+                st.none(),
+                hnp.arrays(
+                    st.sampled_from([np.int64, np.float64, np.int8]), st.integers(0, 3), elements=st.integers(-2, 3)
+                ),
+            ),
+            seeds,
+        ),
         "segmenter_output": st.tuples(
             hnp.arrays(
                 np.float32, st.tuples(st.integers(0, 20), st.integers(0, 4), st.integers(0, 4)), elements=floats32
@@ -434,18 +450,6 @@ def _edit(data: bytes, edits: list[tuple[int, int]]) -> bytearray:
     return b
 
 
-def small_bag(folder: Path) -> bytes:
-    """The bytes of a short, valid simulated bag (64 x 48, 6 s)."""
-    from intentnav.sim.recorder import RecordConfig, record_bag
-    from intentnav.sim.renderer import CameraConfig
-    from intentnav.sim.world import WorldConfig
-
-    path = folder / "valid.bag"
-    world = WorldConfig(blocks_x=2, blocks_y=2, block_size=30.0, margin=10.0, seed=1)
-    record_bag(path, RecordConfig(minutes=0.1, world=world, camera=CameraConfig(width=64, height=48)), 0)
-    return path.read_bytes()
-
-
 CommandLine = tuple[Callable[[list[str]], int], Callable[[], Any]]  # main, build_parser
 
 
@@ -527,6 +531,7 @@ KINDS = (
     "trajectory",
     "camera",
     "estimate",
+    "batch",
     "image",
     "map",
     "segmenter_output",

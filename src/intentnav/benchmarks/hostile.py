@@ -147,8 +147,8 @@ class Samples:
 
         export_onnx(folder / "seg.pt", folder / "seg.onnx")
         self.onnx = (folder / "seg.onnx").read_bytes()
-        self.image = np.full((32, 48, 3), 128, np.uint8)
-        from intentnav.benchmarks.fuzz import small_bag
+        self.image = np.full((64, 96, 3), 128, np.uint8)
+        from intentnav.benchmarks.contract import small_bag
         from intentnav.data.rosbag import BuildConfig, build_dataset
 
         bag = folder / "valid.bag"
@@ -242,7 +242,7 @@ class HostileCases:
             raise AssertionError("a payload ran: the sentinel file exists")
 
     def checkpoint(self, data: bytes) -> list[str]:
-        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.benchmarks.contract import finite, outcome
         from intentnav.io.checkpoint import upgrade_checkpoint
         from intentnav.model.motion import sample_futures
         from intentnav.model.training import load_checkpoint, load_model
@@ -253,19 +253,19 @@ class HostileCases:
 
         def model() -> None:
             m = load_model(path)
-            _finite(sample_futures(m, self.samples.windows.past[:2], 2, seed=0), "samples")
+            finite(sample_futures(m, self.samples.windows.past[:2], 2, seed=0), "samples")
 
         outs = [
-            _outcome(lambda: load_checkpoint(path)),
-            _outcome(model),
-            _outcome(lambda: self.trainer.resume(path)),
-            _outcome(lambda: upgrade_checkpoint(path, self.case / "upgraded.pt")),
+            outcome(lambda: load_checkpoint(path)),
+            outcome(model),
+            outcome(lambda: self.trainer.resume(path)),
+            outcome(lambda: upgrade_checkpoint(path, self.case / "upgraded.pt")),
         ]
         self._after()
         return outs
 
     def segmenter_weights(self, data: bytes) -> list[str]:
-        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.benchmarks.contract import finite, outcome
         from intentnav.scene.network import NetworkSegmenter, load_weights
         from intentnav.scene.training import SegTrainConfig, _load_state
 
@@ -275,18 +275,18 @@ class HostileCases:
 
         def segment() -> None:
             seg = NetworkSegmenter(path)
-            _finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
+            finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
 
         outs = [
-            _outcome(lambda: load_weights(str(path))),
-            _outcome(segment),
-            _outcome(lambda: _load_state(path, SegTrainConfig())),
+            outcome(lambda: load_weights(str(path))),
+            outcome(segment),
+            outcome(lambda: _load_state(path, SegTrainConfig())),
         ]
         self._after()
         return outs
 
     def onnx(self, data: bytes) -> list[str]:
-        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.benchmarks.contract import finite, outcome
         from intentnav.scene.segmenters import OnnxSegmenter
 
         self._clean()
@@ -295,16 +295,16 @@ class HostileCases:
 
         def segment() -> None:
             seg = OnnxSegmenter(path, labels=("road", "sidewalk", "building"))
-            _finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
+            finite(seg(self.samples.image), "probabilities", 0.0, 1.0)
 
-        outs = [_outcome(segment)]
+        outs = [outcome(segment)]
         self._after()
         return outs
 
     def cache(self, meta: str | None, npz: bytes | None, link: str | None, trav: bytes | None) -> list[str]:
         """A cache folder: meta.json (None: a symlink ``link`` instead), train.npz (likewise),
         and a segment output's trav_train.npy."""
-        from intentnav.benchmarks.fuzz import _finite, _outcome
+        from intentnav.benchmarks.contract import finite, outcome
         from intentnav.data.rosbag import BagDataset
 
         self._clean()
@@ -328,18 +328,18 @@ class HostileCases:
         def load() -> None:
             ds = BagDataset(folder)
             ws = ds.load("train")
-            _finite(ws.past, "past")
+            finite(ws.past, "past")
             ds.image("train", 0)
             ds.scene_inputs("train", ws)
 
-        outs = [_outcome(load)]
+        outs = [outcome(load)]
         self._after()
         return outs
 
     def json_record(self, manifest: str, prior_config: str) -> list[str]:
         """A folder's manifest (with a file of the user's beside it that must survive) and a
         prior whose stored config is ``prior_config``."""
-        from intentnav.benchmarks.fuzz import _outcome
+        from intentnav.benchmarks.contract import outcome
         from intentnav.io import claim_folder, foreign_files, release_locks, remove_owned
         from intentnav.io.owned import read_manifest
         from intentnav.scene.prior import TrackPrior
@@ -351,17 +351,17 @@ class HostileCases:
         precious = folder / "precious.txt"
         precious.write_text("the user's")
         outs = [
-            _outcome(lambda: read_manifest(folder)),
-            _outcome(lambda: foreign_files(folder)),
-            _outcome(lambda: claim_folder(folder)),
-            _outcome(lambda: remove_owned(folder)),
+            outcome(lambda: read_manifest(folder)),
+            outcome(lambda: foreign_files(folder)),
+            outcome(lambda: claim_folder(folder)),
+            outcome(lambda: remove_owned(folder)),
         ]
         release_locks()
         if not precious.is_file() or precious.read_text() != "the user's":
             raise AssertionError("a forged manifest removed or changed a file of the user's")
         prior = self.case / "prior.npz"
         np.savez_compressed(prior, visits=np.ones((4, 4)), origin=np.zeros(2), config=prior_config)
-        outs.append(_outcome(lambda: TrackPrior.load(prior)))
+        outs.append(outcome(lambda: TrackPrior.load(prior)))
         self._after()
         return outs
 

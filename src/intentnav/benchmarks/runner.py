@@ -162,7 +162,7 @@ def update_reliability(results: Path, readme: Path = Path("README.md")) -> None:
     lines += [
         "- **What is trusted, and what is not**: every file a command reads is data. Checkpoints and segmenter "
         "weights carry a SHA-256 of their bytes in a header, checked before anything is parsed, and are read "
-        "with `torch.load(weights_only=True)` (plain data and tensors only); weights that are non-finite or "
+        "by torch with `weights_only=True` (plain data and tensors only); weights that are non-finite or "
         "beyond 1e6 are refused. Arrays are read without pickles, their headers checked against the file's "
         "size. Older checkpoints are refused with one line naming `intentnav checkpoint upgrade`, which "
         "converts them without running anything. Configs have memory and compute bounds (20 M parameters, "

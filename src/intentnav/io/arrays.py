@@ -19,7 +19,7 @@ def _header_bytes(fp: Any, where: str) -> int:
         version = np.lib.format.read_magic(fp)
         read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
         shape, _, dtype = read(fp, max_header_size=10_000)
-    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - a forged header can fail numpy's parser in many ways
         raise DataError(f"{where}: not a readable array ({exc.__class__.__name__})") from exc
     if dtype.hasobject:
         raise DataError(f"{where}: holds Python objects, not plain arrays; refusing it")
@@ -32,6 +32,8 @@ def _header_bytes(fp: Any, where: str) -> int:
 def load_npy(path: str | Path) -> np.ndarray:
     """An .npy file's array (no pickles; the header's size must fit the file)."""
     path = Path(path)
+    if not path.is_file():  # a FIFO or device would block or never end
+        raise DataError(f"{path}: missing, or not a regular file")
     try:
         size = path.stat().st_size
         with open(path, "rb") as fp:
@@ -42,7 +44,9 @@ def load_npy(path: str | Path) -> np.ndarray:
             return np.load(fp, allow_pickle=False)
     except OSError as exc:
         raise DataError(f"{path}: unreadable ({exc.strerror or exc})") from exc
-    except (ValueError, EOFError) as exc:
+    except DataError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - likewise for the body
         raise DataError(f"{path}: not a readable array ({exc.__class__.__name__})") from exc
 
 
@@ -51,6 +55,8 @@ def load_npz(path: str | Path, compressed: bool = False, limit: int = 64 << 30) 
     have each member's header fit its stored size; compressed ones (``compressed``) are refused
     when they would expand beyond ``limit`` bytes."""
     path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: missing, or not a regular file")
     try:
         with zipfile.ZipFile(path) as z:
             total = 0
@@ -68,5 +74,7 @@ def load_npz(path: str | Path, compressed: bool = False, limit: int = 64 << 30) 
             return {k: data[k] for k in data.files}
     except DataError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as exc:
+    except MemoryError:
+        raise DataError(f"{path}: too large to read") from None
+    except Exception as exc:  # noqa: BLE001 - zipfile and numpy raise many kinds on a forged file
         raise DataError(f"{path}: unreadable ({exc.__class__.__name__}); rebuild it") from exc

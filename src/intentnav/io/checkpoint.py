@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -89,7 +90,9 @@ def _unpickle(payload: bytes, path: Path, what: str) -> dict[str, Any]:
 
     check_archive(payload, path, what)
     try:
-        obj = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns on odd pickle protocols: the error says enough
+            warnings.simplefilter("ignore")
+            obj = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any failure here means an unusable file
         raise CheckpointError(f"{path}: not a readable {what} ({exc.__class__.__name__})") from exc
     if not isinstance(obj, dict):
@@ -104,7 +107,7 @@ def check_archive(payload: bytes, path: Path, what: str) -> None:
     try:
         with zipfile.ZipFile(io.BytesIO(payload)) as z:
             infos = z.infolist()
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile raises many kinds on a forged directory
         raise CheckpointError(f"{path}: not a readable {what} ({exc.__class__.__name__})") from exc
     if len(infos) > MAX_ENTRIES:
         raise CheckpointError(f"{path}: not a readable {what} ({len(infos)} archive entries)")

@@ -24,7 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
-from intentnav.errors import ConfigError, DataError
+from intentnav.errors import ConfigError, DataError, one_line
 from intentnav.labels import CITYSCAPES, CITYSCAPES_PALETTE, IGNORE
 
 
@@ -198,6 +198,7 @@ class OnnxSegmenter:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         opts.inter_op_num_threads = 1
+        opts.log_severity_level = 4  # fatal only: a failure becomes our own one-line error
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # its fallback banner on a broken file
@@ -221,7 +222,15 @@ class OnnxSegmenter:
         if self.size is not None and tuple(self.size) != img.shape[:2]:
             x = _resize_logits(x, *self.size)
         x = ((x - self.mean) / self.std)[None]
-        (out,) = self.session.run(None, {self.input: x.astype(np.float32)})
+        try:
+            outs = self.session.run(None, {self.input: x.astype(np.float32)})
+        except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own classes
+            raise DataError(
+                f"the ONNX model failed on a {img.shape[1]} x {img.shape[0]} image ({one_line(str(exc), 160)})"
+            ) from exc
+        if len(outs) != 1:
+            raise DataError(f"ONNX model has {len(outs)} outputs, expected one (1, C, h, w)")
+        out = np.asarray(outs[0])
         if out.ndim != 4 or out.shape[0] != 1 or out.shape[1] != len(self.labels):
             raise DataError(f"ONNX model output has shape {out.shape}, expected (1, {len(self.labels)}, h, w)")
         return np.asarray(out[0])
