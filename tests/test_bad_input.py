@@ -99,7 +99,7 @@ def test_bad_files_are_one_line_errors(tmp_path, capsys, checkpoint, eth_ucy_roo
 
 
 def test_a_library_message_over_many_lines_is_printed_as_one(capsys, monkeypatch):
-    from intentnav import cli
+    from intentnav.cli import app as cli
     from intentnav.errors import DataError, one_line
 
     assert one_line("Could not parse:\n'MSG: x'\n28\n") == "Could not parse: 'MSG: x' 28"
@@ -107,7 +107,6 @@ def test_a_library_message_over_many_lines_is_printed_as_one(capsys, monkeypatch
     def broken(args):
         raise DataError("bag.bag: cannot read the bag (AnyReaderError: Could not parse:\nMSG: tf2\n28)")
 
-    monkeypatch.setattr(cli, "cmd_dataset_build", broken)
     parser = cli.build_parser
     monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), broken))
     assert cli.main(["dataset", "build", "x.bag"]) == 2

@@ -225,3 +225,21 @@ def test_train_and_evaluate_the_flow(tmp_path, eth_ucy_root, capsys):
         == 2
     )
     assert "different config: steps: 4 != 8" in capsys.readouterr().err
+
+
+def test_every_benchmark_suite_lists_only_its_own_options():
+    import argparse
+
+    from intentnav.benchmarks import SUITES
+    from intentnav.cli import build_parser
+    from intentnav.cli.benchmark import SUITE_OPTIONS
+
+    parser = build_parser()
+    bench = next(a for a in parser._actions if a.dest == "command").choices["benchmark"]
+    suites = next(a for a in bench._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert sorted(suites) == sorted(SUITES)
+    for name, p in suites.items():
+        dests = {a.dest for a in p._actions if a.option_strings} - {"help", "threads"}
+        assert dests == set(SUITE_OPTIONS[name]), name
+    eth = suites["eth-ucy"].format_help()
+    assert "--merge-only" in eth and "--ros-seconds" not in eth and "--cases" not in eth
