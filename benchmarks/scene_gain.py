@@ -17,7 +17,7 @@ from pathlib import Path
 
 import torch
 
-from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset
+from intentnav.data.bags.cache import BagDataset, BuildConfig, build_dataset
 from intentnav.evaluation.experiments import evaluate_with_scene, scene_estimator
 from intentnav.model.config import GanConfig
 from intentnav.model.training import load_model, train_run

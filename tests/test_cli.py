@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from intentnav.cli import main
-from intentnav.data.rosbag import BagDataset
+from intentnav.data.bags.cache import BagDataset
 from intentnav.model.config import GanConfig
 from intentnav.scene.segment import segment_chunks
 from intentnav.scene.segmenters import OracleSegmenter
@@ -143,7 +143,7 @@ def test_config_flags_are_generated_with_help():
     import typing
 
     from intentnav.cli import build_parser, field_comments
-    from intentnav.data.rosbag import BuildConfig
+    from intentnav.data.bags.cache import BuildConfig
     from intentnav.model.config import GanConfig
     from intentnav.scene.training import SegTrainConfig
     from intentnav.sim.recorder import RecordConfig

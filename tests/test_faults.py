@@ -70,7 +70,7 @@ def test_a_flipped_byte_in_a_checkpoint_or_cache_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="corrupt"):
         load_checkpoint(last)
 
-    from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset
+    from intentnav.data.bags.cache import BagDataset, BuildConfig, build_dataset
     from intentnav.sim.recorder import RecordConfig, record_bag
     from intentnav.sim.renderer import CameraConfig
     from intentnav.sim.world import WorldConfig

@@ -106,7 +106,7 @@ def test_quick_reproduce_runs_every_stage_then_reuses_them(tmp_path, capsys, mon
         assert t2["options"][name]["runs"][0]["metrics"] == o["runs"][0]["metrics"], name
     # evaluate's parts draw from their own seeds: one seed alone, in one process, gives what the
     # stage's three seeds on two processes gave
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.reproduce import evaluate_seeds
 
     one = evaluate_seeds(BagDataset(out / "dataset" / "cache"), out, (1,), 20, calibration_windows=20, jobs=1)

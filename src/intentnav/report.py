@@ -14,7 +14,7 @@ from intentnav.io import claim_folder, copy_file, remove_file, replace_block, wr
 from intentnav.io.arrays import load_npz
 
 if TYPE_CHECKING:
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
 
 # The paper's Table 1 (Katuwandeniya et al.), CARLA wheelchair data: (no scene, scene).
 PAPER_TABLE = {

@@ -34,7 +34,7 @@ from intentnav.errors import ConfigError, IntentNavError
 from intentnav.io import claim_folder, remove_owned, write_json
 
 if TYPE_CHECKING:
-    from intentnav.data.rosbag import BagDataset, BuildConfig
+    from intentnav.data.bags.cache import BagDataset, BuildConfig
     from intentnav.model.training import ModelConfig
     from intentnav.sim.recorder import RecordConfig
 
@@ -165,7 +165,7 @@ class Pipeline:
 
     # -- stages --------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
-        from intentnav.data.rosbag import BagDataset, BuildConfig
+        from intentnav.data.bags.cache import BagDataset, BuildConfig
         from intentnav.evaluation.experiments import reproduce_checkpoint
         from intentnav.model.config import GanConfig
         from intentnav.model.flow import FlowConfig
@@ -285,7 +285,7 @@ class Pipeline:
 
     def _dataset(self, sim: Stage, build: BuildConfig) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            from intentnav.data.rosbag import build_dataset
+            from intentnav.data.bags.cache import build_dataset
             from intentnav.process import progress_bar
 
             bags = [Path(b) for b in sim.outputs["bags"]]
@@ -336,7 +336,7 @@ class Pipeline:
         def fn(folder: Path) -> dict[str, Any]:
             import torch
 
-            from intentnav.data.rosbag import BagDataset
+            from intentnav.data.bags.cache import BagDataset
             from intentnav.process import training_bar
             from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
@@ -494,7 +494,7 @@ def ablation_options() -> dict[str, Any]:
 
 
 def _cache_ok(cache: Path) -> bool:
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
 
     try:
         ds = BagDataset(cache)
@@ -510,7 +510,7 @@ def _train_model(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     the config matches."""
     import torch
 
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.model.training import CONFIGS, train_run
     from intentnav.process import report_progress
 
@@ -534,7 +534,7 @@ def _segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, 
     Returns the seconds it took (and the metrics)."""
     import torch
 
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.process import report_progress
     from intentnav.scene.network import NetworkSegmenter
@@ -627,7 +627,7 @@ def _evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]]
     (None for a deterministic model, which has no spread to calibrate)."""
     import torch
 
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.evaluation.ablation import reproduce_world
     from intentnav.evaluation.experiments import (
         calibration,

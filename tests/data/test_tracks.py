@@ -73,7 +73,7 @@ def test_odometry_kinematics_of_a_circle_driven_forwards_and_backwards():
 
 
 def test_quaternion_yaw_and_missing_orientations():
-    from intentnav.data.rosbag import quaternion_yaw
+    from intentnav.data.bags.read import quaternion_yaw
     from intentnav.data.rosmsgs import yaw_quaternion
 
     q = np.array([yaw_quaternion(a) for a in (0.3, -2.0, 3.1)])

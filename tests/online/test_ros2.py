@@ -15,7 +15,7 @@ import pytest
 
 pytest.importorskip("rclpy", reason="the [ros2] extra is not installed (pip install 'intentnav[ros2]')")
 
-from intentnav.data.rosbag import stream_bag  # noqa: E402
+from intentnav.data.bags.live import stream_bag  # noqa: E402
 from intentnav.online.ros2 import BagPlayer  # noqa: E402
 
 RATE = 2.0

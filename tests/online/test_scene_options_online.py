@@ -42,7 +42,7 @@ def test_stream_with_every_option_on_estimates_along_a_bag(tmp_path, checkpoint,
 
 
 def test_prior_command_builds_from_a_cache_and_never_overwrites_other_files(tmp_path, sim_bag, capsys):
-    from intentnav.data.rosbag import BuildConfig, build_dataset
+    from intentnav.data.bags.cache import BuildConfig, build_dataset
 
     build_dataset([sim_bag] * 3, tmp_path / "cache", BuildConfig(split=(1, 1, 1)))
     out = tmp_path / "prior.npz"

@@ -134,7 +134,7 @@ class _Stop(Exception):
 
 def test_segment_split_is_resumable(tmp_path, monkeypatch):
     """An interrupted segment run keeps its finished chunks and resumes after them."""
-    from intentnav.data.rosbag import BuildConfig, build_dataset
+    from intentnav.data.bags.cache import BuildConfig, build_dataset
     from intentnav.scene import segment as seg_mod
     from intentnav.scene.segmenters import OracleSegmenter
     from intentnav.sim.recorder import RecordConfig, record_bag
@@ -147,7 +147,7 @@ def test_segment_split_is_resumable(tmp_path, monkeypatch):
     bags = [tmp_path / f"{i}.bag" for i in range(3)]
     for i, b in enumerate(bags):
         record_bag(b, cfg, i, world)
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
 
     build_dataset(bags, tmp_path / "cache", BuildConfig(split=(1, 1, 1)))
     ds = BagDataset(tmp_path / "cache")

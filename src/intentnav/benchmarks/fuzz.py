@@ -195,7 +195,7 @@ class Cases:
         return outcome(run)
 
     def bag(self, data: bytes, folder: Path) -> Outcome:
-        from intentnav.data.rosbag import read_bag
+        from intentnav.data.bags.read import read_bag
 
         path = folder / "fuzz.bag"
         path.write_bytes(data)
@@ -331,7 +331,7 @@ def strategies(parser: Any = None) -> dict[str, Any]:
 
 def config_classes() -> dict[str, type]:
     """The configs a user builds, by short name."""
-    from intentnav.data.rosbag import BuildConfig
+    from intentnav.data.bags.cache import BuildConfig
     from intentnav.fusion.rejection import FusionConfig
     from intentnav.model.config import GanConfig
     from intentnav.scene.training import SegTrainConfig

@@ -149,7 +149,7 @@ class Samples:
         self.onnx = (folder / "seg.onnx").read_bytes()
         self.image = np.full((64, 96, 3), 128, np.uint8)
         from intentnav.benchmarks.contract import small_bag
-        from intentnav.data.rosbag import BuildConfig, build_dataset
+        from intentnav.data.bags.cache import BuildConfig, build_dataset
 
         bag = folder / "valid.bag"
         if not bag.exists():
@@ -160,7 +160,7 @@ class Samples:
                 b.write_bytes(bag.read_bytes())
         build_dataset(bags, folder / "cache", BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1)))
         self.meta = (folder / "cache" / "meta.json").read_text()
-        from intentnav.data.rosbag import BagDataset
+        from intentnav.data.bags.cache import BagDataset
 
         ds = BagDataset(folder / "cache")
         width, height = ds.image_size("train")
@@ -305,7 +305,7 @@ class HostileCases:
         """A cache folder: meta.json (None: a symlink ``link`` instead), train.npz (likewise),
         and a segment output's trav_train.npy."""
         from intentnav.benchmarks.contract import finite, outcome
-        from intentnav.data.rosbag import BagDataset
+        from intentnav.data.bags.cache import BagDataset
 
         self._clean()
         folder = self.case / "cache"

@@ -61,7 +61,7 @@ def all_options(cache: Path, folder: Path, kind: str = "flow") -> Any:
     """The stream's config with every scene option on, as the ablation chose them for a ``kind``
     (flow or gan) model's proposals; a prior (if the combination has one) from the cache's
     training tracks, written to ``folder`` (a temporary one)."""
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.evaluation.ablation import COMBINATIONS, training_prior
     from intentnav.online.stream import OnlineConfig
 
@@ -145,7 +145,7 @@ def through_ros2(bag: Path, checkpoint: Path, seconds: float) -> dict[str, Any]:
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    from intentnav.data.rosbag import stream_bag
+    from intentnav.data.bags.live import stream_bag
     from intentnav.online.ros2 import BagPlayer, loopback_only
 
     loopback_only()

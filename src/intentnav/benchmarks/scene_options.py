@@ -87,7 +87,7 @@ def run(
     jobs: int = 1,
 ) -> dict[str, Any]:
     """The table (see the module docstring); ``jobs`` processes share the seeds' options."""
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.evaluation import ablation
     from intentnav.metrics import scene_violations
     from intentnav.process import map_with_progress

@@ -14,7 +14,7 @@ from intentnav.benchmarks.runner import write_table
 def run(results: Path, runs: Path, bags: int = 6, minutes: float = 10.0, jobs: int = 2) -> dict[str, Any]:
     """Always records anew: old bags may come from other simulator defaults, and the
     recording is what is timed."""
-    from intentnav.data.rosbag import build_dataset
+    from intentnav.data.bags.cache import build_dataset
     from intentnav.sim.recorder import RecordConfig
     from intentnav.sim.simulate import simulate
 

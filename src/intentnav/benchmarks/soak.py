@@ -24,7 +24,7 @@ REPEAT_EVERY = 30  # ticks between repeats of the reference input: once a second
 
 def run(results: Path, data: Path, checkpoint: Path, minutes: int = 10, minute_s: float = 60.0) -> dict[str, Any]:
     """``minutes`` windows of ``minute_s`` seconds each (60: real minutes; the tests use less)."""
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.estimator import IntentEstimator
     from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter

@@ -34,7 +34,8 @@ def cmd_carla_record(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_build(args: argparse.Namespace) -> int:
-    from intentnav.data.rosbag import BuildConfig, build_dataset, check_output, find_bags
+    from intentnav.data.bags.cache import BuildConfig, build_dataset, check_output
+    from intentnav.data.bags.read import find_bags
     from intentnav.data.rosmsgs import Topics
 
     bags = find_bags(args.bags)
@@ -57,7 +58,7 @@ def cmd_dataset_build(args: argparse.Namespace) -> int:
 
 
 def cmd_prior(args: argparse.Namespace) -> int:
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.scene.prior import PriorConfig, TrackPrior
 
     windows = BagDataset(args.data).load(args.split)
@@ -71,7 +72,7 @@ def cmd_prior(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    from intentnav.data.rosbag import BuildConfig
+    from intentnav.data.bags.cache import BuildConfig
     from intentnav.data.rosmsgs import Topics
     from intentnav.scene.prior import PriorConfig
     from intentnav.sim.carla_recorder import CarlaConfig

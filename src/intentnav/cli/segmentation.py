@@ -12,7 +12,7 @@ from intentnav.process import progress_bar, training_bar
 
 
 def cmd_segmenter_train(args: argparse.Namespace) -> int:
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.io import claim_folder
     from intentnav.scene.export import export_onnx
     from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
@@ -37,7 +37,7 @@ def cmd_segmenter_train(args: argparse.Namespace) -> int:
 
 
 def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.io import write_json
     from intentnav.scene.network import load_weights
     from intentnav.scene.training import evaluate_segmenter, load_split
@@ -60,7 +60,7 @@ def cmd_segmenter_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_segment(args: argparse.Namespace) -> int:
 
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.errors import ConfigError
     from intentnav.process import progress_bar, show_progress
     from intentnav.scene.segment import make_segmenter, segment_split

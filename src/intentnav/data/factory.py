@@ -30,7 +30,7 @@ def make_adapter(
 
         return EthUcy(data or DEFAULT_ROOT, scene, obs_len or 8, pred_len or 12)
     if dataset == "bags":
-        from intentnav.data.rosbag import BagDataset
+        from intentnav.data.bags.cache import BagDataset
 
         if data is None:
             raise ConfigError("--dataset bags needs --data <cache folder>")

@@ -559,7 +559,7 @@ def run_reproduce_part(
     marked ``first`` only. Returns the rows and the samples of the options named in keep."""
     import torch
 
-    from intentnav.data.rosbag import BagDataset
+    from intentnav.data.bags.cache import BagDataset
     from intentnav.evaluation.experiments import reproduce_checkpoint
     from intentnav.model.training import load_model
     from intentnav.process import report_progress

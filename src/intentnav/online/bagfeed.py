@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.data.rosbag import stream_bag
+from intentnav.data.bags.live import stream_bag
 from intentnav.data.rosmsgs import Topics
 from intentnav.online.stream import IntentStream, OnlineEstimate
 from intentnav.process import rss_mb

@@ -45,7 +45,7 @@ from intentnav.online.stream import IntentStream, OnlineEstimate
 if TYPE_CHECKING:
     from rclpy.node import Node
 
-    from intentnav.data.rosbag import StreamMessage
+    from intentnav.data.bags.live import StreamMessage
 
 
 def loopback_only() -> None:
@@ -237,7 +237,7 @@ def header(stamp: float, frame_id: str = "") -> Any:
 
 
 class BagPlayer:
-    """Publishes a bag's messages (``data.rosbag.stream_bag``) on ``node`` as the CARLA bridge
+    """Publishes a bag's messages (``data.bags.live.stream_bag``) on ``node`` as the CARLA bridge
     would, on the topics of ``cfg``: what the node's test and the online benchmark feed it."""
 
     def __init__(self, node: Node, cfg: NodeConfig = NodeConfig(), map_frame: str = "map") -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from intentnav.data.rosbag import BagDataset
+from intentnav.data.bags.cache import BagDataset
 from intentnav.io import atomic_path, claim_folder, remove_file, write_json
 from intentnav.io.arrays import load_npz
 from intentnav.scene.segmenters import Segmenter, check_probs

@@ -23,7 +23,7 @@ import torch
 from torch.nn import functional as F
 
 from intentnav.checks import in_ranges
-from intentnav.data.rosbag import BagDataset
+from intentnav.data.bags.cache import BagDataset
 from intentnav.errors import CheckpointError, ConfigError, DataError, Interrupted
 from intentnav.io import claim_folder
 from intentnav.io.checkpoint import check_weights, load_checkpoint_file, save_checkpoint

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from intentnav.data.rosbag import BagDataset, BuildConfig, build_dataset, find_bags, read_bag
+from intentnav.data.bags.cache import BagDataset, BuildConfig, build_dataset
+from intentnav.data.bags.read import find_bags, read_bag
 from intentnav.errors import DataError
 from intentnav.geometry.camera import Camera
 from intentnav.sim.recorder import RecordConfig, record_bag
