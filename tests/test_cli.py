@@ -90,6 +90,7 @@ def test_module_entry_point():
     assert out.stdout.startswith("intentnav ")
 
 
+@pytest.mark.slow
 def test_simulate_build_train_on_bags(tmp_path, capsys):
     bags = tmp_path / "bags"
     sim = ["simulate", "--bags", "3", "--minutes", "0.3", "--jobs", "1", "--width", "64", "--height", "48", "--out"]
@@ -166,6 +167,7 @@ def test_config_flags_are_generated_with_help():
     assert "--traversable-weight" in seg.format_help() and "--crop" in seg.format_help()
 
 
+@pytest.mark.slow
 def test_quickstart_trains_and_evaluates(tmp_path, eth_ucy_root, capsys):
     out = tmp_path / "qs"
     small = ["--steps", "2", "--val-every", "1", "--batch-size", "32", "--k", "3", "--val-windows", "50"]

@@ -146,6 +146,7 @@ def test_the_reported_chain_keeps_every_user_file(tmp_path, capsys, eth_ucy_root
     assert (d / "thesis.tex").read_text() == "precious" and (d / "config.json").read_text() == '{"mine": true}'
 
 
+@pytest.mark.slow
 def test_outputs_recognised_by_their_names_are_not_claimed(tmp_path, capsys):
     """A user folder holding meta.json and train.npz, a hand-made marker, user files named like
     intentnav's temporaries, a user bag named drive_00.bag: none is taken or touched."""
@@ -250,6 +251,7 @@ def test_symlinks_inside_an_owned_folder_are_foreign_and_never_followed(tmp_path
     release_locks()
 
 
+@pytest.mark.slow
 def test_single_output_files_of_the_user_need_force(tmp_path, capsys, eth_ucy_root):
     ckpt_run = tmp_path / "run"
     data = ["--data", str(eth_ucy_root), "--scene", "eth"]
@@ -291,6 +293,7 @@ def test_two_commands_never_write_one_folder_at_once(tmp_path, capsys, eth_ucy_r
     assert main(["train", *data, "--out", str(run), "--model", "flow", *SMALL]) == 0  # the lock died with it
 
 
+@pytest.mark.slow
 def test_two_trainings_started_together_leave_one_complete_run(tmp_path, eth_ucy_root):
     """The reported race: seeds 1 and 2 into one --out at once. One wins; the other says so."""
     run = tmp_path / "run"

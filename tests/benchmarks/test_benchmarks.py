@@ -9,6 +9,7 @@ from intentnav.evaluation import experiments
 from intentnav.io import write_json
 
 
+@pytest.mark.slow
 def test_runs_merge_into_tables(tmp_path, eth_ucy_root, monkeypatch):
     """One tiny (scene, seed) piece of each suite, run in-process, merged into the tables."""
     job = {

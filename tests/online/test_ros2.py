@@ -37,6 +37,7 @@ def ros_env(monkeypatch):
     return {**os.environ, **env}
 
 
+@pytest.mark.slow
 def test_node_end_to_end(ros_env, checkpoint, sim_bag, tmp_path):
     import rclpy
     from nav_msgs.msg import Path
