@@ -1,4 +1,4 @@
-"""Every `intentnav` command the README shows runs, with sizes cut down, so the README cannot
+"""Every `intentnav` command the README and docs/ show runs, with sizes cut down, so they cannot
 rot. The heavy benchmarks (simulation, faults, fuzz, soak) are only parsed here: their small
 versions run in their own tests."""
 
@@ -12,6 +12,7 @@ import pytest
 from intentnav.cli import build_parser, main
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+DOCS = sorted((README.parent / "docs").glob("*.md"))
 SMALL = {  # appended to a command (after the subcommand words) to cut it down
     "train": ["--steps", "2", "--val-every", "1", "--batch-size", "16", "--k", "2", "--val-windows", "20"],
     "segmenter train": ["--steps", "2", "--every", "4", "--val-images", "2"],
@@ -35,8 +36,10 @@ ETH_UCY = ("train", "evaluate", "predict", "quickstart", "benchmark")
 
 
 def readme_commands() -> list[str]:
-    """The `intentnav ...` lines of the README's bash blocks, in order, comments removed."""
-    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    """The `intentnav ...` lines of the bash blocks of the README and docs/, in order, comments
+    removed."""
+    text = "\n".join(p.read_text() for p in (README, *DOCS))
+    blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
     lines = [line.split("#", 1)[0].strip() for block in blocks for line in block.splitlines()]
     return [line for line in lines if line.startswith("intentnav ")]
 

@@ -324,7 +324,7 @@ def merge(results: Path) -> dict[str, Any]:
     }
     write_table(results, SUITE, table, markdown(table))
     if Path(results).resolve() == Path("benchmarks/results").resolve() and average:
-        replace_block(Path("README.md"), "eth-ucy-results", readme_summary(table))
+        replace_block(Path("docs/benchmarks.md"), "eth-ucy-results", readme_summary(table))
     if any(r.get("model") in ABLATION for r in records):
         from intentnav.viz.figures import ablation_figure
 

@@ -287,6 +287,6 @@ def run(
         head = (
             "Measured by `intentnav benchmark online` (`benchmarks/results/online.md`; k = 20, one thread); not typed."
         )
-        replace_block(Path("README.md"), "online-results", head + "\n\n" + "\n".join(lines[4:]).strip())
+        replace_block(Path("docs/benchmarks.md"), "online-results", head + "\n\n" + "\n".join(lines[4:]).strip())
     print("\n".join(lines))
     return out
