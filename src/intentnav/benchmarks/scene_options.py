@@ -156,7 +156,9 @@ def run(
             f"over seeds {', '.join(map(str, seeds))}; k = {k}, per-agent min_k, changes against no scene; "
             "`benchmarks/results/scene_options.md`); not typed."
         )
-        replace_block(Path("docs/scene-options.md"), "scene-options-results", head + "\n\n" + "\n".join(lines[4:]).strip())
+        replace_block(
+            Path("docs/scene-options.md"), "scene-options-results", head + "\n\n" + "\n".join(lines[4:]).strip()
+        )
     print("\n".join(lines))
     return table
 
