@@ -341,7 +341,7 @@ class HostileCases:
         prior whose stored config is ``prior_config``."""
         from intentnav.benchmarks.contract import outcome
         from intentnav.io import claim_folder, foreign_files, release_locks, remove_owned
-        from intentnav.io.owned import read_manifest
+        from intentnav.io.manifest import read_manifest
         from intentnav.scene.prior import TrackPrior
 
         self._clean()

@@ -12,22 +12,20 @@ from intentnav.io.files import (
     write_json,
     write_text,
 )
+from intentnav.io.locks import release_locks, start_command
+from intentnav.io.manifest import MARKER, file_digest
 from intentnav.io.owned import (
-    MARKER,
     adopt,
     claim_folder,
     commit,
     discard,
-    file_digest,
     foreign_files,
     is_ours,
     is_owned,
     record,
     refuse_inputs_inside,
-    release_locks,
     remove_file,
     remove_owned,
-    start_command,
     temporary_for,
 )
 

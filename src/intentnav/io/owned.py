@@ -21,184 +21,32 @@ the folder it points to; symlinks *inside* a folder are never followed and are f
 from __future__ import annotations
 
 import contextlib
-import errno
-import fcntl
-import hashlib
-import json
 import os
 import secrets
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 from intentnav.errors import ConfigError, OutputError
-
-MARKER = ".intentnav"  # the manifest of a folder intentnav writes into
-LOCK = ".intentnav.lock"  # held (flock) by the command writing a claimed folder
-TMP_TAG = ".intentnav-tmp-"  # temporaries: .<name>.intentnav-tmp-<pid>-<token>[suffix]
-OWNER_ENV = "INTENTNAV_COMMAND_PID"  # set in workers by intentnav.process: they share their command's locks
-FORMAT = "intentnav-manifest"
-VERSION = 1
-MAX_MANIFEST_BYTES = 64 << 20
-
-Manifest = dict[str, Any]
-_HELD: dict[tuple[int, int], int] = {}  # (st_dev, st_ino) of a claimed folder -> lock fd
-
-
-# -- the manifest file -----------------------------------------------------------------------
-def _empty() -> Manifest:
-    return {"format": FORMAT, "version": VERSION, "files": {}, "temporaries": {}}
-
-
-def read_manifest(folder: Path) -> Manifest | None:
-    """The manifest of ``folder``, or None when it has none or its marker is not one (an older
-    intentnav's empty marker, a hand-made file, a corrupt one): such a marker grants nothing."""
-    path = folder / MARKER
-    try:
-        if path.is_symlink() or not path.is_file() or path.stat().st_size > MAX_MANIFEST_BYTES:
-            return None
-        man = json.loads(path.read_bytes())
-    except (OSError, ValueError, RecursionError):
-        return None
-    if not isinstance(man, dict) or man.get("format") != FORMAT or man.get("version") != VERSION:
-        return None
-    files, temps = man.get("files"), man.get("temporaries")
-    if not isinstance(files, dict) or not isinstance(temps, dict):
-        return None
-    for rel, e in files.items():
-        if not _safe_rel(rel) or not (
-            isinstance(e, list) and len(e) == 3 and all(isinstance(x, int) for x in e[:2]) and isinstance(e[2], str)
-        ):
-            return None
-    for rel, pid in temps.items():  # only names of intentnav's temporary form, with their writer's pid
-        if not (_safe_rel(rel) and isinstance(pid, int) and pid > 0 and f"{TMP_TAG}{pid}-" in rel.rsplit("/", 1)[-1]):
-            return None
-    return man
-
-
-def _safe_rel(rel: Any) -> bool:
-    """A relative path that stays inside its folder (a manifest cannot name ``../x``)."""
-    if not isinstance(rel, str) or not rel or rel.startswith("/") or "\0" in rel:
-        return False
-    return all(part not in ("", ".", "..") for part in rel.split("/"))
-
-
-def _write_manifest(folder: Path, man: Manifest) -> None:
-    tmp = folder / f"{MARKER}.tmp{os.getpid()}"
-    data = json.dumps(man, indent=1, sort_keys=True).encode()
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    try:
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, folder / MARKER)
-
-
-@contextlib.contextmanager
-def _updating(folder: Path) -> Iterator[Manifest]:
-    """The manifest of ``folder`` (a new one if it has none) under an exclusive lock on the
-    folder itself, written back when the block ends: worker processes of one command update
-    one manifest in turn."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        man = read_manifest(folder) or _empty()
-        yield man
-        _write_manifest(folder, man)
-    finally:
-        os.close(fd)  # releases the lock
-
-
-def _special(name: str) -> bool:
-    """The manifest's own files: itself, the lock, and its writer's temporary."""
-    return name in (MARKER, LOCK) or (name.startswith(f"{MARKER}.tmp") and name[len(MARKER) + 4 :].isdigit())
-
-
-# -- file identity ---------------------------------------------------------------------------
-def file_digest(path: Path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _entry(path: Path) -> list[Any]:
-    st = path.stat()
-    return [st.st_size, st.st_mtime_ns, file_digest(path)]
-
-
-def _matches(path: Path, entry: list[Any]) -> bool:
-    """Whether the regular file at ``path`` is still the one recorded: same size, and the same
-    time or (copied, checked out) the same digest."""
-    try:
-        st = path.lstat()
-    except OSError:
-        return False
-    if not path.is_file() or path.is_symlink() or st.st_size != entry[0]:
-        return False
-    return st.st_mtime_ns == entry[1] or file_digest(path) == entry[2]
-
-
-class _Index:
-    """Manifests read once per decision, by folder."""
-
-    def __init__(self) -> None:
-        self.cache: dict[Path, Manifest | None] = {}
-
-    def get(self, folder: Path) -> Manifest | None:
-        if folder not in self.cache:
-            self.cache[folder] = read_manifest(folder)
-        return self.cache[folder]
-
-    def owner(self, path: Path) -> tuple[Path, str, Manifest] | None:
-        """The nearest folder above ``path`` whose manifest names it: (folder, relative path,
-        manifest)."""
-        for folder in path.parents:
-            man = self.get(folder)
-            if man is not None:
-                rel = path.relative_to(folder).as_posix()
-                if rel in man["files"] or rel in man["temporaries"]:
-                    return folder, rel, man
-        return None
-
-    def ours(self, path: Path) -> bool:
-        """Whether the file (or temporary) at ``path`` is one intentnav wrote and still holds."""
-        found = self.owner(path)
-        if found is None:
-            return False
-        folder, rel, man = found
-        if rel in man["temporaries"]:
-            return True
-        return _matches(path, man["files"][rel])
-
-    def in_temporary(self, path: Path) -> bool:
-        """Whether ``path`` lies inside a temporary folder a manifest names."""
-        for folder in path.parents:
-            man = self.get(folder)
-            if man is not None:
-                for parent in path.relative_to(folder).parents:
-                    if parent.as_posix() in man["temporaries"]:
-                        return True
-        return False
-
-
-def nearest_manifest(folder: Path) -> Path | None:
-    """The nearest folder at or above ``folder`` (resolved) that holds a manifest."""
-    for f in (folder, *folder.parents):
-        if read_manifest(f) is not None:
-            return f
-    return None
+from intentnav.io.locks import alive, lock_folder, release_lock
+from intentnav.io.manifest import (
+    LOCK,
+    MARKER,
+    TMP_TAG,
+    Index,
+    Manifest,
+    entry,
+    is_special,
+    nearest_manifest,
+    read_manifest,
+    updating,
+)
 
 
 def foreign_files(folder: str | Path) -> list[str]:
     """Files under ``folder`` (relative paths) that no manifest names as intentnav's, in the
     state it wrote them: the user's files, edited files, symlinks."""
     root = Path(folder).resolve()
-    index = _Index()
+    index = Index()
     out: list[str] = []
     if not root.is_dir():
         return out
@@ -213,7 +61,7 @@ def foreign_files(folder: str | Path) -> list[str]:
         manifest_here = index.get(here) is not None
         for name in filenames:
             p = here / name
-            if manifest_here and _special(name):
+            if manifest_here and is_special(name):
                 continue
             if not index.ours(p):
                 out.append(p.relative_to(root).as_posix())
@@ -226,113 +74,28 @@ def _describe(names: list[str], root: Path | None = None) -> str:
     more = f" and {len(names) - 3} more" if len(names) > 3 else ""
     text = ", ".join(names[:3]) + more
     if root is not None:
-        index = _Index()
+        index = Index()
         if any(index.owner(root / n) is not None for n in names):
             text += "; some were written by intentnav but changed since intentnav wrote them"
     return text
 
 
 # -- locks -----------------------------------------------------------------------------------
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError):
-        return pid > 0
-    return True
 
 
-def _ancestors() -> Iterator[int]:
-    """This process and its parents (Linux ``/proc``; elsewhere the parent only)."""
-    pid = os.getpid()
-    yield pid
-    for _ in range(64):
-        try:
-            stat = Path(f"/proc/{pid}/stat").read_text()
-            pid = int(stat.rsplit(")", 1)[1].split()[1])
-        except (OSError, ValueError, IndexError):
-            yield os.getppid()
-            return
-        if pid <= 1:
-            return
-        yield pid
-
-
-def command_id() -> int:
-    """The process id of the command this process works for: its own, or the one recorded
-    by the command that started it (``OWNER_ENV``), when that command is an ancestor."""
-    try:
-        owner = int(os.environ.get(OWNER_ENV, ""))
-    except ValueError:
-        return os.getpid()
-    return owner if owner in set(_ancestors()) else os.getpid()
-
-
-def start_command() -> None:
-    """Make this process a command of its own (the CLI calls it first), even when a worker of
-    another command started it: it shares no lock with that command."""
-    os.environ.pop(OWNER_ENV, None)
-
-
-def _lock(folder: Path, what: str) -> None:
-    st = folder.stat()
-    key = (st.st_dev, st.st_ino)
-    if key in _HELD:
-        return
-    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as exc:
-        if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-            os.close(fd)
-            raise
-        try:
-            holder = int(os.pread(fd, 32, 0).decode() or "0")
-        except ValueError:
-            holder = 0
-        os.close(fd)
-        if holder == command_id():
-            return  # a worker of the command that holds it
-        raise ConfigError(
-            f"{folder}: another intentnav command (pid {holder}) is writing this {what} folder; "
-            "wait for it to finish or choose another --out"
-        ) from None
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, str(command_id()).encode(), 0)
-    _HELD[key] = fd
-
-
-def release_locks() -> None:
-    """Release every folder lock this process holds (the CLI does at the end of a command)."""
-    for fd in _HELD.values():
-        with contextlib.suppress(OSError):
-            os.close(fd)
-    _HELD.clear()
-
-
-def _release(folder: Path) -> None:
-    with contextlib.suppress(OSError):
-        st = folder.stat()
-        fd = _HELD.pop((st.st_dev, st.st_ino), None)
-        if fd is not None:
-            os.close(fd)
-
-
-# -- claiming, recording, removing -------------------------------------------------------------
 def _clean_stale(folder: Path, man: Manifest) -> None:
     """Remove the temporaries ``man`` names whose writer has died, and its own stale temporary."""
     me = os.getpid()
     for rel, pid in list(man["temporaries"].items()):
-        if pid != me and not _alive(pid):
+        if pid != me and not alive(pid):
             _remove_path(folder / rel)
             del man["temporaries"][rel]
-    for entry in folder.iterdir():
-        name = entry.name
+    for item in folder.iterdir():
+        name = item.name
         if name.startswith(f"{MARKER}.tmp") and name[len(MARKER) + 4 :].isdigit():
             pid = int(name[len(MARKER) + 4 :])
-            if pid != me and not _alive(pid):
-                entry.unlink(missing_ok=True)
+            if pid != me and not alive(pid):
+                item.unlink(missing_ok=True)
 
 
 def _remove_path(p: Path) -> None:
@@ -372,8 +135,8 @@ def claim_folder(folder: str | Path, what: str = "output") -> Path:
                 "they are left alone: remove them or choose another folder"
             )
         real.mkdir(parents=True, exist_ok=True)
-        _lock(real, what)
-        with _updating(real) as man:
+        lock_folder(real, what)
+        with updating(real) as man:
             _clean_stale(real, man)
     except OSError as exc:
         raise ConfigError(f"{given}: cannot write there ({exc.strerror or exc})") from exc
@@ -393,7 +156,7 @@ def record(path: str | Path) -> None:
     other libraries (bags, copies). Folders with a manifest of their own keep theirs."""
     p = Path(path).resolve()
     home = nearest_manifest(p.parent) or p.parent
-    with _updating(home) as man:
+    with updating(home) as man:
         _record_into(home, man, p)
 
 
@@ -407,9 +170,9 @@ def _record_into(home: Path, man: Manifest, p: Path) -> None:
             for name in filenames:
                 q = here / name
                 if not q.is_symlink():
-                    man["files"][q.relative_to(home).as_posix()] = _entry(q)
+                    man["files"][q.relative_to(home).as_posix()] = entry(q)
     elif p.is_file():
-        man["files"][p.relative_to(home).as_posix()] = _entry(p)
+        man["files"][p.relative_to(home).as_posix()] = entry(p)
 
 
 def _forget_under(p: Path) -> None:
@@ -419,7 +182,7 @@ def _forget_under(p: Path) -> None:
         if read_manifest(folder) is None:
             continue
         rel = p.relative_to(folder).as_posix()
-        with _updating(folder) as man:
+        with updating(folder) as man:
             for table in (man["files"], man["temporaries"]):
                 for key in [k for k in table if k == rel or k.startswith(rel + "/")]:
                     del table[key]
@@ -435,7 +198,7 @@ def adopt(path: str | Path) -> None:
 
 def is_ours(path: str | Path) -> bool:
     """Whether the file at ``path`` is one intentnav wrote and still holds unchanged."""
-    return _Index().ours(Path(path).resolve())
+    return Index().ours(Path(path).resolve())
 
 
 def remove_file(path: str | Path) -> None:
@@ -468,14 +231,14 @@ def remove_owned(folder: str | Path, what: str = "output") -> None:
         )
     for dirpath, _, _names in os.walk(real):
         if read_manifest(Path(dirpath)) is not None and (Path(dirpath) / LOCK).exists():
-            _lock(Path(dirpath), what)  # refuses a folder another command is writing
+            lock_folder(Path(dirpath), what)  # refuses a folder another command is writing
     for dirpath, dirnames, filenames in os.walk(real, topdown=False):
         here = Path(dirpath)
         for name in filenames:
             (here / name).unlink()
         for name in dirnames:
             _remove_path(here / name)  # emptied already, or a temporary folder
-        _release(here)
+        release_lock(here)
     real.rmdir()
     _forget_under(real)
 
@@ -492,7 +255,7 @@ def temporary_for(path: str | Path) -> Path:
     stem = p.stem.lstrip(".") or p.name.lstrip(".")  # the suffix stays: numpy and torch keep the name
     tmp = parent / f".{stem}{TMP_TAG}{os.getpid()}-{secrets.token_hex(4)}{p.suffix if p.stem.lstrip('.') else ''}"
     home = nearest_manifest(parent) or parent
-    with _updating(home) as man:
+    with updating(home) as man:
         _clean_stale(home, man)
         man["temporaries"][tmp.relative_to(home).as_posix()] = os.getpid()
     return tmp
@@ -521,7 +284,7 @@ def commit(tmp: Path, path: str | Path) -> None:
         _require_replaceable(p, path)
     os.replace(tmp, p)
     home = nearest_manifest(p.parent) or p.parent
-    with _updating(home) as man:
+    with updating(home) as man:
         man["temporaries"].pop(tmp.relative_to(home).as_posix(), None)
         if not (p.is_dir() and read_manifest(p) is not None):
             _record_into(home, man, p)
@@ -532,7 +295,7 @@ def discard(tmp: Path) -> None:
     _remove_path(tmp)
     home = nearest_manifest(tmp.parent)
     if home is not None:
-        with _updating(home) as man:
+        with updating(home) as man:
             man["temporaries"].pop(tmp.relative_to(home).as_posix(), None)
 
 
