@@ -59,7 +59,7 @@ def test_the_reported_hostile_checkpoints_run_nothing_in_any_command(tmp_path, c
 
     import torch
 
-    from intentnav.benchmarks import hostile
+    from intentnav.benchmarks import hostile, payloads
     from intentnav.cli import main
     from intentnav.io import write_bytes
     from intentnav.io.checkpoint import load_checkpoint_file
@@ -70,14 +70,14 @@ def test_the_reported_hostile_checkpoints_run_nothing_in_any_command(tmp_path, c
     sentinel = tmp_path / hostile.SENTINEL
     real = load_checkpoint_file(run / "last.pt")
     buf = _io.BytesIO()
-    torch.save({"version": 1, "history": [hostile.Opens(sentinel)]}, buf)
-    with_payload = {**real, "history": [*real["history"], {"x": hostile.Opens(sentinel)}]}
+    torch.save({"version": 1, "history": [payloads.Opens(sentinel)]}, buf)
+    with_payload = {**real, "history": [*real["history"], {"x": payloads.Opens(sentinel)}]}
     buf2 = _io.BytesIO()
     torch.save(with_payload, buf2)
     files = {
-        "bare": hostile.system_payload(sentinel),
+        "bare": payloads.system_payload(sentinel),
         "archive": buf.getvalue(),
-        "real, digest recomputed": hostile.framed(buf2.getvalue()),
+        "real, digest recomputed": payloads.framed(buf2.getvalue()),
     }
     bag = tmp_path / "drive.bag"
     bag.write_bytes(_small_bag(tmp_path))

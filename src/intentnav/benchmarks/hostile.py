@@ -18,102 +18,28 @@ import hashlib
 import io
 import json
 import os
-import struct
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from intentnav.benchmarks.payloads import (
+    Opens,
+    absurd_sizes,
+    archive,
+    checkpoint_files,
+    deep_json,
+    mutate,
+    npy_bytes,
+    npy_header,
+    object_npy,
+    open_payload,
+    system_payload,
+    torch_zip,
+    zip_bomb,
+)
+
 SENTINEL = "PAYLOAD_RAN"
-
-
-# -- payloads ------------------------------------------------------------------------------
-def open_payload(target: Path) -> bytes:
-    """A protocol-2 pickle whose loading calls ``builtins.open(target, "w")``."""
-    p = str(target).encode()
-    return b"\x80\x02cbuiltins\nopen\nX" + struct.pack("<I", len(p)) + p + b"X\x01\x00\x00\x00w\x86R."
-
-
-def system_payload(target: Path) -> bytes:
-    """A protocol-0 pickle whose loading runs ``touch target`` through ``os.system``."""
-    return b"cposix\nsystem\n(S'touch " + str(target).encode() + b"'\ntR."
-
-
-class Opens:
-    """An object whose unpickling creates ``target`` (to place inside real checkpoints)."""
-
-    def __init__(self, target: Path) -> None:
-        self.target = str(target)
-
-    def __reduce__(self) -> tuple[Any, tuple[str, str]]:
-        return (open, (self.target, "w"))
-
-
-def framed(payload: bytes) -> bytes:
-    """``payload`` behind a checkpoint header with its digest computed right: what an attacker
-    who read ``intentnav.io.checkpoint`` would write."""
-    from intentnav.io.checkpoint import MAGIC
-
-    return MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
-
-
-def torch_zip(entries: dict[str, bytes], compression: int = zipfile.ZIP_STORED) -> bytes:
-    """A zip archive laid out as ``torch.save``'s (``archive/data.pkl`` and friends)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression) as z:
-        for name, data in entries.items():
-            z.writestr(name, data)
-    return buf.getvalue()
-
-
-def _archive(pkl: bytes) -> bytes:
-    return torch_zip({"archive/data.pkl": pkl, "archive/byteorder": b"little", "archive/version": b"3\n"})
-
-
-def zip_bomb(expanded: int = 1 << 31) -> bytes:
-    """A torch-like archive whose one entry deflates to ``expanded`` zero bytes (declared)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("archive/data.pkl", b"\0" * (1 << 20))
-    data = bytearray(buf.getvalue())
-    # Declare the expanded size in the local and central headers (the bomb's claim).
-    for sig, off in ((b"PK\x03\x04", 22), (b"PK\x01\x02", 24)):
-        i = data.find(sig)
-        if i >= 0:
-            data[i + off : i + off + 4] = struct.pack("<I", min(expanded, 2**32 - 1))
-    return bytes(data)
-
-
-def absurd_sizes(valid_zip: bytes) -> bytes:
-    """A valid archive whose central directory claims 4 GB entries."""
-    data = bytearray(valid_zip)
-    i = data.find(b"PK\x01\x02")
-    while i >= 0:
-        data[i + 20 : i + 28] = struct.pack("<II", 2**32 - 1, 2**32 - 1)
-        i = data.find(b"PK\x01\x02", i + 4)
-    return bytes(data)
-
-
-def deep_pickle(depth: int) -> bytes:
-    """A pickle of lists nested ``depth`` deep."""
-    return b"\x80\x02" + b"]" * depth + b"a" * (depth - 1) + b"."
-
-
-def npy_header(shape: tuple[int, ...], dtype: str = "<f8", body: bytes = b"") -> bytes:
-    """An .npy file announcing ``shape`` with ``body`` (usually far too short) after it."""
-    header = repr({"descr": dtype, "fortran_order": False, "shape": shape}).encode()
-    header += b" " * (63 - (len(header) + 10) % 64) + b"\n"
-    return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header + body
-
-
-def object_npy(target: Path) -> bytes:
-    """An .npy of dtype object whose pickled body would create ``target``."""
-    return npy_header((1,), "|O", open_payload(target))
-
-
-def deep_json(depth: int) -> str:
-    return "[" * depth + "]" * depth
 
 
 # -- valid samples ---------------------------------------------------------------------------
@@ -164,7 +90,7 @@ class Samples:
 
         ds = BagDataset(folder / "cache")
         width, height = ds.image_size("train")
-        self.trav = _npy(np.full((ds.num_images("train"), height, width), 200, np.uint8))
+        self.trav = npy_bytes(np.full((ds.num_images("train"), height, width), 200, np.uint8))
         self.npz = (folder / "cache" / "train.npz").read_bytes()
         self.torch_payload_ckpt = self._real_with_payload(torch)
 
@@ -175,37 +101,6 @@ class Samples:
         buf = io.BytesIO()
         torch.save(content, buf)
         return buf.getvalue()
-
-
-def _mutate(data: bytes, edits: list[tuple[int, int]], cut: int | None) -> bytes:
-    b = bytearray(data if cut is None else data[: cut % (len(data) + 1)])
-    for i, v in edits:
-        if b:
-            b[i % len(b)] = v
-    return bytes(b)
-
-
-def checkpoint_files(valid: bytes, payloads: list[bytes]) -> Any:
-    """Strategy: bytes of a hostile or broken checkpoint-like file (``valid``: a real one)."""
-    from hypothesis import strategies as st
-
-    from intentnav.io.checkpoint import MAGIC
-
-    payload = valid[len(MAGIC) + 65 :] if valid.startswith(MAGIC) else valid
-    edits = st.lists(st.tuples(st.integers(0, 2**31), st.integers(0, 255)), max_size=8)
-    cuts = st.one_of(st.none(), st.integers(0, 2**31))
-    mutated = st.tuples(edits, cuts).map(lambda e: _mutate(payload, e[0], e[1]))
-    return st.one_of(
-        st.sampled_from(payloads),
-        st.sampled_from(payloads).map(framed),
-        mutated.map(framed),  # reaches the parser: the digest matches
-        st.tuples(edits, cuts).map(lambda e: _mutate(valid, e[0], e[1])),  # the digest catches it
-        st.just(framed(zip_bomb())),
-        st.just(framed(absurd_sizes(payload))),
-        st.integers(1, 200_000).map(lambda d: framed(_archive(deep_pickle(d)))),
-        st.binary(max_size=3000),
-        st.binary(max_size=3000).map(framed),
-    )
 
 
 # -- the cases ---------------------------------------------------------------------------------
@@ -222,8 +117,8 @@ class HostileCases:
         self.payloads = [
             open_payload(self.sentinel),
             system_payload(self.sentinel),
-            _archive(open_payload(self.sentinel)),
-            _archive(system_payload(self.sentinel)),
+            archive(open_payload(self.sentinel)),
+            archive(system_payload(self.sentinel)),
             s.torch_payload_ckpt,
         ]
         from intentnav.model.training import make_trainer
@@ -395,7 +290,7 @@ def strategies(cases: HostileCases) -> dict[str, Any]:
     npz_files = st.one_of(
         st.just(s.npz),
         st.sampled_from([npz_payload, npz_absurd, npz_bomb, absurd_sizes(s.npz), object_npy(sentinel)]),
-        st.tuples(edits, cuts).map(lambda e: _mutate(s.npz, e[0], e[1])),
+        st.tuples(edits, cuts).map(lambda e: mutate(s.npz, e[0], e[1])),
         st.binary(max_size=2000),
         st.none(),
     )
@@ -471,7 +366,7 @@ def strategies(cases: HostileCases) -> dict[str, Any]:
         "segmenter_weights": st.tuples(checkpoint_files(s.weights, cases.payloads)),
         "onnx": st.tuples(
             st.one_of(
-                st.tuples(edits, cuts).map(lambda e: _mutate(s.onnx, e[0], e[1])),
+                st.tuples(edits, cuts).map(lambda e: mutate(s.onnx, e[0], e[1])),
                 st.binary(max_size=3000),
                 st.sampled_from(cases.payloads),
             )
@@ -479,12 +374,6 @@ def strategies(cases: HostileCases) -> dict[str, Any]:
         "cache": caches.map(lambda t: (t[0], t[1], t[2], t[3])),
         "json_record": st.tuples(manifests, prior_configs),
     }
-
-
-def _npy(a: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, a)
-    return buf.getvalue()
 
 
 KINDS = ("checkpoint", "segmenter_weights", "cache", "json_record", "onnx")
