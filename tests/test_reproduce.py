@@ -150,6 +150,7 @@ def test_the_shipped_segmenter_is_found_again_after_a_reinstall(tmp_path, monkey
     import shutil
 
     from intentnav import reproduce
+    from intentnav.reproduce.engine import file_hash
     from intentnav.scene import weights
 
     first = tmp_path / "site1" / "segnet.pt"
@@ -165,7 +166,7 @@ def test_the_shipped_segmenter_is_found_again_after_a_reinstall(tmp_path, monkey
     shutil.move(first, moved)
     monkeypatch.setattr(weights, "default_weights", lambda: moved)
     again = reproduce.Pipeline(cfg, log=logs.append)._segmenter_stage(None)  # type: ignore[arg-type]
-    assert again.outputs["weights"] == str(moved) and again.outputs["hash"] == reproduce._file_hash(moved)
+    assert again.outputs["weights"] == str(moved) and again.outputs["hash"] == file_hash(moved)
     assert any("segmenter: inputs changed" in line for line in logs)
 
 
