@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from intentnav.cli import main
 from intentnav.io.checkpoint import load_checkpoint_file, save_checkpoint
@@ -119,3 +120,32 @@ def _with_func(parser, func):
     build = next(a for a in sub._actions if a.dest == "dataset_command").choices["build"]
     build.set_defaults(func=func)
     return parser
+
+
+def test_an_older_checkpoint_is_refused_then_upgraded_without_running_code(tmp_path, capsys, checkpoint):
+    """A version-1 file (a bare torch.save with its content digest inside) gets one line naming
+    the upgrade; the upgrade reads it with weights_only, checks that digest and rewrites it; one
+    without a digest, or with a payload, is refused and nothing runs."""
+    from intentnav.benchmarks import payloads
+    from intentnav.io.checkpoint import legacy_digest
+    from intentnav.model.training import load_model
+
+    content = load_checkpoint_file(checkpoint)
+    old = tmp_path / "old.pt"
+    torch.save({**content, "sha256": legacy_digest(content)}, old)
+    code = main(["evaluate", "--checkpoint", str(old)])
+    err = capsys.readouterr().err
+    assert code == 2 and "intentnav checkpoint upgrade" in err and err.count("\n") == 1
+    assert main(["checkpoint", "upgrade", str(old)]) == 0
+    assert "digest verified" in capsys.readouterr().out
+    assert load_model(old).kind == load_model(checkpoint).kind
+    bare = tmp_path / "bare.pt"
+    torch.save(content, bare)  # no digest: cannot be verified
+    assert main(["checkpoint", "upgrade", str(bare)]) == 2
+    assert "no content digest" in capsys.readouterr().err
+    sentinel = tmp_path / "ran"
+    hostile = tmp_path / "hostile.pt"
+    torch.save({**content, "history": [payloads.Opens(sentinel)], "sha256": "x"}, hostile)
+    assert main(["checkpoint", "upgrade", str(hostile)]) == 2
+    capsys.readouterr()
+    assert not sentinel.exists()
