@@ -1,6 +1,8 @@
 """Generated inputs for every public entry point: each works with finite, in-range outputs or
 raises the project's own one-line error (the small version of `intentnav benchmark fuzz`)."""
 
+import hashlib
+import json
 import re
 from pathlib import Path
 
@@ -115,3 +117,65 @@ def _small_bag(folder: Path) -> bytes:
     from intentnav.benchmarks.contract import small_bag
 
     return small_bag(folder / "bagwork")
+
+
+def test_hostile_segmenter_weights_and_caches_run_nothing_in_any_command(tmp_path, capsys):
+    """Segmenter weights with payloads through ``segment``, ``segmenter evaluate`` and ``replay``,
+    and a cache whose arrays carry one through ``train``, ``segment`` and ``prior``: one line each,
+    and nothing runs."""
+    import io as _io
+
+    import torch
+
+    from intentnav.benchmarks import payloads
+    from intentnav.cli import main
+    from intentnav.data.bags.cache import BuildConfig, build_dataset
+    from intentnav.io import write_bytes, write_json
+
+    sentinel = tmp_path / "ran"
+    bag = tmp_path / "drive.bag"
+    bag.write_bytes(_small_bag(tmp_path))
+    bags = []
+    for i in range(3):
+        b = tmp_path / f"b{i}.bag"
+        b.write_bytes(bag.read_bytes())
+        bags.append(b)
+    cache = tmp_path / "cache"
+    build_dataset(bags, cache, BuildConfig(obs_len=4, pred_len=4, split=(1, 1, 1)))
+    buf = _io.BytesIO()
+    torch.save({"format": "intentnav-segnet-2", "config": {}, "state": {"w": payloads.Opens(sentinel)}}, buf)
+    weights = {
+        "bare": payloads.open_payload(sentinel),
+        "archive": buf.getvalue(),
+        "framed": payloads.framed(buf.getvalue()),
+    }
+    capsys.readouterr()
+    for name, content in weights.items():
+        w = tmp_path / f"{name}.pt"
+        w.write_bytes(content)
+        for argv in (
+            ["segment", "--data", str(cache), "--weights", str(w), "--out", str(tmp_path / "seg")],
+            ["segmenter", "evaluate", "--data", str(cache), "--weights", str(w)],
+            ["replay", str(bag), "--weights", str(w), "--backend", "builtin", "--checkpoint", str(w)],
+        ):
+            code = main(argv)
+            err = [x for x in capsys.readouterr().err.splitlines() if "%|" not in x and x.strip()]
+            assert code == 2 and len(err) == 1, (name, argv[0], err)
+            assert not sentinel.exists(), f"{name} through {argv[0]}: the payload ran"
+    # A cache whose train.npz holds an object array with a payload, its digest recomputed.
+    meta = json.loads((cache / "meta.json").read_text())
+    hostile = payloads.torch_zip({"past.npy": payloads.object_npy(sentinel)})
+    (cache / "train.npz").unlink()
+    write_bytes(hostile, cache / "train.npz")
+    meta["sha256"]["train"] = hashlib.sha256(hostile).hexdigest()
+    (cache / "meta.json").unlink()
+    write_json(meta, cache / "meta.json")
+    for argv in (
+        ["train", "--dataset", "bags", "--data", str(cache), "--out", str(tmp_path / "run"), "--steps", "1"],
+        ["prior", "--data", str(cache), "--out", str(tmp_path / "prior.npz")],
+        ["segmenter", "train", "--data", str(cache), "--steps", "1", "--out", str(tmp_path / "segrun")],
+    ):
+        code = main(argv)
+        err = [x for x in capsys.readouterr().err.splitlines() if "%|" not in x and x.strip()]
+        assert code == 2 and len(err) == 1, (argv[0], err)
+        assert not sentinel.exists()
