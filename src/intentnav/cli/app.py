@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 
 from intentnav.cli.benchmark import register as register_benchmark
 from intentnav.cli.data import register as register_data
@@ -45,10 +46,12 @@ def _check_file_outputs(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from intentnav.io import release_locks, start_command
-
-    start_command()
+    held: list[Callable[[], None]] = []  # release_locks, once intentnav.io is imported
     try:
+        from intentnav.io import release_locks, start_command
+
+        held.append(release_locks)
+        start_command()
         args = build_parser().parse_args(argv)
         _check_file_outputs(args)
         return int(args.func(args))
@@ -66,4 +69,5 @@ def main(argv: list[str] | None = None) -> int:
         print("intentnav: interrupted", file=sys.stderr)
         return 130
     finally:
-        release_locks()
+        for release in held:
+            release()
