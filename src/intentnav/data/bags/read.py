@@ -67,9 +67,10 @@ def quaternion_yaw(q: np.ndarray) -> np.ndarray:
     """(T, 4) quaternions (x, y, z, w) -> (T,) yaw in radians, counter-clockwise about +z from
     +x; NaN where a quaternion is zero or not finite."""
     x, y, z, w = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
-    n2 = x * x + y * y + z * z + w * w
-    ok = np.isfinite(n2) & (n2 > 1e-18)
-    yaw = np.arctan2(2 * (w * z + x * y), n2 - 2 * (y * y + z * z))  # unnormalised: n2 for 1
+    with np.errstate(over="ignore", invalid="ignore"):  # a broken bag's huge values: NaN, no warning
+        n2 = x * x + y * y + z * z + w * w
+        ok = np.isfinite(n2) & (n2 > 1e-18)
+        yaw = np.arctan2(2 * (w * z + x * y), n2 - 2 * (y * y + z * z))  # unnormalised: n2 for 1
     return np.where(ok, yaw, np.nan)
 
 
