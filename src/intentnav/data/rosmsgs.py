@@ -142,7 +142,8 @@ def matrix_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    n = np.sqrt(x * x + y * y + z * z + w * w)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge values: refused below, without a warning
+        n = np.sqrt(np.float64(x) * x + np.float64(y) * y + np.float64(z) * z + np.float64(w) * w)
     if not np.isfinite(n) or n < 1e-9:
         raise DataError("invalid (zero or non-finite) quaternion")
     x, y, z, w = x / n, y / n, z / n, w / n
