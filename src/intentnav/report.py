@@ -243,8 +243,26 @@ def write_report(
     info: dict[str, Any],
     examples: int,
 ) -> Path:
+    """report.md and report.html in ``folder`` with their figures, from a reproduce run's
+    results and stage records (``info``); one function per section."""
+    folder.mkdir(parents=True, exist_ok=True)
+    figs = _figures(folder, ds, out, results, examples)
+    lines = [
+        *_proposal_sections(results, info),
+        *_example_sections(figs["examples"]),
+        *_ablation_section(figs["ablation"], results["k"], figs["recovered"], figs["cases"]),
+        *_data_sections(info),
+        *_run_section(info),
+    ]
+    md = "\n".join(lines)
+    write_text(md, folder / "report.md")
+    write_text(markdown_to_html(md), folder / "report.html")
+    return folder / "report.md"
+
+
+def _figures(folder: Path, ds: BagDataset, out: Path, results: dict[str, Any], examples: int) -> dict[str, Any]:
+    """Every figure of the report; returns what the sections need of them."""
     from intentnav.evaluation import ablation
-    from intentnav.evaluation.ablation import table_markdown as ablation_table
     from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
@@ -257,7 +275,6 @@ def write_report(
         scene_figure,
     )
 
-    folder.mkdir(parents=True, exist_ok=True)
     k = results["k"]
     seed0 = int(next(iter(results["models"]["gan"]["seeds"])))
     min_k_figure(_mean_curves(results, "gan"), folder / "fig4_min_k.png")
@@ -303,16 +320,17 @@ def write_report(
         recovered_figure(recovered, folder / "fig_recovered.png")
     beta_figure(ablation.beta_sweep(abl["options"]), folder / "fig_beta.png")
 
+    return {"examples": ex, "recovered": recovered, "cases": cases, "ablation": abl}
+
+
+def _proposal_sections(results: dict[str, Any], info: dict[str, Any]) -> list[str]:
+    """Every proposal on the test bag, both Table 1s and Fig. 4."""
+    k = results["k"]
     ours = summarise(results["models"]["gan"], "builtin")
     oracle = summarise(results["models"]["gan"], "oracle")
     flow = summarise(results["models"]["flow"], "builtin")
     ncv = results["models"]["noisy_cv"]["fitted"]
     truth = results.get("truth_violations")  # older results files have none
-    d = info["dataset"]
-    s = info["segment"]
-    paper = {"train": 5252, "val": 1308, "test": 1261}
-    origin = "trained in this run" if info["segmenter"].get("trained") else "shipped weights"
-    road, walk = (s["test_iou"].get(c, float("nan")) for c in ("road", "sidewalk"))
     lines = [
         "# intentnav: reproduction of Katuwandeniya et al., multi-modal scene-compliant intention estimation",
         "",
@@ -360,6 +378,12 @@ def write_report(
         "![min_k, flow](fig4_min_k_flow.png)",
         "",
     ]
+    return lines
+
+
+def _example_sections(ex: list[dict[str, Any]]) -> list[str]:
+    """Figs. 5 and 1, when there are examples."""
+    lines: list[str] = []
     if ex:
         lines += [
             "## Fig. 5: examples",
@@ -377,6 +401,15 @@ def write_report(
             "![first person](fig1_first_person.png)",
             "",
         ]
+    return lines
+
+
+def _ablation_section(abl: dict[str, Any], k: int, recovered: list[dict[str, Any]], cases: dict[str, Any]) -> list[str]:
+    """The scene options beyond the paper's rule, one by one, and the failures they recover."""
+    from intentnav.evaluation import ablation
+    from intentnav.evaluation.ablation import table_markdown as ablation_table
+
+    lines: list[str] = []
     lines += [
         "## Beyond the paper's scene model: the options, one by one",
         "",
@@ -424,6 +457,17 @@ def write_report(
             "![recovered failures](fig_recovered.png)",
             "",
         ]
+    return lines
+
+
+def _data_sections(info: dict[str, Any]) -> list[str]:
+    """Fig. 3, the data's splits and the segmenter."""
+    d = info["dataset"]
+    s = info["segment"]
+    paper = {"train": 5252, "val": 1308, "test": 1261}
+    origin = "trained in this run" if info["segmenter"].get("trained") else "shipped weights"
+    road, walk = (s["test_iou"].get(c, float("nan")) for c in ("road", "sidewalk"))
+    lines: list[str] = []
     lines += [
         "## Fig. 3: scene information",
         "",
@@ -449,6 +493,12 @@ def write_report(
         "## Run",
         "",
     ]
+    return lines
+
+
+def _run_section(info: dict[str, Any]) -> list[str]:
+    """How long each stage took, the configuration and the versions."""
+    lines: list[str] = []
     lines += run_table(info["stages"])
     lines += [
         "",
@@ -457,10 +507,7 @@ def write_report(
         "Versions: `" + ", ".join(f"{a} {b}" for a, b in info["versions"].items()) + "`",
         "",
     ]
-    md = "\n".join(lines)
-    write_text(md, folder / "report.md")
-    write_text(markdown_to_html(md), folder / "report.html")
-    return folder / "report.md"
+    return lines
 
 
 def run_table(stages: list[dict[str, Any]]) -> list[str]:
