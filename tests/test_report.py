@@ -35,7 +35,7 @@ def test_summary_means_and_changes():
 
 
 def test_violation_rates_are_averaged_over_seeds_and_said_beside_the_truths():
-    from intentnav.report import _violations
+    from intentnav.report.tables import _violations
 
     results = _results()
     for i, seed in enumerate(results["models"]["gan"]["seeds"].values()):
