@@ -252,7 +252,7 @@ def test_recovered_cases_name_their_kind_when_one_is_missing(monkeypatch):
     from intentnav.evaluation import ablation
 
     leaves = np.array([False, True, True, False])
-    monkeypatch.setattr(ablation, "out_of_view", lambda windows, scene: leaves)
+    monkeypatch.setattr(ablation.runs, "out_of_view", lambda windows, scene: leaves)
     paper = {"min_k_ade_per_window": np.array([1.0, 1.0, 1.0, 1.0])}
     other = {"min_k_ade_per_window": np.array([1.2, 0.9, 0.5, 0.1])}
     hidden = np.zeros((4, 8), bool)
