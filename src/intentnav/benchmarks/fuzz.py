@@ -11,6 +11,7 @@ the benchmark runs ``cases`` (default 10 000) per input kind. Needs the ``[test]
 from __future__ import annotations
 
 import os
+import re
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -152,7 +153,8 @@ class Cases:
                     code = exc.code if isinstance(exc.code, int) else 2
         finally:
             os.chdir(cwd)
-        lines = [line for line in err.getvalue().splitlines() if line.strip() and "%|" not in line]
+        bar = re.compile(r"\d+%\|")  # tqdm's progress lines
+        lines = [line for line in err.getvalue().splitlines() if line.strip() and not bar.search(line)]
         if code != 2 or not lines or not lines[-1].startswith("intentnav: error:") or "Traceback" in err.getvalue():
             raise AssertionError(f"{argv}: exit {code}, stderr {err.getvalue()[-500:]!r}")
         return "refused"
