@@ -1,6 +1,7 @@
 """Nothing intentnav did not write is ever deleted or overwritten (ownership by manifest);
 its own interrupted leftovers are cleaned, and two commands never write one folder at once."""
 
+import contextlib
 import hashlib
 import json
 import os
@@ -406,3 +407,21 @@ def test_a_full_disk_fails_early_and_keeps_earlier_outputs(small_disk):
         write_json({"v": "x" * 2_000_000}, small_disk / "result.json")  # does not fit
     assert (small_disk / "result.json").read_text() == '{\n  "v": 1\n}\n'
     assert sorted(p.name for p in small_disk.iterdir()) == [".intentnav", "result.json", "run"]  # no temporary
+
+
+def test_publishing_replaces_only_its_own_report(tmp_path):
+    from intentnav.report import publish
+
+    report = tmp_path / "run" / "report"
+    write_json({"x": 1}, report / "report.md")
+    write_json({"models": {}}, tmp_path / "run" / "results.json")
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n")
+    dest = tmp_path / "published"
+    with contextlib.suppress(KeyError, TypeError):  # the README block needs a real run's results; copied first
+        publish(report, tmp_path / "run" / "results.json", dest, readme)
+    assert (dest / "report.md").is_file() and (dest / "results.json").is_file()
+    (dest / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="notes.txt"):
+        publish(report, tmp_path / "run" / "results.json", dest, readme)
+    assert (dest / "notes.txt").read_text() == "mine"
