@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from intentnav.benchmarks.runner import write_table
-from intentnav.io import MARKER
+from intentnav.io import MARKER, remove_owned
 from intentnav.io.checkpoint import load_checkpoint_file
 
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
@@ -123,6 +123,7 @@ def kill_and_resume(work: Path, signal_name: str, points: int, seed: int = 0, mo
     cases: list[dict[str, Any]] = []
     for i in range(points):
         folder = work / f"{model}_{signal_name}_{i}"
+        remove_owned(folder)  # a rerun's point starts afresh, not from the last run's finished one
         delay = float(rng.uniform(0.0, 2.5 if model == "gan" else 2.0))
         code, sent = _run_child(folder, model, delay, SIGNALS[signal_name])
         resumed_from = None
