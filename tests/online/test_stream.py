@@ -204,3 +204,13 @@ def test_a_model_trained_with_kinematics_gets_them_from_the_odometry():
     np.testing.assert_array_equal(out.trajectories, direct.trajectories)
     with pytest.raises(DataError, match="kinematics"):
         est.estimate(out.past, None, out.camera, traversability=out.traversability, seed=0)
+
+
+def test_the_default_mount_is_the_simulators_camera():
+    import numpy as np
+
+    from intentnav.online.build import default_mount
+    from intentnav.sim.recorder import camera_in_vehicle
+    from intentnav.sim.renderer import CameraConfig
+
+    assert np.array_equal(default_mount(), camera_in_vehicle(CameraConfig()))

@@ -21,12 +21,18 @@ from intentnav.scene.traversability import TraversabilityConfig
 ONLINE_MAX_PROPOSALS = 640
 
 
-def default_mount() -> np.ndarray:
-    """The embedded simulator's camera mounting (0.3 m ahead, 1.2 m up, 8 degrees down)."""
-    from intentnav.sim.recorder import camera_in_vehicle
-    from intentnav.sim.renderer import CameraConfig
+# The embedded simulator's camera mounting (sim.renderer.CameraConfig's defaults): x y z metres,
+# roll pitch yaw radians of the camera body (REP 103), as ``--mount`` takes them.
+DEFAULT_MOUNT = (0.3, 0.0, 1.2, 0.0, float(np.radians(8.0)), 0.0)
 
-    return camera_in_vehicle(CameraConfig())
+
+def default_mount() -> np.ndarray:
+    """The embedded simulator's camera mounting (0.3 m ahead, 1.2 m up, 8 degrees down), 4 x 4
+    optical-frame pose in the vehicle frame (bit-equal to the simulator's ``camera_in_vehicle``;
+    tests/online check that they agree)."""
+    from intentnav.geometry.camera import mount_matrix
+
+    return mount_matrix(*DEFAULT_MOUNT)
 
 
 def online_backend(name: str) -> str:
