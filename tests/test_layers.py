@@ -13,7 +13,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "intentnav"
 LAYERS = (
     ("__init__", "errors"),
-    ("checks", "io", "labels", "metrics", "process"),
+    ("checks", "io", "labels", "layout", "metrics", "process"),
     ("geometry",),
     ("data",),
     ("model", "scene", "sim"),
@@ -107,3 +107,37 @@ def test_the_checker_sees_violations(tmp_path):
     path = tmp_path / "x.py"
     path.write_text("from intentnav.cli import main\ndef f():\n    from intentnav.reproduce import Pipeline\n")
     assert _imports(path, "intentnav.data.x") >= {"intentnav.cli", "intentnav.reproduce"}
+
+
+# Names of one module's outputs that another reads back: only ``layout`` spells them, so that a
+# dependency through a file name is an import the tests above can see.
+OUTPUT_NAMES = (
+    r"trav_\{",
+    r"free_\{",
+    r'"segment\.json"',
+    r"\.chunk_\{",
+    r"segment_\{",
+    r'"segment_builtin"',
+    r'"dataset" / "cache"',
+    r'/ "train" /',
+    r'f"seed\{',
+    r'"stage\.json"',
+    r'"results\.json"',
+    r'"ablation\.json"',
+    r'"cases\.npz"',
+)
+
+
+def test_only_layout_spells_the_shared_output_names():
+    import re
+
+    found = []
+    for path in PACKAGE.rglob("*.py"):
+        if path.name == "layout.py" and path.parent == PACKAGE:
+            continue
+        text = path.read_text()
+        for pattern in OUTPUT_NAMES:
+            for m in re.finditer(pattern, text):
+                line = text[: m.start()].count("\n") + 1
+                found.append(f"{path.relative_to(PACKAGE)}:{line}: {m.group(0)}")
+    assert not found, found

@@ -38,6 +38,7 @@ from intentnav.benchmarks.payloads import (
     torch_zip,
     zip_bomb,
 )
+from intentnav.layout import default_segmentation, segment_maps
 
 SENTINEL = "PAYLOAD_RAN"
 
@@ -213,12 +214,12 @@ class HostileCases:
                 target.write_text(content)
             else:
                 target.write_bytes(content)
-        seg = folder / "segment_builtin"
+        seg = default_segmentation(folder)
         seg.mkdir()
         if trav is not None:
-            (seg / "trav_train.npy").write_bytes(trav)
+            segment_maps(seg, "train").write_bytes(trav)
         else:
-            _link(seg / "trav_train.npy", link, self.case)
+            _link(segment_maps(seg, "train"), link, self.case)
 
         def load() -> None:
             ds = BagDataset(folder)

@@ -12,7 +12,6 @@ against the depth the simulator rendered at that pixel; depth is never an input)
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from intentnav.benchmarks.runner import one_thread, write_table
 from intentnav.errors import ConfigError
+from intentnav.layout import ReproduceLayout, segment_free_rows
 
 K = 20  # samples per window
 
@@ -94,23 +94,24 @@ def run(
     from intentnav.viz.figures import beta_figure
 
     out = Path(reproduce_out)
-    stage = out / "simulate" / "stage.json"
+    stage = ReproduceLayout(out).stage_record("simulate")
     if not stage.is_file():
         raise ConfigError(f"{out}: no `intentnav reproduce` output (missing {stage})")
     if split not in ("val", "test"):
         raise ConfigError(f"scene-options runs on the val or the test bag, not {split!r}")
     one_thread()
     world = ablation.reproduce_world(out)
-    ds = BagDataset(out / "dataset" / "cache")
+    ds = BagDataset(ReproduceLayout(out).cache)
     windows = ds.load(split)
-    seg = Path(segmentation) if segmentation is not None else out / "segment"
+    seg = Path(segmentation) if segmentation is not None else ReproduceLayout(out).stage("segment")
     scene = ds.scene_inputs(split, windows, seg / "builtin")
     oracle = ds.scene_inputs(split, windows, seg / "oracle")
     if scene.free_space is None or oracle.free_space is None:
-        raise ConfigError(f"{seg}: no free-space rows (free_{split}.npy); re-run `intentnav segment` into it")
+        raise ConfigError(
+            f"{seg}: no free-space rows ({segment_free_rows(seg, split).name}); re-run `intentnav segment` into it"
+        )
     hidden = ablation.hidden_truth(windows, oracle, ablation.HIDDEN_MARGIN)
-    meta = json.loads((out / "dataset" / "cache" / "meta.json").read_text())
-    bag = out / "simulate" / "bags" / Path(meta["splits"][split]["bags"][0]["bag"]).name  # the split's bag, here
+    bag = ReproduceLayout(out).bags / Path(ds.meta["splits"][split]["bags"][0]["bag"]).name  # the split's bag, here
     k = K
     table: dict[str, Any] = {
         "model": model,

@@ -8,6 +8,7 @@ from typing import Any
 
 from intentnav.cli.common import common, force_output, use_threads
 from intentnav.cli.fields import add_fields, config_from, ranged
+from intentnav.layout import default_segmentation
 from intentnav.process import progress_bar, training_bar
 
 
@@ -69,7 +70,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
     ds = BagDataset(args.data)
     if args.figure is not None and args.figure >= ds.num_images(args.split):
         raise ConfigError(f"--figure {args.figure}: the {args.split} split has {ds.num_images(args.split)} images")
-    out = args.out or args.data / f"segment_{args.backend}"
+    out = args.out or default_segmentation(args.data, args.backend)
     seg = make_segmenter(args.backend, str(args.weights) if args.weights else None)
     oracle = args.backend == "oracle"
     with progress_bar(ds.num_images(args.split), f"segment {args.split}", "img") as bar:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -32,18 +31,6 @@ PREDICTION_KEYS = {
     "proposals": "(W,) int64: proposals drawn from the GAN",
     "acceptance_rate": "(W,) float64: acceptances / proposals drawn (estimates E[L]; may exceed accepted / proposals)",
 }
-
-
-def reproduce_checkpoint(out: Path, kind: str, seed: int) -> Path:
-    """The best-validation checkpoint of model ``kind`` (gan, flow), seed ``seed``, in an
-    ``intentnav reproduce`` output folder ``out``."""
-    return Path(out) / "train" / kind / f"seed{seed}" / "best.pt"
-
-
-def reproduce_segmenter(out: Path) -> Path:
-    """The segmentation weights an ``intentnav reproduce`` output folder ``out`` used: the
-    shipped ones (an absolute path) or its own trained ones (recorded relative to ``out``)."""
-    return Path(out) / json.loads((Path(out) / "segmenter" / "stage.json").read_text())["outputs"]["weights"]
 
 
 def evaluate(samples: np.ndarray, windows: WindowSet) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from intentnav.io import claim_folder, copy_file, remove_file, replace_block
+from intentnav.layout import RESULTS, STAGE_RECORD
 from intentnav.report.tables import README_BLOCK, headline_markdown, table1_markdown
 
 
@@ -26,14 +27,14 @@ def publish(report: Path, results: Path, dest: Path, readme: Path = Path("README
     copy) and regenerate the README's results block from them."""
     claim_folder(dest, "published report")  # refuses, before anything, a folder holding files of someone else's
     report, dest = Path(report), Path(dest)
-    keep = {"results.json"}
+    keep = {RESULTS}
     for src in sorted(report.rglob("*")):
         rel = src.relative_to(report)
         ours = src.is_file() and not src.is_symlink() and not rel.name.startswith(".intentnav")
-        if ours and src.name != "stage.json":
+        if ours and src.name != STAGE_RECORD:
             copy_file(src, dest / rel)
             keep.add(rel.as_posix())
-    copy_file(results, dest / "results.json")
+    copy_file(results, dest / RESULTS)
     for old in sorted(dest.rglob("*")):  # an earlier publication's files this one no longer has
         if old.is_file() and old.relative_to(dest).as_posix() not in keep and not old.name.startswith(".intentnav"):
             remove_file(old)

@@ -11,6 +11,7 @@ import numpy as np
 
 from intentnav.io import write_text
 from intentnav.io.arrays import load_npz
+from intentnav.layout import ReproduceLayout
 from intentnav.report.html import markdown_to_html
 from intentnav.report.tables import _violations, headline_markdown, summarise, table1_markdown
 
@@ -37,14 +38,14 @@ def _mean_curves(results: dict[str, Any], model: str = "gan") -> dict[str, dict[
 def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: int) -> list[dict[str, Any]]:
     """Test windows where the scene visibly matters: many rejections, and fusion moves the
     mean closer to the ground truth."""
-    from intentnav.evaluation.experiments import fuse, reproduce_checkpoint, reproduce_segmenter, scene_estimator
+    from intentnav.evaluation.experiments import fuse, scene_estimator
     from intentnav.labels import CITYSCAPES_PALETTE
     from intentnav.model.training import load_model
     from intentnav.scene.network import NetworkSegmenter
 
     test = ds.load("test")
-    scene = ds.scene_inputs("test", test, out / "segment" / "builtin")
-    est = scene_estimator(load_model(reproduce_checkpoint(out, model, seed)), scene, k=k, seed=seed)
+    scene = ds.scene_inputs("test", test, ReproduceLayout(out).segmentation("builtin"))
+    est = scene_estimator(load_model(ReproduceLayout(out).checkpoint(model, seed)), scene, k=k, seed=seed)
     res = fuse(est, test, scene, seed=seed, keep_rejected=True)
     assert res.rejected is not None
     plain = est.propose(test.past, k, seed, kinematics=test.kinematics)
@@ -60,7 +61,7 @@ def _pick_examples(ds: BagDataset, out: Path, model: str, seed: int, k: int, n: 
             chosen.append(i)
         if len(chosen) == n:
             break
-    seg = NetworkSegmenter(reproduce_segmenter(out))
+    seg = NetworkSegmenter(ReproduceLayout(out).segmenter_weights())
     examples = []
     for i in chosen:
         cam = ds.camera("test", test, i)
@@ -108,7 +109,6 @@ def write_report(
 def _figures(folder: Path, ds: BagDataset, out: Path, results: dict[str, Any], examples: int) -> dict[str, Any]:
     """Every figure of the report; returns what the sections need of them."""
     from intentnav.evaluation import ablation
-    from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.traversability import traversability_map, traversable_indices
     from intentnav.viz.figures import (
@@ -139,15 +139,15 @@ def _figures(folder: Path, ds: BagDataset, out: Path, results: dict[str, Any], e
             e["accepted"],
             folder / "fig1_first_person.png",
         )
-    seg = NetworkSegmenter(reproduce_segmenter(out))
+    seg = NetworkSegmenter(ReproduceLayout(out).segmenter_weights())
     frame = ds.num_images("test") // 2
     image = ds.image("test", frame)
     probs = seg(image)
     trav = traversability_map(probs, traversable_indices(tuple(seg.labels), ("road", "sidewalk")))
     scene_figure(image, probs, tuple(seg.labels), trav, folder / "fig3_scene.png")
 
-    abl = json.loads((out / "ablation" / "ablation.json").read_text())
-    cases = load_npz(out / "ablation" / "cases.npz")
+    abl = json.loads(ReproduceLayout(out).ablation.read_text())
+    cases = load_npz(ReproduceLayout(out).ablation_cases)
     test = ds.load("test")
     recovered = [
         {

@@ -18,6 +18,7 @@ from intentnav.io import claim_folder, remove_owned, write_json
 
 if TYPE_CHECKING:
     pass
+from intentnav.layout import ReproduceLayout
 from intentnav.reproduce.config import ReproduceConfig
 from intentnav.reproduce.workers import fmt_seconds
 
@@ -44,6 +45,7 @@ class Engine:
     def __init__(self, cfg: ReproduceConfig, force: bool = False, log: Callable[[str], None] = print) -> None:
         self.cfg, self.force, self.log = cfg, force, log
         self.out = Path(cfg.out)
+        self.layout = ReproduceLayout(self.out)
         self.stages: list[Stage] = []
         self.total = 8
 
@@ -62,8 +64,8 @@ class Engine:
         fn: Callable[[Path], dict[str, Any]],
         valid: Callable[[Path], bool] = lambda p: True,
     ) -> Stage:
-        folder = self.out / name
-        marker = folder / "stage.json"
+        folder = self.layout.stage(name)
+        marker = self.layout.stage_record(name)
         fp = fingerprint(inputs)
         n = len(self.stages) + 1
         stage = Stage(name, inputs)

@@ -49,7 +49,6 @@ class Pipeline(Engine):
 
     def run(self) -> dict[str, Any]:
         from intentnav.data.bags.cache import BagDataset, BuildConfig
-        from intentnav.evaluation.experiments import reproduce_checkpoint
         from intentnav.model.config import GanConfig
         from intentnav.model.flow import FlowConfig
         from intentnav.scene.traversability import TraversabilityConfig
@@ -62,18 +61,16 @@ class Pipeline(Engine):
             "simulate",
             {"bags": cfg.bags, "record": asdict(record), "seed": 0},
             self._simulate(record),
-            valid=lambda p: all(
-                Path(b).exists() for b in json.loads((p / "stage.json").read_text())["outputs"]["bags"]
-            ),
+            valid=lambda p: all(Path(b).exists() for b in self.layout.stage_outputs("simulate")["bags"]),
         )
         build = BuildConfig()
         data = self._run(
             "dataset",
             {"sim": fingerprint(sim.inputs), "build": asdict(build)},
             self._dataset(sim, build),
-            valid=lambda p: cache_ok(p / "cache"),
+            valid=lambda p: cache_ok(self.layout.cache),
         )
-        ds = BagDataset(self.out / "dataset" / "cache")
+        ds = BagDataset(self.layout.cache)
         paper = GanConfig.paper(obs_len=build.obs_len, pred_len=build.pred_len, k=cfg.k)
         gan_steps = cfg.gan_steps or paper.epoch_steps(data.outputs["train"]["windows"])
         cfgs: dict[str, dict[int, ModelConfig]] = {
@@ -102,7 +99,7 @@ class Pipeline(Engine):
                 "configs": {kind: {s: c.to_dict() for s, c in cfgs[kind].items()} for kind in MODELS},
             },
             self._train(cfgs),
-            valid=lambda p: all(reproduce_checkpoint(self.out, kind, s).exists() for kind in MODELS for s in cfg.seeds),
+            valid=lambda p: all(self.layout.checkpoint(kind, s).exists() for kind in MODELS for s in cfg.seeds),
         )
         seg = self._segmenter_stage(data)
         segd = self._run(
@@ -131,7 +128,7 @@ class Pipeline(Engine):
                 "calibration": ("no_scene", "scene"),  # what it calibrates: older outputs lack the scene part
             },
             self._evaluate(ds, cfg.seeds),
-            valid=lambda p: (p / "results.json").exists(),
+            valid=lambda p: self.layout.results.exists(),
         )
         abl = self._run(
             "ablation",
@@ -143,7 +140,7 @@ class Pipeline(Engine):
                 "cases": 2,  # cases.npz records each case's kind
             },
             self._ablation(ds, cfg.seeds[0]),
-            valid=lambda p: (p / "ablation.json").exists() and (p / "cases.npz").exists(),
+            valid=lambda p: self.layout.ablation.exists() and self.layout.ablation_cases.exists(),
         )
         rep = self._run(
             "report",
@@ -161,7 +158,7 @@ class Pipeline(Engine):
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.sim.simulate import simulate
 
-            summary = simulate(folder / "bags", self.cfg.bags, record, seed=0, jobs=self.cfg.jobs, force=True)
+            summary = simulate(self.layout.bags, self.cfg.bags, record, seed=0, jobs=self.cfg.jobs, force=True)
             return {"bags": summary["bags"], "images": summary["images"], "bytes": summary["bytes"]}
 
         return fn
@@ -173,7 +170,7 @@ class Pipeline(Engine):
 
             bags = [Path(b) for b in sim.outputs["bags"]]
             with progress_bar(len(bags), "read bags", "bag") as bar:
-                meta = build_dataset(bags, folder / "cache", build, progress=bar.update)
+                meta = build_dataset(bags, self.layout.cache, build, progress=bar.update)
             return {s: {"windows": v["windows"], "difficulty": v["difficulty"]} for s, v in meta["splits"].items()}
 
         return fn
@@ -188,10 +185,7 @@ class Pipeline(Engine):
                 ((kind, s, c) for kind in MODELS for s, c in cfgs[kind].items()),
                 key=lambda r: -r[2].steps * STEP_SECONDS[r[0]],
             )
-            jobs = [
-                (str(self.out / "dataset" / "cache"), str(folder / kind / f"seed{s}"), kind, c.to_dict())
-                for kind, s, c in runs
-            ]
+            jobs = [(str(self.layout.cache), str(self.layout.run(kind, s)), kind, c.to_dict()) for kind, s, c in runs]
             total = sum(c.steps * STEP_SECONDS[kind] for kind, _, c in runs)
             counts = {kind: len(cfgs[kind]) for kind in MODELS}
             desc = f"train {counts['gan']} GANs and {counts['flow']} flow models (estimated CPU s)"
@@ -223,7 +217,7 @@ class Pipeline(Engine):
             from intentnav.process import training_bar
             from intentnav.scene.training import SegTrainConfig, load_split, train_segmenter
 
-            ds = BagDataset(self.out / "dataset" / "cache")
+            ds = BagDataset(self.layout.cache)
             tcfg = SegTrainConfig(steps=self.cfg.segmenter_steps)
             train = load_split(ds, "train", tcfg.every)
             torch.set_num_threads(self.cfg.jobs)  # as the shipped weights were trained: one process, jobs threads
@@ -252,7 +246,6 @@ class Pipeline(Engine):
 
     def _segment(self, ds: BagDataset) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
-            from intentnav.evaluation.experiments import reproduce_segmenter
             from intentnav.process import map_with_progress
             from intentnav.scene.network import NetworkSegmenter
             from intentnav.scene.segment import segment_split
@@ -264,15 +257,17 @@ class Pipeline(Engine):
             n, parts = ds.num_images("test"), self.cfg.jobs
             common = (str(ds.cache), str(self.out))
             jobs = [
-                *((*common, "network", str(folder / "builtin"), (p, parts)) for p in range(parts)),
-                (*common, "oracle", str(folder / "oracle"), (0, 1)),
+                *((*common, "network", str(self.layout.segmentation("builtin")), (p, parts)) for p in range(parts)),
+                (*common, "oracle", str(self.layout.segmentation("oracle")), (0, 1)),
                 (*common, "miou", "", (0, 1)),
             ]
             done = map_with_progress(
                 segment_part, jobs, self.cfg.jobs, 2 * n + MIOU_IMAGES, "segment test images (network, oracle)", "img"
             )
-            segment_split(ds, "test", NetworkSegmenter(reproduce_segmenter(self.out)), folder / "builtin")
-            segment_split(ds, "test", OracleSegmenter(), folder / "oracle", oracle=True)
+            segment_split(
+                ds, "test", NetworkSegmenter(self.layout.segmenter_weights()), self.layout.segmentation("builtin")
+            )
+            segment_split(ds, "test", OracleSegmenter(), self.layout.segmentation("oracle"), oracle=True)
             metrics = done[-1]
             return {
                 "builtin_s_per_image": sum(d["seconds"] for d in done[:parts]) / n,  # one thread's time per image
@@ -285,8 +280,8 @@ class Pipeline(Engine):
     def _evaluate(self, ds: BagDataset, seeds: tuple[int, ...]) -> Callable[[Path], dict[str, Any]]:
         def fn(folder: Path) -> dict[str, Any]:
             results = evaluate_seeds(ds, self.out, seeds, self.cfg.k, self.cfg.calibration_windows, self.cfg.jobs)
-            write_json(results, folder / "results.json")
-            return {"results": str(folder / "results.json")}
+            write_json(results, self.layout.results)
+            return {"results": str(self.layout.results)}
 
         return fn
 
@@ -300,7 +295,7 @@ class Pipeline(Engine):
 
             names = list(ablation_options())
             parts = ablation.split_options(names, self.cfg.jobs)
-            seg = self.out / "segment"
+            seg = self.layout.stage("segment")
             jobs = [
                 (
                     str(self.out),
@@ -331,7 +326,7 @@ class Pipeline(Engine):
             oracle = ds.scene_inputs("test", test, seg / "oracle")
             hidden = ablation.hidden_truth(test, oracle, ablation.HIDDEN_MARGIN)
             cases, kinds = ablation.recovered_cases(test, scene, rows["paper"], rows["all"], hidden)
-            with atomic_path(folder / "cases.npz") as tmp:
+            with atomic_path(self.layout.ablation_cases) as tmp:
                 np.savez(tmp, index=cases, kind=kinds, paper=kept["paper"][cases], all=kept["all"][cases])
             summary = {
                 "seed": seed,
@@ -342,8 +337,8 @@ class Pipeline(Engine):
                 "hidden_truth_windows": float(hidden.any(1).mean()),
                 "options": {name: ablation.summary([row]) for name, row in rows.items()},
             }
-            write_json(summary, folder / "ablation.json")
-            return {"ablation": str(folder / "ablation.json")}
+            write_json(summary, self.layout.ablation)
+            return {"ablation": str(self.layout.ablation)}
 
         return fn
 
@@ -351,7 +346,7 @@ class Pipeline(Engine):
         def fn(folder: Path) -> dict[str, Any]:
             from intentnav.report import write_report
 
-            results = json.loads((self.out / "evaluate" / "results.json").read_text())
+            results = json.loads(self.layout.results.read_text())
             stages = [
                 {"name": s.name, "wall_s": s.wall_s, "cached": s.cached, "resumed": s.resumed} for s in self.stages
             ]
@@ -359,8 +354,8 @@ class Pipeline(Engine):
                 "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(self.cfg).items()},
                 "stages": stages,
                 "versions": versions(),
-                "dataset": json.loads((self.out / "dataset" / "stage.json").read_text())["outputs"],
-                "segment": json.loads((self.out / "segment" / "stage.json").read_text())["outputs"],
+                "dataset": self.layout.stage_outputs("dataset"),
+                "segment": self.layout.stage_outputs("segment"),
                 "segmenter": seg.outputs,
             }
             path = write_report(folder, ds, self.out, results, info, self.cfg.examples)

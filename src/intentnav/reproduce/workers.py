@@ -14,6 +14,7 @@ from intentnav.errors import IntentNavError
 
 if TYPE_CHECKING:
     from intentnav.data.bags.cache import BagDataset
+from intentnav.layout import ReproduceLayout
 from intentnav.reproduce.config import MIOU_IMAGES, MODELS, STEP_SECONDS
 
 
@@ -66,7 +67,6 @@ def segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, A
     import torch
 
     from intentnav.data.bags.cache import BagDataset
-    from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.process import report_progress
     from intentnav.scene.network import NetworkSegmenter
     from intentnav.scene.segment import segment_chunks
@@ -81,7 +81,7 @@ def segment_part(job: tuple[str, str, str, str, tuple[int, int]]) -> dict[str, A
     if task == "oracle":
         segment_chunks(ds, "test", OracleSegmenter(), folder, oracle=True, progress=report_progress)
     else:
-        net = NetworkSegmenter(reproduce_segmenter(Path(out)))
+        net = NetworkSegmenter(ReproduceLayout(Path(out)).segmenter_weights())
         if task == "miou":
             images, labels = load_split(ds, "test", limit=MIOU_IMAGES)
             result = evaluate_segmenter(net.model, images, labels)
@@ -163,7 +163,6 @@ def evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]])
     from intentnav.evaluation.experiments import (
         calibration,
         evaluate_with_scene,
-        reproduce_checkpoint,
         scene_calibration,
         scene_estimator,
     )
@@ -178,12 +177,14 @@ def evaluate_part(job: tuple[str, str, str, int, int, str, int, dict[str, Any]])
     if (cache, out) not in _EVAL_INPUTS:
         ds = BagDataset(Path(cache))
         test = ds.load("test")
-        scenes = {src: ds.scene_inputs("test", test, Path(out) / "segment" / src) for src in SCENE_SOURCES}
+        scenes = {
+            src: ds.scene_inputs("test", test, ReproduceLayout(Path(out)).segmentation(src)) for src in SCENE_SOURCES
+        }
         _EVAL_INPUTS[cache, out] = (test, scenes, reproduce_world(Path(out)).blocked)
     test, scenes, blocked = _EVAL_INPUTS[cache, out]
     model: MotionModel
     if name in MODELS:
-        model = load_model(reproduce_checkpoint(Path(out), name, seed))
+        model = load_model(ReproduceLayout(Path(out)).checkpoint(name, seed))
     elif name == "noisy_cv":
         model = NoisyConstantVelocity(test.obs_len, test.pred_len, **ncv)
     else:

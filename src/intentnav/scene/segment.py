@@ -20,6 +20,7 @@ import numpy as np
 from intentnav.data.bags.cache import BagDataset
 from intentnav.io import atomic_path, claim_folder, remove_file, write_json
 from intentnav.io.arrays import load_npz
+from intentnav.layout import segment_chunk, segment_free_rows, segment_maps, segment_record
 from intentnav.scene.segmenters import Segmenter, check_probs
 from intentnav.scene.traversability import (
     TraversabilityConfig,
@@ -82,7 +83,7 @@ def segment_chunks(
     structure_idx = traversable_indices(tuple(segmenter.labels), structures)
     chunks = []
     for c, start in enumerate(range(0, n, CHUNK)):
-        path = out / f".chunk_{split}_{c:05d}.npz"
+        path = segment_chunk(out, split, c)
         chunks.append(path)
         stop = min(start + CHUNK, n)
         if c % part[1] != part[0]:
@@ -121,7 +122,7 @@ def segment_split(
     Chunks already on disk (an interrupted run's, or ``segment_chunks``' from other
     processes) are not computed again."""
     out = claim_folder(out, "segment output")
-    final, final_free = out / f"trav_{split}.npy", out / f"free_{split}.npy"
+    final, final_free = segment_maps(out, split), segment_free_rows(out, split)
     n = ds.num_images(split)
     w, h = ds.image_size(split)
     chunks = segment_chunks(ds, split, segmenter, out, traversable, oracle, ground, structures, progress)
@@ -134,7 +135,7 @@ def segment_split(
         np.save(tmp, full)
     for p in chunks:
         remove_file(p)
-    meta_path = out / "segment.json"
+    meta_path = segment_record(out)
     meta: dict[str, Any] = {}
     if meta_path.exists():  # the other splits' records (a file of intentnav's: claim_folder checked)
         try:

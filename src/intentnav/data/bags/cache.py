@@ -56,6 +56,7 @@ from intentnav.io import (
     write_json,
 )
 from intentnav.io.arrays import load_npy, load_npz
+from intentnav.layout import default_segmentation, segment_free_rows, segment_maps
 
 CACHE_VERSION = 2  # 2: the vehicle's odometry kinematics per window
 REQUIRED_ARRAYS = frozenset(
@@ -267,7 +268,7 @@ class BagDataset:
 
     def default_segmentation(self) -> Path:
         """Where `intentnav segment` writes the built-in segmenter's maps by default."""
-        return self.cache / "segment_builtin"
+        return default_segmentation(self.cache)
 
     def camera(self, split: str, windows: WindowSet, i: int) -> Camera:
         """Window ``i``'s camera, from the intrinsics and optical-frame pose it carries."""
@@ -293,7 +294,7 @@ class BagDataset:
         ``split`` (in ``segmentation``, default ``default_segmentation()``) and each window's
         camera."""
         folder = Path(segmentation) if segmentation is not None else self.default_segmentation()
-        path = folder / f"trav_{split}.npy"
+        path = segment_maps(folder, split)
         if not path.is_file():
             raise DataError(
                 f"{path}: missing; run `intentnav segment --data {self.cache} --split {split}`, "
@@ -304,7 +305,7 @@ class BagDataset:
         if maps.shape != (self.num_images(split), h, w):
             raise DataError(f"{path}: shape {maps.shape} does not match the cache's {split} images")
         cameras = tuple(self.camera(split, windows, i) for i in range(len(windows)))
-        free_path = folder / f"free_{split}.npy"  # older segment outputs lack it: no occlusion awareness
+        free_path = segment_free_rows(folder, split)  # older segment outputs lack it: no occlusion awareness
         free = load_npy(free_path) if free_path.is_file() else None
         if free is not None and free.shape != (len(maps), w):
             raise DataError(f"{free_path}: shape {free.shape} does not match the {len(maps)} maps of width {w}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -10,6 +9,7 @@ import numpy as np
 
 from intentnav.evaluation.ablation.options import HIDDEN_MARGIN, options
 from intentnav.evaluation.ablation.runs import hidden_truth, run_options
+from intentnav.layout import ReproduceLayout
 
 if TYPE_CHECKING:
     from intentnav.sim.world import World
@@ -19,7 +19,7 @@ def reproduce_world(out: Path) -> World:
     """The simulated city an ``intentnav reproduce`` output folder ``out`` recorded its bags in."""
     from intentnav.sim.world import WorldConfig, build_world
 
-    record = json.loads((Path(out) / "simulate" / "stage.json").read_text())["inputs"]["record"]
+    record = ReproduceLayout(Path(out)).stage_inputs("simulate")["record"]
     return build_world(WorldConfig(**record["world"]))
 
 
@@ -35,19 +35,18 @@ def run_reproduce_part(
     import torch
 
     from intentnav.data.bags.cache import BagDataset
-    from intentnav.evaluation.experiments import reproduce_checkpoint
     from intentnav.model.training import load_model
     from intentnav.process import report_progress
 
     out_s, seg_s, split, model, seed, k, names, first, keep = job
     torch.set_num_threads(1)
     out, seg = Path(out_s), Path(seg_s)
-    ds = BagDataset(out / "dataset" / "cache")
+    ds = BagDataset(ReproduceLayout(out).cache)
     windows = ds.load(split)
     scene = ds.scene_inputs(split, windows, seg / "builtin")
     oracle = ds.scene_inputs(split, windows, seg / "oracle")
     rows, kept = run_options(
-        load_model(reproduce_checkpoint(out, model, seed)),
+        load_model(ReproduceLayout(out).checkpoint(model, seed)),
         windows,
         scene,
         ds.load("train"),
