@@ -78,7 +78,7 @@ class Engine:
                     self.log(f"[{n}/{self.total}] {name}: unchanged, reused ({folder})")
                     self.stages.append(stage)
                     return stage
-            except (OSError, ValueError, KeyError, IntentNavError):
+            except (OSError, ValueError, KeyError, TypeError, RecursionError, IntentNavError):
                 pass  # a corrupt or stale marker: redo the stage
             self.log(f"[{n}/{self.total}] {name}: inputs changed or cache invalid, redoing")
         self.log(f"[{n}/{self.total}] {name}: running")
