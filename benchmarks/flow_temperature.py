@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from intentnav.data.factory import make_adapter
-from intentnav.evaluation.experiments import reproduce_checkpoint
+from intentnav.layout import ReproduceLayout
 from intentnav.metrics import evaluate_samples, kde_nll, sample_errors, share_backwards
 from intentnav.model.motion import MotionModel, sample_futures
 from intentnav.model.training import load_model
@@ -47,7 +47,7 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(1)
     val = make_adapter("bags", a.reproduce_out / "dataset" / "cache").load("val")
-    model = load_model(reproduce_checkpoint(a.reproduce_out, "flow", a.seed))
+    model = load_model(ReproduceLayout(a.reproduce_out).checkpoint("flow", a.seed))
     sub = np.sort(np.random.default_rng(0).choice(len(val.past), min(300, len(val.past)), replace=False))
     kin = val.kinematics
     for tau in (float(t) for t in a.temperatures.split(",")):

@@ -38,7 +38,13 @@ ETH_UCY = ("train", "evaluate", "predict", "quickstart", "benchmark")
 def readme_commands() -> list[str]:
     """The `intentnav ...` lines of the bash blocks of the README and docs/, in order, comments
     removed."""
-    text = "\n".join(p.read_text() for p in (README, *DOCS))
+    readme = README.read_text()
+    head, robot = readme.split("\n## On a robot\n", 1)
+    docs = {p.name: p.read_text() for p in DOCS}
+    # The order the manual reads in (and the commands build on each other): the README up to the
+    # robot, the commands, the scene options, the robot, then the rest of docs/.
+    first = [docs.pop("commands.md", ""), docs.pop("scene-options.md", "")]
+    text = "\n".join([head, *first, robot, *docs.values()])
     blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
     lines = [line.split("#", 1)[0].strip() for block in blocks for line in block.splitlines()]
     return [line for line in lines if line.startswith("intentnav ")]

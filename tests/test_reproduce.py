@@ -172,11 +172,11 @@ def test_the_shipped_segmenter_is_found_again_after_a_reinstall(tmp_path, monkey
 
 def test_trained_segmenter_weights_are_found_in_a_moved_output_folder(tmp_path):
     """Trained weights are recorded relative to the output folder, the shipped ones absolute."""
-    from intentnav.evaluation.experiments import reproduce_segmenter
     from intentnav.io import write_json
+    from intentnav.layout import ReproduceLayout
 
     write_json({"outputs": {"weights": "segmenter/best.pt"}}, tmp_path / "a" / "segmenter" / "stage.json")
     (tmp_path / "a").rename(tmp_path / "b")
-    assert reproduce_segmenter(tmp_path / "b") == tmp_path / "b" / "segmenter" / "best.pt"
+    assert ReproduceLayout(tmp_path / "b").segmenter_weights() == tmp_path / "b" / "segmenter" / "best.pt"
     write_json({"outputs": {"weights": "/site/segnet.pt"}}, tmp_path / "b" / "segmenter" / "stage.json")
-    assert reproduce_segmenter(tmp_path / "b") == Path("/site/segnet.pt")
+    assert ReproduceLayout(tmp_path / "b").segmenter_weights() == Path("/site/segnet.pt")
